@@ -1,0 +1,1 @@
+"""The bench as a system: configuration, sessions, safety supervisor, MCAP recording, simulated devices."""

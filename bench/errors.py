@@ -1,0 +1,7 @@
+"""Exceptions raised by the bench.  Every user-facing failure derives from :class:`BenchError`."""
+
+from __future__ import annotations
+
+
+class BenchError(Exception):
+    """A bench configuration, session or recording failure; the message is one line."""

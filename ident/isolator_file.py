@@ -1,0 +1,183 @@
+"""Isolator description files (TOML): geometry, legs, mass properties, optics, environments.
+
+The paper's isolator ships as ``procedures/isolators/paper.toml``; see that file for every field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, cast
+
+import numpy as np
+
+from ident.dof import DOF_NAMES
+from ident.errors import InputError
+from ident.geometry import LegLayout, grouped_layout
+from ident.isolator import Isolator
+from ident.mass import MassProperties
+from ident.optics import OpticalBand, TrackingWindow
+from ident.psd import AccelerationPSD, Interpolation
+from ident.toml_fields import REQUIRED, Fields, load_toml
+from ident.wind import WindCase
+
+
+@dataclass(frozen=True)
+class IsolatorSpec:
+    """Everything an isolator description file says.
+
+    Attributes
+    ----------
+    isolator : Isolator
+        The nominal (intact) isolator.
+    optics : tuple of OpticalBand
+    tracking : TrackingWindow
+    random_vibration : AccelerationPSD or None
+    peak_factor : float
+        Peak / RMS statistic used for random-vibration peaks (3 for 3σ).
+    wind : WindCase or None
+    source : str
+        File it came from.
+    raw : dict
+        The parsed TOML, kept so that recordings can embed the description verbatim.
+    """
+
+    isolator: Isolator
+    optics: tuple[OpticalBand, ...]
+    tracking: TrackingWindow
+    random_vibration: AccelerationPSD | None
+    peak_factor: float
+    wind: WindCase | None
+    source: str
+    raw: dict[str, Any]
+
+
+def default_isolator_path() -> Path:
+    """Path of the shipped paper isolator, ``procedures/isolators/paper.toml``."""
+    return Path(__file__).resolve().parent.parent / "procedures" / "isolators" / "paper.toml"
+
+
+def _layout(geo: Fields) -> LegLayout:
+    kind = geo.string("layout", choices=("grouped", "points"))
+    height = geo.number("height_m", positive=True)
+    if kind == "grouped":
+        return grouped_layout(
+            n_groups=geo.integer("groups", minimum=3),
+            base_radius=geo.number("base_radius_m", positive=True),
+            payload_radius=geo.number("payload_radius_m", positive=True),
+            height=height,
+            payload_angle_rad=np.radians(geo.number("payload_angle_deg")),
+            base_angle_rad=np.radians(geo.number("base_angle_deg")),
+        )
+    base = geo.matrix("base_points_m", 3)
+    payload = geo.matrix("payload_points_m", 3)
+    if payload.shape != base.shape:
+        raise geo.error("payload_points_m", f"expected {base.shape[0]} points to match base_points_m")
+    try:
+        return LegLayout(base_points=base, payload_points=payload, height=height)
+    except InputError as exc:
+        raise geo.error("base_points_m", str(exc)) from None
+
+
+def _per_leg(legs: Fields, key: str, n: int) -> np.ndarray:
+    value = legs.data.get(key)
+    if isinstance(value, list):
+        arr = legs.vector(key, n)
+    else:
+        arr = np.full(n, legs.number(key))
+    return arr
+
+
+def parse_isolator(data: dict[str, Any], source: str = "<isolator>") -> IsolatorSpec:
+    """Build an :class:`IsolatorSpec` from a parsed TOML mapping (see :func:`load_isolator`)."""
+    root = Fields(data, source)
+    layout = _layout(root.table("geometry"))
+    legs = root.table("legs")
+    stiffness = _per_leg(legs, "stiffness_n_per_m", layout.n_legs)
+    damping = _per_leg(legs, "damping_n_s_per_m", layout.n_legs)
+    if np.any(stiffness <= 0):
+        raise legs.error("stiffness_n_per_m", "every leg's stiffness must be positive")
+    if np.any(damping < 0):
+        raise legs.error("damping_n_s_per_m", "damping cannot be negative")
+    mass_t = root.table("mass")
+    inertia_t = mass_t.table("inertia_kg_m2")
+    comps = {k: inertia_t.number(k, 0.0 if k[0] != k[1] else REQUIRED)
+             for k in ("xx", "yy", "zz", "xy", "xz", "yz")}
+    inertia = np.array([[comps["xx"], comps["xy"], comps["xz"]],
+                        [comps["xy"], comps["yy"], comps["yz"]],
+                        [comps["xz"], comps["yz"], comps["zz"]]])
+    try:
+        mass = MassProperties(mass=mass_t.number("mass_kg", positive=True), com=mass_t.vector("com_m", 3),
+                              inertia_com=inertia)
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
+    isolator = Isolator(layout=layout, stiffness=stiffness, damping=damping, mass=mass,
+                        name=root.string("name", Path(source).stem))
+
+    optics_t = root.table("optics", {})
+    bands = []
+    for bt in optics_t.tables("bands"):
+        px = bt.vector("pixels", 2)
+        try:
+            bands.append(OpticalBand(
+                name=bt.string("name"), pixels=(int(px[0]), int(px[1])),
+                pixel_pitch_m=bt.number("pixel_pitch_m", positive=True),
+                focal_length_m=bt.number("focal_length_m", positive=True),
+                aperture_m=bt.number("aperture_m", positive=True),
+                wavelength_min_m=bt.number("wavelength_min_m", positive=True),
+                wavelength_max_m=bt.number("wavelength_max_m", positive=True)))
+        except InputError as exc:
+            raise InputError(f"{source}: {exc}") from None
+    tr = optics_t.table("tracking", {})
+    try:
+        tracking = TrackingWindow(template_px=tr.integer("template_px", 64, minimum=1),
+                                  tolerance_px=tr.integer("tolerance_px", 192, minimum=2))
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
+
+    psd = None
+    peak_factor = 3.0
+    if root.has("random_vibration"):
+        rv = root.table("random_vibration")
+        axes = tuple(rv.strings("axes", ["Tx", "Ty", "Tz"]))
+        for a in axes:
+            if a not in DOF_NAMES:
+                raise rv.error("axes", f"unknown DOF {a!r}")
+        interp = cast(Interpolation, rv.string("interpolation", "log-log", choices=("log-log", "linear")))
+        peak_factor = rv.number("peak_factor", 3.0, positive=True)
+        try:
+            psd = AccelerationPSD(frequencies_hz=rv.vector("frequencies_hz"),
+                                  psd_g2_per_hz=rv.vector("psd_g2_per_hz"), interpolation=interp, axes=axes)
+        except InputError as exc:
+            raise InputError(f"{source}: {exc}") from None
+
+    wind = None
+    if root.has("wind"):
+        w = root.table("wind")
+        try:
+            wind = WindCase(
+                air_density_kg_m3=w.number("air_density_kg_m3", positive=True),
+                airspeed_m_s=w.number("airspeed_m_s", minimum=0.0),
+                gust_amplitude_m_s=w.number("gust_amplitude_m_s", 0.0, minimum=0.0),
+                gust_frequency_hz=w.number("gust_frequency_hz", 0.0, minimum=0.0),
+                drag_coefficient=w.number("drag_coefficient", positive=True),
+                frontal_area_m2=w.number("frontal_area_m2", positive=True),
+                application_point_m=w.vector("application_point_m", 3, list(mass.com)),
+                duration_s=w.number("duration_s", 10.0, positive=True),
+                time_step_s=w.number("time_step_s", 0.001, positive=True))
+        except InputError as exc:
+            raise InputError(f"{source}: {exc}") from None
+    return IsolatorSpec(isolator=isolator, optics=tuple(bands), tracking=tracking, random_vibration=psd,
+                        peak_factor=peak_factor, wind=wind, source=source, raw=data)
+
+
+def load_isolator(path: str | Path | None = None) -> IsolatorSpec:
+    """Read and validate an isolator description file (default: the paper's isolator).
+
+    Raises
+    ------
+    InputError
+        One line naming the file and the field at fault.
+    """
+    p = default_isolator_path() if path is None else Path(path)
+    return parse_isolator(load_toml(p), str(p))

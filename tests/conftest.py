@@ -1,0 +1,40 @@
+"""Shared fixtures: the paper isolator, the external data folder, the hardware marker."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ident.isolator_file import IsolatorSpec, load_isolator
+
+REPO_ROOT = Path(__file__).resolve().parent.parent
+SHARED_DATA = REPO_ROOT.parent / "shared" / "data"
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    parser.addoption("--hardware", action="store_true", default=False,
+                     help="run tests marked 'hardware' against real CAN devices")
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if config.getoption("--hardware"):
+        return
+    skip = pytest.mark.skip(reason="needs real hardware (run with --hardware)")
+    for item in items:
+        if "hardware" in item.keywords:
+            item.add_marker(skip)
+
+
+@pytest.fixture(scope="session")
+def paper_spec() -> IsolatorSpec:
+    """The shipped paper isolator description."""
+    return load_isolator()
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    """``../shared/data`` beside the repository; skips the test when it is absent."""
+    if not SHARED_DATA.is_dir():
+        pytest.skip(f"external data folder {SHARED_DATA} is absent")
+    return SHARED_DATA
