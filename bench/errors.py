@@ -5,3 +5,7 @@ from __future__ import annotations
 
 class BenchError(Exception):
     """A bench configuration, session or recording failure; the message is one line."""
+
+
+class RecordingError(BenchError):
+    """An MCAP file that cannot be read, or is not an isobench recording; the message names the file."""
