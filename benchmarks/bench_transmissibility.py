@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from functools import partial
+
 import numpy as np
 
 from benchmarks.framework import BenchmarkResult, best_time, time_ratio
@@ -28,8 +30,8 @@ def run() -> list[BenchmarkResult]:
         fast = transmissibility_response(sm, freqs).matrix
         slow = _solve_loop(sm.mass, sm.stiffness, sm.damping, freqs)
         err = float(np.abs(fast - slow).max() / np.abs(slow).max())
-        t_fast = best_time(lambda sm=sm: transmissibility_response(sm, freqs), repeat=30)
-        t_slow = best_time(lambda sm=sm: _solve_loop(sm.mass, sm.stiffness, sm.damping, freqs), repeat=5)
+        t_fast = best_time(partial(transmissibility_response, sm, freqs), repeat=30)
+        t_slow = best_time(partial(_solve_loop, sm.mass, sm.stiffness, sm.damping, freqs), repeat=5)
         results.append(time_ratio(f"transmissibility 10k freqs ({form})", t_fast, t_slow, 20.0,
                                   note=f"max rel. difference {err:.1e}"))
     return results

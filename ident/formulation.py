@@ -21,7 +21,7 @@ from ident.isolator import Isolator
 from ident.linalg import FloatArray
 
 Formulation = Literal["paper", "rigid-body"]
-Reference = Literal["payload-centre", "com"]
+Reference = Literal["payload-centre", "com", "point"]
 FORMULATIONS: tuple[Formulation, ...] = ("paper", "rigid-body")
 DEFAULT_FORMULATION: Formulation = "rigid-body"
 
@@ -113,6 +113,7 @@ def system_matrices(
     isolator: Isolator,
     formulation: str = DEFAULT_FORMULATION,
     reference: Reference = "payload-centre",
+    point: FloatArray | None = None,
 ) -> SystemMatrices:
     """Build M, K, C and J for ``isolator``.
 
@@ -124,7 +125,10 @@ def system_matrices(
         ``"paper"`` (J about the CoM, M as printed; ``reference`` is ignored and is the CoM) or
         ``"rigid-body"`` (J and M about ``reference``).
     reference
-        ``"payload-centre"`` (default) or ``"com"``, for the rigid-body formulation.
+        ``"payload-centre"`` (default), ``"com"``, or ``"point"`` (then ``point`` is required), for
+        the rigid-body formulation.
+    point : (3,) array, optional
+        Reference point in frame P (m) when ``reference == "point"``.
     """
     form = check_formulation(formulation)
     com = isolator.mass.com
@@ -133,10 +137,15 @@ def system_matrices(
         point = com
         mass = isolator.mass.paper_mass_matrix()
     else:
-        if reference not in ("payload-centre", "com"):
-            raise InputError(f"reference: expected payload-centre or com, got {reference!r}")
+        if reference not in ("payload-centre", "com", "point"):
+            raise InputError(f"reference: expected payload-centre, com or point, got {reference!r}")
+        if reference == "point" and point is None:
+            raise InputError("reference: 'point' needs the point's coordinates")
         ref = reference
-        point = com if reference == "com" else np.zeros(3)
+        if reference != "point":
+            point = com if reference == "com" else np.zeros(3)
+        assert point is not None
+        point = np.asarray(point, dtype=float)
         mass = isolator.mass.mass_matrix(point)
     jac = jacobian(isolator.layout, point)
     k_legs = isolator.effective_stiffness()
