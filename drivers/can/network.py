@@ -1,0 +1,213 @@
+"""One CAN bus shared by the bench's clients: dispatch by frame id, raw-frame taps, send guards.
+
+A real bench has one bus; every client (shaker, stage, sensor streams) and the recorder needs its
+frames.  :class:`CanNetwork` owns the reading: :meth:`CanNetwork.poll` drains the bus in batches and
+hands each client the frames of its ids, every tap (the recorder) the whole batch, then runs the poll
+hooks (the bench's safety watchdog).  Every frame sent goes through the send guards first (the bench's
+safety supervisor refuses setpoints beyond its limits there) and is shown to the taps.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Sequence
+from itertools import count
+
+import can
+
+from drivers.can.clock import Clock, MonotonicClock
+from drivers.can.errors import BusError, DeviceClosed
+from drivers.can.protocol import Codec
+
+#: (frames of the subscribed ids in arrival order, bench time of receipt (s)) → None
+Handler = Callable[[list[can.Message], float], None]
+#: Called with every batch of frames received or sent (raw, unchanged).
+Tap = Callable[[Sequence[can.Message]], None]
+#: Called with every frame about to be sent; raises to refuse it.
+SendGuard = Callable[[can.Message], None]
+#: Called with the bench time after every poll.
+PollHook = Callable[[float], None]
+
+
+class CanNetwork:
+    """The bench bus with its clients.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        An open python-can bus (real interface or ``virtual``).
+    clock : Clock, optional
+        Bench time and waiting; defaults to :class:`MonotonicClock`.
+    codec : Codec, optional
+        Frame codec (defaults to the shipped DBC).
+    owns_bus : bool
+        Shut the bus down on :meth:`close`.
+    max_batch : int
+        Most frames drained by one :meth:`poll`.
+    """
+
+    def __init__(self, bus: can.BusABC, clock: Clock | None = None, codec: Codec | None = None,
+                 owns_bus: bool = False, max_batch: int = 8192) -> None:
+        self.bus = bus
+        self.clock: Clock = clock or MonotonicClock()
+        self.codec = codec or Codec()
+        self.owns_bus = owns_bus
+        self.max_batch = max_batch
+        self._handlers: dict[int, list[tuple[int, Handler]]] = {}
+        self._taps: list[Tap] = []
+        self._guards: list[SendGuard] = []
+        self._hooks: list[PollHook] = []
+        self._tokens = count(1)
+        self._in_hooks = False
+        self.closed = False
+        #: Frames received whose id no client subscribed to.
+        self.unhandled_frames = 0
+        #: Exceptions raised by handlers (counted, never propagated out of the receive path).
+        self.handler_errors = 0
+        self.last_handler_error: str | None = None
+        self.frames_received = 0
+        self.frames_sent = 0
+
+    # ------------------------------------------------------------------ registration
+    def subscribe(self, frame_ids: Iterable[int], handler: Handler) -> int:
+        """Deliver frames of ``frame_ids`` to ``handler``; returns a token for :meth:`unsubscribe`."""
+        token = next(self._tokens)
+        for fid in frame_ids:
+            self._handlers.setdefault(int(fid), []).append((token, handler))
+        return token
+
+    def unsubscribe(self, token: int) -> None:
+        """Remove every subscription made with ``token`` (unknown tokens are ignored)."""
+        for fid in list(self._handlers):
+            self._handlers[fid] = [(t, h) for t, h in self._handlers[fid] if t != token]
+            if not self._handlers[fid]:
+                del self._handlers[fid]
+
+    def add_tap(self, tap: Tap) -> None:
+        """Show every received and sent frame to ``tap`` (e.g. the recorder)."""
+        self._taps.append(tap)
+
+    def remove_tap(self, tap: Tap) -> None:
+        if tap in self._taps:
+            self._taps.remove(tap)
+
+    def add_guard(self, guard: SendGuard) -> None:
+        """Check every frame before it is sent; the guard raises to refuse it."""
+        self._guards.append(guard)
+
+    def add_poll_hook(self, hook: PollHook) -> None:
+        """Run ``hook(now)`` after every :meth:`poll`."""
+        self._hooks.append(hook)
+
+    # ------------------------------------------------------------------ I/O
+    def send(self, message: can.Message, guarded: bool = True) -> None:
+        """Send one frame, stamped with bench time, after the send guards accepted it.
+
+        Raises
+        ------
+        BusError
+            The interface refused the frame.
+        Exception
+            Whatever a send guard raises to refuse the frame (nothing is sent then).
+        """
+        if self.closed:
+            raise DeviceClosed("CAN network: used after close")
+        if guarded:
+            for guard in self._guards:
+                guard(message)
+        message.timestamp = self.clock.now()
+        try:
+            self.bus.send(message)
+        except (can.CanError, OSError) as exc:
+            raise BusError(f"frame 0x{message.arbitration_id:03X}: send failed ({exc})") from None
+        self.frames_sent += 1
+        for tap in self._taps:
+            tap((message,))
+
+    def poll(self, timeout_s: float = 0.0) -> int:
+        """Receive what the bus has (waiting up to ``timeout_s`` for the first frame) and dispatch it.
+
+        Returns the number of frames received.  Never raises because of a frame's content.
+        """
+        if self.closed:
+            raise DeviceClosed("CAN network: used after close")
+        batch: list[can.Message] = []
+        try:
+            first = self.clock.recv(self.bus, timeout_s)
+            if first is not None:
+                batch.append(first)
+                recv = self.bus.recv
+                while len(batch) < self.max_batch:
+                    m = recv(0.0)
+                    if m is None:
+                        break
+                    batch.append(m)
+        except (can.CanError, OSError) as exc:
+            raise BusError(f"bus receive failed ({exc})") from None
+        now = self.clock.now()
+        if batch:
+            self._dispatch(batch, now)
+        if self._hooks and not self._in_hooks:
+            self._in_hooks = True
+            try:
+                for hook in self._hooks:
+                    hook(now)
+            finally:
+                self._in_hooks = False
+        return len(batch)
+
+    def _dispatch(self, batch: list[can.Message], now: float) -> None:
+        self.frames_received += len(batch)
+        for tap in self._taps:
+            tap(batch)
+        groups: dict[int, tuple[Handler, list[can.Message]]] = {}
+        handlers = self._handlers
+        for m in batch:
+            hs = handlers.get(m.arbitration_id)
+            if hs is None or m.is_error_frame or m.is_remote_frame:
+                self.unhandled_frames += 1
+                continue
+            for token, h in hs:
+                g = groups.get(token)
+                if g is None:
+                    groups[token] = (h, [m])
+                else:
+                    g[1].append(m)
+        for h, frames in groups.values():
+            try:
+                h(frames, now)
+            except Exception as exc:  # the receive path never raises because of frame content
+                self.handler_errors += 1
+                self.last_handler_error = f"{type(exc).__name__}: {exc}"
+
+    def wait_until(self, predicate: Callable[[], bool], timeout_s: float, poll_s: float = 0.002) -> bool:
+        """Poll until ``predicate()`` holds or ``timeout_s`` of bench time passed; returns whether it held."""
+        deadline = self.clock.now() + timeout_s
+        while True:
+            if predicate():
+                return True
+            left = deadline - self.clock.now()
+            if left <= 0:
+                return bool(predicate())
+            self.poll(min(poll_s, left))
+
+    def run_for(self, duration_s: float, poll_s: float = 0.01) -> None:
+        """Keep polling for ``duration_s`` of bench time."""
+        deadline = self.clock.now() + duration_s
+        while (left := deadline - self.clock.now()) > 0:
+            self.poll(min(poll_s, left))
+
+    # ------------------------------------------------------------------ lifetime
+    def close(self) -> None:
+        """Stop using the bus (idempotent); shuts it down when ``owns_bus``."""
+        if self.closed:
+            return
+        self.closed = True
+        self._handlers.clear()
+        if self.owns_bus:
+            self.bus.shutdown()
+
+    def __enter__(self) -> CanNetwork:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
