@@ -1,0 +1,212 @@
+"""Channels, schemas and message codecs of an isobench recording.
+
+Topics
+------
+``/can/frames``
+    Raw CAN / CAN FD frames in bus order, batched (schema ``isobench_msgs/msg/CanFrameBatch``, CDR).
+``/sensors/<name>``
+    Decoded sample blocks of one sensor node (``isobench_msgs/msg/SampleBlock``, CDR).
+``/status/<device>``, ``/commands/<device>``, ``/events``
+    JSON messages with a JSON schema (``jsonschema``), numeric fields as numbers.
+
+The binary channels use ROS 2 message definitions (schema encoding ``ros2msg``, message encoding
+``cdr``), which Foxglove decodes and plots, and which carry whole numpy arrays losslessly at memory
+speed (JSON text would cost ~0.4 µs per number, too slow for a saturated bus).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from typing import Any
+
+import can
+import numpy as np
+
+from bench.recording.cdr import CdrReader, CdrWriter
+from drivers.samples import SampleBlock
+
+FRAMES_TOPIC = "/can/frames"
+SENSOR_PREFIX = "/sensors/"
+STATUS_PREFIX = "/status/"
+COMMAND_PREFIX = "/commands/"
+EVENTS_TOPIC = "/events"
+
+FRAME_SCHEMA_NAME = "isobench_msgs/msg/CanFrameBatch"
+SAMPLE_SCHEMA_NAME = "isobench_msgs/msg/SampleBlock"
+METADATA_NAME = "isobench"
+KIND_KEY = "isobench.kind"
+FORMAT_KEY = "isobench.format"
+FORMAT_VERSION = "1"
+
+FRAME_SCHEMA = """\
+# Raw CAN / CAN FD frames in bus order, lossless (one entry per frame in every array).
+float64[] timestamp      # python-can Message.timestamp (s, bench time)
+uint32[] arbitration_id
+uint8[] flags            # bit 0 extended id, 1 remote, 2 error, 3 CAN FD, 4 bit-rate switch, 5 ESI, 6 received
+uint8[] dlc              # python-can Message.dlc
+uint8[] length           # data bytes used
+uint8[] data             # 64 bytes per frame, zero padded
+string[] channels        # bus channel names used in this batch
+uint8[] channel_index    # per frame, index into channels
+"""
+
+SAMPLE_SCHEMA = """\
+# Consecutive samples of one sensor node, decoded from its streaming frames.
+string sensor
+uint32 lost_before       # samples missing before this block (counter gap), never interpolated
+int64[] counter          # unwrapped sample counter
+float64[] time_s         # node clock (s)
+float64[] accel_x        # specific force along the sensor axes (m/s^2); empty without accelerometer
+float64[] accel_y
+float64[] accel_z
+float64[] gyro_x         # angular rate about the sensor axes (rad/s); empty without gyro
+float64[] gyro_y
+float64[] gyro_z
+bool has_accel
+bool has_gyro
+"""
+
+FRAME_DATA_BYTES = 64
+_FLAG_BITS = ("is_extended_id", "is_remote_frame", "is_error_frame", "is_fd", "bitrate_switch",
+              "error_state_indicator", "is_rx")
+
+
+def json_schema(title: str, example: dict[str, Any]) -> bytes:
+    """A JSON schema (draft 2020-12) describing ``example``'s fields by type (numbers stay numbers)."""
+
+    def kind(v: Any) -> dict[str, Any]:
+        if isinstance(v, bool):
+            return {"type": "boolean"}
+        if isinstance(v, int | float):
+            return {"type": "number"}
+        if isinstance(v, str):
+            return {"type": "string"}
+        if isinstance(v, dict):
+            return {"type": "object", "properties": {k: kind(x) for k, x in v.items()}}
+        if isinstance(v, list | tuple):
+            return {"type": "array", "items": kind(v[0]) if v else {}}
+        return {}
+
+    schema = {"$schema": "https://json-schema.org/draft/2020-12/schema", "title": title, "type": "object",
+              "properties": {k: kind(v) for k, v in example.items()}, "additionalProperties": True}
+    return json.dumps(schema).encode()
+
+
+def to_jsonable(value: Any) -> Any:
+    """numpy scalars / arrays → plain Python for JSON."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, dict):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [to_jsonable(v) for v in value]
+    return value
+
+
+# ---------------------------------------------------------------------------------------- frames
+def encode_frames(messages: Sequence[can.Message]) -> bytes:
+    """Pack frames into one ``CanFrameBatch`` CDR message (lossless for every python-can field used)."""
+    n = len(messages)
+    ts = np.fromiter((m.timestamp for m in messages), dtype=np.float64, count=n)
+    ids = np.fromiter((m.arbitration_id for m in messages), dtype=np.uint32, count=n)
+    flags = np.zeros(n, dtype=np.uint8)
+    for bit, attr in enumerate(_FLAG_BITS):
+        flags |= np.fromiter((getattr(m, attr) for m in messages), dtype=np.uint8, count=n) << bit
+    dlc = np.fromiter((m.dlc for m in messages), dtype=np.uint8, count=n)
+    datas = [bytes(m.data or b"") for m in messages]
+    length = np.fromiter((len(d) for d in datas), dtype=np.uint8, count=n)
+    data = b"".join(d.ljust(FRAME_DATA_BYTES, b"\x00") for d in datas)
+    names: list[str] = []
+    index = np.zeros(n, dtype=np.uint8)
+    lookup: dict[str, int] = {}
+    for i, m in enumerate(messages):
+        ch = "" if m.channel is None else str(m.channel)
+        j = lookup.get(ch)
+        if j is None:
+            j = lookup[ch] = len(names)
+            names.append(ch)
+        if j:
+            index[i] = j
+    w = CdrWriter()
+    w.sequence(ts, "<f8")
+    w.sequence(ids, "<u4")
+    w.sequence(flags, "u1")
+    w.sequence(dlc, "u1")
+    w.sequence(length, "u1")
+    w.sequence(np.frombuffer(data, dtype=np.uint8), "u1")
+    w.string_sequence(names)
+    w.sequence(index, "u1")
+    return w.bytes()
+
+
+def decode_frame_arrays(payload: bytes) -> dict[str, Any]:
+    """``CanFrameBatch`` → arrays: timestamp, arbitration_id, flags, dlc, length, data (n, 64), channels…"""
+    r = CdrReader(payload)
+    out: dict[str, Any] = {"timestamp": r.sequence("<f8"), "arbitration_id": r.sequence("<u4"),
+                           "flags": r.sequence("u1"), "dlc": r.sequence("u1"), "length": r.sequence("u1")}
+    n = out["timestamp"].size
+    data = r.sequence("u1")
+    if data.size != n * FRAME_DATA_BYTES or any(out[k].size != n for k in ("arbitration_id", "flags", "dlc", "length")):
+        raise ValueError("inconsistent CanFrameBatch arrays")
+    out["data"] = data.reshape(n, FRAME_DATA_BYTES)
+    out["channels"] = r.string_sequence()
+    out["channel_index"] = r.sequence("u1")
+    return out
+
+
+def decode_frames(payload: bytes) -> list[can.Message]:
+    """``CanFrameBatch`` → python-can messages, exactly as written."""
+    a = decode_frame_arrays(payload)
+    chans: list[str | None] = [c if c else None for c in a["channels"]] or [None]
+    cidx = a["channel_index"] if a["channel_index"].size else np.zeros(a["timestamp"].size, dtype=np.uint8)
+    out = []
+    data = a["data"]
+    for i in range(a["timestamp"].size):
+        f = int(a["flags"][i])
+        out.append(can.Message(
+            timestamp=float(a["timestamp"][i]), arbitration_id=int(a["arbitration_id"][i]),
+            is_extended_id=bool(f & 1), is_remote_frame=bool(f & 2), is_error_frame=bool(f & 4),
+            is_fd=bool(f & 8), bitrate_switch=bool(f & 16), error_state_indicator=bool(f & 32),
+            is_rx=bool(f & 64), dlc=int(a["dlc"][i]), data=bytes(data[i, :int(a["length"][i])]),
+            channel=chans[int(cidx[i])], check=False))
+    return out
+
+
+# ---------------------------------------------------------------------------------------- samples
+def encode_samples(block: SampleBlock) -> bytes:
+    """One ``SampleBlock`` CDR message."""
+    w = CdrWriter()
+    w.string(block.sensor)
+    w.uint32(int(block.lost_before))
+    w.sequence(block.counter, "<i8")
+    w.sequence(block.time_s, "<f8")
+    empty = np.zeros(0)
+    for arr in (block.accel, block.gyro):
+        for axis in range(3):
+            w.sequence(empty if arr is None else np.asarray(arr)[:, axis], "<f8")
+    w.boolean(block.accel is not None)
+    w.boolean(block.gyro is not None)
+    return w.bytes()
+
+
+def decode_samples(payload: bytes) -> SampleBlock:
+    """``SampleBlock`` CDR message → :class:`drivers.samples.SampleBlock`."""
+    r = CdrReader(payload)
+    sensor = r.string()
+    lost = r.uint32()
+    counter = r.sequence("<i8").astype(np.int64)
+    time_s = r.sequence("<f8").astype(np.float64)
+    cols = [r.sequence("<f8").astype(np.float64) for _ in range(6)]
+    has_accel, has_gyro = r.boolean(), r.boolean()
+    n = counter.size
+    if time_s.size != n:
+        raise ValueError("inconsistent SampleBlock arrays")
+    accel = np.column_stack(cols[:3]) if has_accel else None
+    gyro = np.column_stack(cols[3:]) if has_gyro else None
+    for arr in (accel, gyro):
+        if arr is not None and arr.shape != (n, 3):
+            raise ValueError("inconsistent SampleBlock arrays")
+    return SampleBlock(sensor=sensor, counter=counter, time_s=time_s, accel=accel, gyro=gyro, lost_before=lost)
