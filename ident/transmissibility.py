@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from ident.dof import DOF_NAMES
 from ident.formulation import Formulation, Reference, SystemMatrices
@@ -63,6 +64,68 @@ def transmissibility_direct(matrices: SystemMatrices, frequencies_hz: FloatArray
     return np.linalg.solve(-(w**2) * m + rhs, rhs)
 
 
+def _modal_sum(lam: ComplexArray, vec: ComplexArray, r0: ComplexArray, r1: ComplexArray,
+               f: FloatArray) -> ComplexArray:
+    """Σ_k L_k (R0_k + iω R1_k) / (iω − λ_k) for a real system, in real arithmetic.
+
+    Poles of a real system are real or come in conjugate pairs with conjugate residues X_k.  A pair
+    λ = σ ± iω_d contributes (g + g̃) Re X + i (g − g̃) Im X with g + g̃ = 2(iω − σ)/D and
+    i(g − g̃) = −2ω_d/D, D = |λ|² − ω² − 2iωσ; a real pole contributes X/(iω − λ).  Every term is a
+    frequency weight times a real 6×6 matrix, so the sum is one real matrix product of the stacked
+    real and imaginary weights, (2·n_freq, n_terms) @ (n_terms, 36).
+    """
+    scale = float(np.abs(lam).max())
+    upper = np.flatnonzero(lam.imag > 1e-12 * scale)
+    real = np.flatnonzero(np.abs(lam.imag) <= 1e-12 * scale)
+    left = vec[:6]
+
+    def residues(r: ComplexArray, idx: NDArray[np.intp]) -> ComplexArray:
+        # X[k, o*6 + i] = left[o, k] R[k, i]
+        return (left.T[idx, :, None] * r[idx, None, :]).reshape(idx.size, 36)
+
+    coeff = np.vstack([np.vstack([x_u.real, x_u.imag, x_r.real])
+                       for x_u, x_r in ((residues(r, upper), residues(r, real)) for r in (r0, r1))])
+    out = np.empty((f.size, 36), dtype=np.complex128)
+    # Blocks of frequencies small enough that every temporary stays in cache.
+    for start in range(0, f.size, _BLOCK):
+        stop = min(start + _BLOCK, f.size)
+        weights = _pole_weights(2 * np.pi * f[start:stop, None], lam[upper], lam[real].real)
+        stacked = weights @ coeff  # (2 n_block, 36): real parts, then imaginary parts
+        n = stop - start
+        out[start:stop].real = stacked[:n]
+        out[start:stop].imag = stacked[n:]
+    return out.reshape(f.size, 6, 6)
+
+
+_BLOCK = 2048
+
+
+def _pole_weights(w: FloatArray, poles: ComplexArray, real_poles: FloatArray) -> FloatArray:
+    """Stacked real and imaginary parts (2 n_freq, 2 n_terms) of the modal weights at ω = ``w`` (n, 1)."""
+    n_f, n_u, n_r = w.shape[0], poles.size, real_poles.size
+    n_terms = 2 * n_u + n_r
+    weights = np.empty((2 * n_f, 2 * n_terms))
+    wr, wi = weights[:n_f], weights[n_f:]
+    sigma, omega_d = poles.real[None, :], poles.imag[None, :]
+    a = (np.abs(poles) ** 2)[None, :] - w * w
+    b = 2.0 * w * sigma
+    den = a * a + b * b
+    inv_re, inv_im = a / den, b / den  # 1/D = (a + ib)/(a² + b²) with D = a − ib
+    wr[:, :n_u] = 2.0 * (-sigma * inv_re - w * inv_im)  # g + g̃ = 2(iω − σ)/D
+    wi[:, :n_u] = 2.0 * (w * inv_re - sigma * inv_im)
+    wr[:, n_u : 2 * n_u] = -2.0 * omega_d * inv_re  # i(g − g̃) = −2ω_d/D
+    wi[:, n_u : 2 * n_u] = -2.0 * omega_d * inv_im
+    if n_r:
+        lr = real_poles[None, :]
+        den_r = lr * lr + w * w
+        wr[:, 2 * n_u : n_terms] = -lr / den_r  # 1/(iω − λ) = (−λ − iω)/(λ² + ω²)
+        wi[:, 2 * n_u : n_terms] = -w / den_r
+    # the iω R1 terms: iω (x + iy) = −ω y + iω x
+    wr[:, n_terms:] = -w * wi[:, :n_terms]
+    wi[:, n_terms:] = w * wr[:, :n_terms]
+    return weights
+
+
 def transmissibility_response(
     matrices: SystemMatrices, frequencies_hz: FloatArray, label: str = ""
 ) -> FrequencyResponse:
@@ -94,12 +157,6 @@ def transmissibility_response(
         w_inv = np.linalg.inv(vec)
         b0 = np.vstack([np.zeros((6, 6)), np.linalg.solve(matrices.mass, matrices.stiffness)])
         b1 = np.vstack([np.zeros((6, 6)), np.linalg.solve(matrices.mass, matrices.damping)])
-        left = vec[:6]  # (6 outputs, 12 modes)
-        # Residues per mode, flattened over (output, input): X[k, o*6 + i] = left[o, k] R[k, i].
-        x0 = (left.T[:, :, None] * (w_inv @ b0)[:, None, :]).reshape(12, 36)
-        x1 = (left.T[:, :, None] * (w_inv @ b1)[:, None, :]).reshape(12, 36)
-        jw = 2j * np.pi * f
-        g = 1.0 / (jw[:, None] - lam[None, :])  # (n_freq, 12)
-        h = (np.hstack([g, jw[:, None] * g]) @ np.vstack([x0, x1])).reshape(f.size, 6, 6)
+        h = _modal_sum(lam, vec, w_inv @ b0, w_inv @ b1, f)
     return FrequencyResponse(frequencies_hz=f, matrix=h, formulation=matrices.formulation,
                              reference=matrices.reference, label=label)
