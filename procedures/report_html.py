@@ -1,0 +1,118 @@
+"""Self-contained HTML report of an acceptance test: verdict, tables, embedded PNG plots."""
+
+from __future__ import annotations
+
+import base64
+import html
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from procedures.test_record import TestRecord
+
+
+@dataclass(frozen=True)
+class Table:
+    """A titled table for the report: ``rows`` of already formatted cells."""
+
+    title: str
+    header: tuple[str, ...]
+    rows: tuple[tuple[str, ...], ...]
+    css_class: str = ""
+
+
+@dataclass(frozen=True)
+class Figure:
+    """A titled PNG image for the report."""
+
+    title: str
+    png: bytes
+    alt: str
+
+
+_STYLE = """
+body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
+h1 { margin-bottom: 0.2em; }
+.verdict { display: inline-block; padding: 0.3em 0.9em; border-radius: 0.3em; font-weight: bold;
+           font-size: 1.4em; color: white; }
+.PASS { background: #1b7f3b; } .FAIL { background: #b3261e; } .ABORTED { background: #8a6d00; }
+table { border-collapse: collapse; margin: 0.8em 0 1.6em; font-size: 0.92em; }
+th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
+th { background: #f0f0f0; } td:first-child, th:first-child { text-align: left; }
+tr.fail td { background: #fde7e6; }
+figure { margin: 1em 0 2em; } figure img { max-width: 100%; border: 1px solid #ddd; }
+dl.meta { display: grid; grid-template-columns: max-content auto; gap: 0.2em 1em; }
+dl.meta dt { font-weight: bold; }
+"""
+
+
+def _table_html(t: Table) -> str:
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in t.header)
+    body = []
+    for row in t.rows:
+        cls = ' class="fail"' if "FAIL" in row else ""
+        body.append(f"<tr{cls}>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>")
+    css = f' class="{html.escape(t.css_class)}"' if t.css_class else ""
+    return (f"<h2>{html.escape(t.title)}</h2>\n<table{css}><thead><tr>{head}</tr></thead>"
+            f"<tbody>{''.join(body)}</tbody></table>")
+
+
+def _figure_html(f: Figure) -> str:
+    data = base64.b64encode(f.png).decode("ascii")
+    return (f"<figure><figcaption><h2>{html.escape(f.title)}</h2></figcaption>"
+            f'<img alt="{html.escape(f.alt)}" src="data:image/png;base64,{data}"></figure>')
+
+
+def render_report(record: TestRecord, tables: Sequence[Table], figures: Sequence[Figure]) -> str:
+    """The whole report as one HTML document with every image embedded.
+
+    Parameters
+    ----------
+    record
+        The test record (verdict, metadata, measurements).
+    tables
+        Summary tables, in order (the Table 3-style comparison first).
+    figures
+        Plots, in order.
+    """
+    failed = record.failed()
+    meta = {
+        "serial": record.serial, "operator": record.operator, "isolator": record.isolator,
+        "variant": record.variant, "formulation": record.formulation, "bench": record.bench,
+        "faults": ", ".join(record.faults) or "none", "procedure": record.procedure,
+        "procedure sha256": record.procedure_sha256, "software": record.software_version,
+        "started (UTC)": record.started_utc, "finished (UTC)": record.finished_utc,
+    }
+    meta_html = "".join(f"<dt>{html.escape(k)}</dt><dd>{html.escape(str(v))}</dd>" for k, v in meta.items())
+    summary = (f"{len(record.measurements)} measurements, {len(failed)} failed"
+               + (f"; legs named: {', '.join(map(str, record.failed_legs))}" if record.failed_legs else ""))
+    if record.abort_reason:
+        summary += f"; aborted: {record.abort_reason}"
+    measurements = Table(
+        "All measurements", ("measurement", "value", "low", "high", "units", "model", "outcome"),
+        tuple((m.name, _num(m.value), _num(m.low), _num(m.high), m.units, _num(m.expected), m.outcome)
+              for m in record.measurements), "measurements")
+    parts = [
+        "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+        f"<title>isobench acceptance {html.escape(record.serial)}: {record.verdict}</title>",
+        f"<style>{_STYLE}</style></head><body>",
+        f"<h1>Acceptance test — {html.escape(record.isolator)} serial {html.escape(record.serial)}</h1>",
+        f'<p><span class="verdict {record.verdict}" id="verdict">{record.verdict}</span> '
+        f'<span id="summary">{html.escape(summary)}</span></p>',
+        f'<dl class="meta">{meta_html}</dl>',
+        *(_table_html(t) for t in tables),
+        *(_figure_html(f) for f in figures),
+        _table_html(measurements),
+        "<h2>Recordings</h2><ul>" + "".join(
+            f"<li>{html.escape(r.run)}: {html.escape(r.path)} <code>sha256 {r.sha256}</code></li>"
+            for r in record.recordings) + "</ul>",
+        "</body></html>",
+    ]
+    return "\n".join(parts)
+
+
+def _num(x: float | None) -> str:
+    if x is None:
+        return ""
+    if x != x:  # NaN
+        return "not measured"
+    return f"{x:.4g}"
