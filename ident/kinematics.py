@@ -1,0 +1,230 @@
+"""Rigid-body 6-DOF motion of a platform from triaxial accelerometers and gyros (least squares).
+
+Sensor model (CONTRACTS.md): a sensor at r (m, platform axes, about the platform centre) with
+orientation R (columns = sensor axes in platform axes) on a platform moving with the small twist
+X = [x, θ] about its centre reads
+
+* accelerometer: f = Rᵀ (ẍ + θ̈ × r + g0 e_z − g0 (θ × e_z)),
+* gyro: Rᵀ θ̇.
+
+The motion is solved in the frequency domain, one frequency line at a time: for a harmonic line
+e^{iωt} (ω ≠ 0) θ = −θ̈/ω² and θ̇ = θ̈/(iω), so every reading is linear in the acceleration twist
+A = [ẍ, θ̈]:  F = Rᵀ [I, −S(r + (g0/ω²) e_z)] A  and  G = Rᵀ [0, I/(iω)] A.  The gravity term makes
+a tilt visible to accelerometers, more so at low frequency.  The weighted least-squares solution is
+rank-checked: a layout that cannot see a DOF raises :class:`InputError` naming the DOF.
+
+Twist conversions between a platform's centre and the model's reference point are here too.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import numpy as np
+
+from ident.dof import DOF_NAMES
+from ident.errors import InputError
+from ident.linalg import ComplexArray, FloatArray, skew
+
+G0 = 9.80665
+Platform = Literal["base", "payload"]
+
+
+@dataclass(frozen=True)
+class Sensor:
+    """Geometry of one sensor node.
+
+    Attributes
+    ----------
+    name : str
+    platform : {"base", "payload"}
+    position_m : (3,) array
+        Position in platform axes about the platform centre (m).
+    orientation : (3, 3) array
+        Columns are the sensor's x, y, z axes written in platform axes.
+    accel, gyro : bool
+        Which parts are fitted.
+    accel_noise, gyro_noise : float
+        Noise standard deviations used as least-squares weights (m/s², rad/s).
+    """
+
+    name: str
+    platform: Platform
+    position_m: FloatArray
+    orientation: FloatArray = field(default_factory=lambda: np.eye(3))
+    accel: bool = True
+    gyro: bool = False
+    accel_noise: float = 1e-2
+    gyro_noise: float = 1e-3
+
+    def __post_init__(self) -> None:
+        pos = np.asarray(self.position_m, dtype=float)
+        rot = np.asarray(self.orientation, dtype=float)
+        if pos.shape != (3,):
+            raise InputError(f"sensor {self.name}: position_m needs 3 values")
+        if rot.shape != (3, 3) or not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6):
+            raise InputError(f"sensor {self.name}: orientation must be a 3×3 rotation matrix")
+        if self.platform not in ("base", "payload"):
+            raise InputError(f"sensor {self.name}: platform must be base or payload, got {self.platform!r}")
+        if not (self.accel or self.gyro):
+            raise InputError(f"sensor {self.name}: neither accel nor gyro fitted")
+        object.__setattr__(self, "position_m", pos)
+        object.__setattr__(self, "orientation", rot)
+
+    @property
+    def n_channels(self) -> int:
+        """Number of scalar channels: 3 per accelerometer, 3 per gyro (accel first)."""
+        return 3 * (int(self.accel) + int(self.gyro))
+
+
+def observation_matrix(sensors: Sequence[Sensor], omega: FloatArray, weighted: bool = True) -> ComplexArray:
+    """Readings per acceleration twist at each angular frequency.
+
+    Parameters
+    ----------
+    sensors
+        Sensors of one platform; channel order: each sensor's accel x y z, then gyro x y z.
+    omega : (n_freq,) array
+        Angular frequencies (rad/s), non-zero.
+    weighted
+        Divide each row by the channel's noise standard deviation.
+
+    Returns
+    -------
+    (n_freq, n_channels, 6) complex array
+    """
+    w = np.atleast_1d(np.asarray(omega, dtype=float))
+    if np.any(w == 0):
+        raise InputError("kinematics: frequency 0 cannot be solved (gravity tilt term)")
+    ez = np.array([0.0, 0.0, 1.0])
+    blocks: list[ComplexArray] = []
+    for s in sensors:
+        rt = s.orientation.T
+        if s.accel:
+            rows = np.empty((w.size, 3, 6), dtype=complex)
+            rows[:, :, :3] = rt
+            for i, wi in enumerate(w):
+                rows[i, :, 3:] = -rt @ skew(s.position_m + (G0 / wi**2) * ez)
+            blocks.append(rows / (s.accel_noise if weighted else 1.0))
+        if s.gyro:
+            rows = np.zeros((w.size, 3, 6), dtype=complex)
+            rows[:, :, 3:] = rt[None] / (1j * w[:, None, None])
+            blocks.append(rows / (s.gyro_noise if weighted else 1.0))
+    if not blocks:
+        raise InputError("kinematics: no sensors on this platform")
+    return np.concatenate(blocks, axis=1)
+
+
+def unseen_dofs(matrix: ComplexArray, rtol: float = 1e-9) -> tuple[str, ...]:
+    """DOFs taking part in a motion that the (n_channels, 6) observation matrix cannot see."""
+    _, sv, vt = np.linalg.svd(matrix, full_matrices=True)
+    full = np.zeros(6)
+    full[: sv.size] = sv
+    null = np.conj(vt[full <= rtol * max(float(full.max()), 1e-300)])
+    names: list[str] = []
+    for v in null:
+        big = np.abs(v) >= 0.1 * np.abs(v).max()
+        names += [DOF_NAMES[j] for j in np.flatnonzero(big) if DOF_NAMES[j] not in names]
+    return tuple(sorted(names, key=DOF_NAMES.index))
+
+
+class PlatformKinematics:
+    """Least-squares 6-DOF motion of one platform from its sensors.
+
+    Parameters
+    ----------
+    sensors
+        The platform's sensors (all with the same ``platform``).
+    """
+
+    def __init__(self, sensors: Sequence[Sensor]) -> None:
+        if not sensors:
+            raise InputError("kinematics: no sensors on this platform")
+        plats = {s.platform for s in sensors}
+        if len(plats) != 1:
+            raise InputError("kinematics: sensors of one platform expected, got base and payload")
+        self.sensors = tuple(sensors)
+        self.platform: Platform = self.sensors[0].platform
+        self.n_channels = sum(s.n_channels for s in self.sensors)
+
+    def check(self, omega: float) -> None:
+        """Raise :class:`InputError` naming the DOFs this layout cannot see at ``omega`` (rad/s)."""
+        unseen = unseen_dofs(observation_matrix(self.sensors, np.array([omega]))[0])
+        if unseen:
+            raise InputError(f"kinematics: {self.platform} sensor layout cannot see DOF {', '.join(unseen)}")
+
+    def solver(self, omega: FloatArray) -> ComplexArray:
+        """Weighted least-squares solver matrices.
+
+        Returns
+        -------
+        (n_freq, 6, n_channels) complex array
+            Multiply the unweighted channel phasors (n_freq, n_channels) to get acceleration twists.
+
+        Raises
+        ------
+        InputError
+            When some DOF is unobservable at one of the frequencies (the DOF is named).
+        """
+        w = np.atleast_1d(np.asarray(omega, dtype=float))
+        obs = observation_matrix(self.sensors, w)
+        u, sv, vh = np.linalg.svd(obs, full_matrices=False)
+        bad = sv[:, -1] <= 1e-9 * sv[:, 0] if sv.shape[1] == 6 else np.ones(w.size, dtype=bool)
+        if np.any(bad):
+            i = int(np.flatnonzero(bad)[0])
+            unseen = unseen_dofs(obs[i]) or DOF_NAMES
+            raise InputError(f"kinematics: {self.platform} sensor layout cannot see DOF {', '.join(unseen)}"
+                             f" at {w[i] / (2 * np.pi):.3g} Hz")
+        pinv = np.einsum("fji,fj,fkj->fik", np.conj(vh), 1.0 / sv, np.conj(u))
+        weights = np.concatenate([np.full(3, 1.0 / (s.accel_noise if k == "a" else s.gyro_noise))
+                                  for s in self.sensors for k in ("a" * s.accel + "g" * s.gyro)])
+        return pinv * weights[None, None, :]
+
+    def acceleration_twist(self, omega: FloatArray, phasors: ComplexArray) -> ComplexArray:
+        """Acceleration twists (n_freq, 6) from channel phasors (n_freq, n_channels) (m/s², rad/s²)."""
+        return np.einsum("fic,fc->fi", self.solver(omega), phasors)
+
+
+# ---------------------------------------------------------------------------------------------- twists
+
+def shift_twist(twist: FloatArray | ComplexArray, from_point: FloatArray, to_point: FloatArray
+                ) -> FloatArray | ComplexArray:
+    """Small twist (…, 6) about ``from_point`` rewritten about ``to_point``: x' = x + θ × (b − a)."""
+    out = np.array(twist, copy=True)
+    d = np.asarray(to_point, float) - np.asarray(from_point, float)
+    out[..., :3] = out[..., :3] + np.cross(out[..., 3:], d)
+    return out
+
+
+def shift_matrix(from_point: FloatArray, to_point: FloatArray) -> FloatArray:
+    """(6, 6) matrix T with twist_about_to = T @ twist_about_from (small angles)."""
+    d = np.asarray(to_point, float) - np.asarray(from_point, float)
+    t = np.eye(6)
+    t[:3, 3:] = -skew(d)
+    return t
+
+
+def base_twist_about_centre(p: FloatArray | ComplexArray, height: float) -> FloatArray | ComplexArray:
+    """Model base input p (about P0 = B + h e_z) → base twist about B: x_B = x − θ × (h e_z)."""
+    return shift_twist(p, np.array([0.0, 0.0, height]), np.zeros(3))
+
+
+def base_centre_to_reference(x_b: FloatArray | ComplexArray, height: float,
+                             reference_point: FloatArray | None = None) -> FloatArray | ComplexArray:
+    """Base twist about B → about the model's reference point (P0 + ``reference_point`` in P)."""
+    ref = np.zeros(3) if reference_point is None else np.asarray(reference_point, float)
+    return shift_twist(x_b, np.zeros(3), np.array([0.0, 0.0, height]) + ref)
+
+
+def reference_to_platform_centre(q: FloatArray | ComplexArray, reference_point: FloatArray
+                                 ) -> FloatArray | ComplexArray:
+    """Payload twist about the reference point (in P) → about the payload platform centre."""
+    return shift_twist(q, reference_point, np.zeros(3))
+
+
+def payload_centre_to_reference(x_p: FloatArray | ComplexArray, reference_point: FloatArray
+                                ) -> FloatArray | ComplexArray:
+    """Payload twist about its platform centre → about the model's reference point (in P)."""
+    return shift_twist(x_p, np.zeros(3), reference_point)
