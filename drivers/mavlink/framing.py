@@ -1,0 +1,284 @@
+"""MAVLink 1 / 2 framing of telemetry logs (.tlog) on a whole buffer, with vectorised CRC checks.
+
+A .tlog is a sequence of records: an 8-byte big-endian timestamp (µs since 1970, the ground station's
+receive time) followed by one MAVLink frame.  :func:`scan_tlog` walks the records in one pass, resyncing
+on bad bytes (a record is accepted only when its frame starts with a MAVLink magic byte and its timestamp
+is plausible), and :func:`check_crc` verifies every frame's CRC-16/MCRF4XX (with the message's CRC extra
+byte from pymavlink's dialect) for all frames at once, column by column.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+from numpy.typing import NDArray
+
+MAGIC_V1 = 0xFE
+MAGIC_V2 = 0xFD
+_MIN_FRAME = 8  # smallest MAVLink 1 frame (empty payload)
+_TS_FORWARD_US = 86_400 * 10**6  # a record may follow the previous one by at most a day
+_TS_BACKWARD_US = 60 * 10**6  # or precede it by at most a minute (ground station clock steps)
+
+
+@dataclass(frozen=True)
+class FrameIndex:
+    """Where the frames of a buffer are, and their header fields (one entry per frame, file order).
+
+    Attributes
+    ----------
+    buffer : bytes
+        The scanned bytes.
+    start : (n,) int64 array
+        Offset of each frame's magic byte in ``buffer``.
+    log_time_us : (n,) int64 array
+        The record's tlog timestamp (µs since 1970); 0 for raw streams.
+    version : (n,) uint8 array
+        1 or 2.
+    payload_len, seq, sysid, compid : (n,) int arrays
+        Header fields.
+    msgid : (n,) int64 array
+        Message id (24 bit in MAVLink 2, 8 bit in MAVLink 1).
+    header_len : (n,) int64 array
+        Bytes before the payload (6 in MAVLink 1, 10 in MAVLink 2).
+    bad_bytes : int
+        Bytes skipped because no plausible record started there (including a cut final record).
+    truncated : bool
+        Whether the buffer ends inside a record.
+    """
+
+    buffer: bytes
+    start: NDArray[np.int64]
+    log_time_us: NDArray[np.int64]
+    version: NDArray[np.uint8]
+    payload_len: NDArray[np.int64]
+    seq: NDArray[np.int64]
+    sysid: NDArray[np.int64]
+    compid: NDArray[np.int64]
+    msgid: NDArray[np.int64]
+    header_len: NDArray[np.int64]
+    bad_bytes: int
+    truncated: bool
+
+    def __len__(self) -> int:
+        return int(self.start.size)
+
+
+def _frame_length(buf: bytes, at: int) -> int:
+    """Length of the frame whose magic byte is at ``at`` (0 when ``buf[at]`` is not a magic byte)."""
+    m = buf[at]
+    if m == MAGIC_V2:
+        return 12 + buf[at + 1] + (13 if buf[at + 2] & 0x01 else 0)
+    if m == MAGIC_V1:
+        return 8 + buf[at + 1]
+    return 0
+
+
+def _next_magic(buf: bytes, start: int) -> int:
+    """Offset of the next MAVLink magic byte at or after ``start`` (−1 when there is none)."""
+    a = buf.find(b"\xfd", start)
+    b = buf.find(b"\xfe", start)
+    if a < 0:
+        return b
+    if b < 0:
+        return a
+    return min(a, b)
+
+
+def scan_tlog(buf: bytes) -> FrameIndex:
+    """Find every record of a .tlog buffer.
+
+    Parameters
+    ----------
+    buf
+        The whole file.
+
+    Returns
+    -------
+    FrameIndex
+        Frames in file order; CRCs are not checked yet (see :func:`check_crc`).
+    """
+    n = len(buf)
+    starts: list[int] = []
+    stamps: list[int] = []
+    bad = 0
+    truncated = False
+    pos = 0
+    last_ts = -1
+    prev_start = -1  # record start of the last accepted record
+    from_bytes = int.from_bytes
+    while pos + 8 + _MIN_FRAME <= n:
+        flen = _frame_length(buf, pos + 8) if pos + 10 < n else 0
+        ok = flen > 0
+        if ok:
+            ts = from_bytes(buf[pos:pos + 8], "big")
+            if last_ts >= 0:
+                ok = last_ts - _TS_BACKWARD_US <= ts <= last_ts + _TS_FORWARD_US
+            else:
+                ok = 10**14 <= ts <= 10**17  # between 1973 and 5138: a real wall-clock stamp
+        if ok:
+            end = pos + 8 + flen
+            if end > n:
+                truncated = True
+                bad += n - pos
+                pos = n
+                break
+            starts.append(pos + 8)
+            stamps.append(ts)
+            last_ts = ts
+            prev_start = pos
+            pos = end
+            continue
+        # resync: look for the next plausible record, from inside the previous record when its
+        # length byte may have been corrupted (the record found then replaces it)
+        search = prev_start + 9 if prev_start >= 0 and prev_start + 9 < pos else pos + 1
+        while True:
+            m = _next_magic(buf, max(search, 8))
+            if m < 0 or m + _MIN_FRAME > n:
+                bad += n - pos
+                pos = n
+                break
+            cand = m - 8
+            flen = _frame_length(buf, m) if m + 2 < n else 0
+            ts = from_bytes(buf[cand:m], "big")
+            ref = stamps[-2] if cand < pos and len(stamps) >= 2 else (last_ts if cand >= pos else -1)
+            plausible = (10**14 <= ts <= 10**17) if ref < 0 else (ref - _TS_BACKWARD_US <= ts <= ref + _TS_FORWARD_US)
+            if flen > 0 and plausible:
+                if cand < pos:  # the previous record was mis-sized: drop it, its bytes are bad
+                    starts.pop()
+                    stamps.pop()
+                    bad += cand - prev_start
+                    last_ts = stamps[-1] if stamps else -1
+                else:
+                    bad += cand - pos
+                prev_start = -1
+                pos = cand
+                break
+            search = m + 1
+    if 0 < n - pos:
+        bad += n - pos
+        truncated = truncated or n - pos > 0
+    return _index(buf, np.asarray(starts, dtype=np.int64), np.asarray(stamps, dtype=np.int64), bad, truncated)
+
+
+def scan_stream(buf: bytes) -> FrameIndex:
+    """Find the frames of a raw MAVLink byte stream (no tlog timestamps), e.g. one UDP datagram."""
+    n = len(buf)
+    starts: list[int] = []
+    bad = 0
+    pos = 0
+    truncated = False
+    while pos < n:
+        m = _next_magic(buf, pos)
+        if m < 0:
+            bad += n - pos
+            break
+        bad += m - pos
+        if m + 2 >= n:
+            bad += n - m
+            truncated = True
+            break
+        end = m + _frame_length(buf, m)
+        if end > n:
+            bad += n - m
+            truncated = True
+            break
+        starts.append(m)
+        pos = end
+    arr = np.asarray(starts, dtype=np.int64)
+    return _index(buf, arr, np.zeros(arr.size, dtype=np.int64), bad, truncated)
+
+
+def _index(buf: bytes, start: NDArray[np.int64], stamps: NDArray[np.int64], bad: int,
+           truncated: bool) -> FrameIndex:
+    raw = np.frombuffer(buf, dtype=np.uint8)
+    if start.size == 0:
+        z = np.zeros(0, dtype=np.int64)
+        return FrameIndex(buf, z, z, np.zeros(0, np.uint8), z, z, z, z, z, z, bad, truncated)
+    magic = raw[start]
+    v2 = magic == MAGIC_V2
+
+    def at(off_v2: int, off_v1: int) -> NDArray[np.int64]:
+        idx = np.where(v2, start + off_v2, start + off_v1)
+        return raw[np.minimum(idx, raw.size - 1)].astype(np.int64)
+
+    msgid = np.where(v2, at(7, 5) | (at(8, 5) << 8) | (at(9, 5) << 16), at(7, 5))
+    return FrameIndex(
+        buffer=buf, start=start, log_time_us=stamps, version=np.where(v2, 2, 1).astype(np.uint8),
+        payload_len=raw[start + 1].astype(np.int64), seq=at(4, 2), sysid=at(5, 3), compid=at(6, 4),
+        msgid=msgid, header_len=np.where(v2, 10, 6).astype(np.int64), bad_bytes=bad, truncated=truncated,
+    )
+
+
+@lru_cache(maxsize=1)
+def crc_extra_table() -> NDArray[np.int64]:
+    """CRC extra byte of every message id pymavlink's ardupilotmega dialect knows (−1 when unknown).
+
+    Returns
+    -------
+    (max id + 1,) int64 array
+        Index = message id, value = CRC extra (−1 for ids the dialect does not define).
+    """
+    from pymavlink.dialects.v20 import ardupilotmega as dialect
+
+    ids = list(dialect.mavlink_map.keys())
+    table = np.full(max(ids) + 1, -1, dtype=np.int64)
+    for mid, cls in dialect.mavlink_map.items():
+        table[mid] = cls.crc_extra
+    return table
+
+
+def _x25_step(crc: NDArray[np.uint32], byte: NDArray[np.uint32]) -> NDArray[np.uint32]:
+    tmp = (byte ^ (crc & 0xFF)) & 0xFF
+    tmp = (tmp ^ (tmp << 4)) & 0xFF
+    out: NDArray[np.uint32] = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return out
+
+
+def check_crc(index: FrameIndex, select: NDArray[np.bool_] | None = None) -> tuple[NDArray[np.bool_],
+                                                                                   NDArray[np.bool_]]:
+    """Verify the CRC of frames (all of them, or those where ``select`` is true).
+
+    Returns
+    -------
+    valid : (n,) bool array
+        CRC correct (false for unchecked, unknown or failed frames).
+    known : (n,) bool array
+        The message id is known to the dialect (its CRC could be checked).
+    """
+    n = len(index)
+    table = crc_extra_table()
+    mid = index.msgid
+    known = (mid < table.size) & (table[np.minimum(mid, table.size - 1)] >= 0)
+    valid = np.zeros(n, dtype=bool)
+    todo = known if select is None else known & select
+    if not todo.any():
+        return valid, known
+    raw = np.frombuffer(index.buffer, dtype=np.uint8)
+    idx = np.flatnonzero(todo)
+    covered = index.header_len[idx] - 1 + index.payload_len[idx]  # bytes after the magic, before the CRC
+    start = index.start[idx] + 1
+    extra = table[mid[idx]].astype(np.uint32)
+    crc = np.full(idx.size, 0xFFFF, dtype=np.uint32)
+    order = np.argsort(covered, kind="stable")
+    cov_sorted = covered[order]
+    # column j: frames whose covered length is j take their CRC extra, longer ones take byte j
+    longest = int(cov_sorted[-1])
+    crc_s = crc[order]
+    start_s = start[order]
+    extra_s = extra[order]
+    for j in range(longest + 1):
+        lo = int(np.searchsorted(cov_sorted, j, "left"))
+        hi = int(np.searchsorted(cov_sorted, j, "right"))
+        if hi > lo:
+            crc_s[lo:hi] = _x25_step(crc_s[lo:hi], extra_s[lo:hi])
+        if hi < idx.size:
+            crc_s[hi:] = _x25_step(crc_s[hi:], raw[start_s[hi:] + j].astype(np.uint32))
+    stored_at = start_s + cov_sorted
+    stored = raw[stored_at].astype(np.uint32) | (raw[stored_at + 1].astype(np.uint32) << 8)
+    ok_sorted = stored == crc_s
+    ok = np.empty(idx.size, dtype=bool)
+    ok[order] = ok_sorted
+    valid[idx] = ok
+    return valid, known

@@ -1,0 +1,1 @@
+"""In-flight leg health from base and payload IMU data: hypothesis bank, frequency tracks."""

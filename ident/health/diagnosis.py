@@ -1,0 +1,210 @@
+"""Diagnosis of one flight: hypothesis probabilities over time and the state changes they imply."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ident.errors import InputError
+from ident.health.bank import (
+    Hypothesis,
+    NoiseModel,
+    SteadyFilter,
+    fast_log_likelihoods,
+    hypothesis_set,
+    stacked_regressors,
+    steady_filter,
+)
+from ident.health.motion import MotionChannels
+from ident.health.posterior import SwitchingPrior, forward
+from ident.isolator import Isolator
+from ident.linalg import FloatArray
+
+
+def default_noise() -> NoiseModel:
+    """Noise of the default IMUs after the band-pass (150 µg/√Hz, 0.005 °/s/√Hz, ±32 g / ±2000 °/s LSBs),
+    inflated to cover interpolation, anti-alias residue and discretisation error."""
+    return NoiseModel(input_sigma=np.array([0.03, 0.03, 0.03, 0.15, 0.15, 0.15]),
+                      output_sigma=np.array([0.03, 0.03, 0.03, 0.0015, 0.0015, 0.0015]))
+
+
+@dataclass(frozen=True)
+class HealthConfig:
+    """Settings of the diagnosis.
+
+    Attributes
+    ----------
+    formulation : str
+        Model formulation of every hypothesis ("rigid-body" default).
+    degraded_fraction : float or None
+        Stiffness fraction of the degraded-leg hypotheses (None: no degraded hypotheses).
+    block_s : float
+        Length of the evidence blocks (s); probabilities are reported once per block.
+    band_hz : (2,) tuple
+        Pre-filter band (Hz).
+    noise : NoiseModel
+    prior : SwitchingPrior
+    settle_s : float
+        Evidence ignored after the start of the data and after any gap (s), while the filters settle.
+    """
+
+    formulation: str = "rigid-body"
+    degraded_fraction: float | None = 0.5
+    block_s: float = 0.25
+    band_hz: tuple[float, float] = (2.0, 40.0)
+    noise: NoiseModel = field(default_factory=default_noise)
+    prior: SwitchingPrior = field(default_factory=SwitchingPrior)
+    settle_s: float = 1.0
+
+
+@dataclass(frozen=True)
+class HealthEvent:
+    """A change of the most probable hypothesis.
+
+    Attributes
+    ----------
+    t_s : float
+        End of the block where it changed (s, on the time base of the input).
+    state : str
+    leg : int or None
+    probability : float
+        Posterior probability of the new hypothesis then.
+    """
+
+    t_s: float
+    state: str
+    leg: int | None
+    probability: float
+
+    def to_json(self) -> dict[str, object]:
+        """``{"t_s", "state", "leg", "probability"}``."""
+        return {"t_s": round(self.t_s, 4), "state": self.state, "leg": self.leg,
+                "probability": round(self.probability, 6)}
+
+
+@dataclass(frozen=True)
+class HealthResult:
+    """Hypothesis probabilities over one flight.
+
+    Attributes
+    ----------
+    hypotheses : tuple of Hypothesis
+    block_time_s : (b,) array
+        End time of each block.
+    posterior : (b, h) array
+        Probability of each hypothesis after each block.
+    block_loglik : (b, h) array
+        Each block's (untempered) log-likelihood under each hypothesis.
+    events : tuple of HealthEvent
+    """
+
+    hypotheses: tuple[Hypothesis, ...]
+    block_time_s: FloatArray
+    posterior: FloatArray
+    block_loglik: FloatArray
+    events: tuple[HealthEvent, ...]
+
+    @property
+    def final(self) -> Hypothesis:
+        """Most probable hypothesis after the last block (intact when there was no evidence)."""
+        if self.posterior.shape[0] == 0:
+            return self.hypotheses[0]
+        return self.hypotheses[int(np.argmax(self.posterior[-1]))]
+
+    @property
+    def alarms(self) -> int:
+        """Events naming a fault."""
+        return sum(1 for e in self.events if e.state != "intact")
+
+
+class HypothesisBank:
+    """The steady-state filters of every hypothesis for one isolator, sample interval and noise model."""
+
+    def __init__(self, isolator: Isolator, config: HealthConfig, dt: float) -> None:
+        self.config = config
+        self.dt = dt
+        self.hypotheses = hypothesis_set(isolator.n_legs, config.degraded_fraction)
+        self.filters: tuple[SteadyFilter, ...] = tuple(
+            steady_filter(isolator, h, config.formulation, dt, config.noise) for h in self.hypotheses)
+
+    def sample_loglik(self, motion: MotionChannels) -> FloatArray:
+        """(n, h) log-likelihood of every sample under every hypothesis."""
+        out = np.empty((motion.time_s.size, len(self.filters)))
+        u, y = motion.base_input, motion.payload_output
+        reg = stacked_regressors(u, y) if u.shape[0] >= 2 else None
+        for j, f in enumerate(self.filters):
+            out[:, j] = fast_log_likelihoods(f, u, y, reg)
+        return out
+
+
+def evidence_mask(valid: NDArray[np.bool_], rate_hz: float, settle_s: float) -> NDArray[np.bool_]:
+    """Samples whose evidence counts: valid, at least ``settle_s`` after the start and after any bridged gap."""
+    n = valid.size
+    settle = int(round(settle_s * rate_hz))
+    bad = ~valid
+    bad_idx = np.flatnonzero(bad)
+    mask = valid.copy()
+    mask[:min(settle, n)] = False
+    if bad_idx.size:
+        spread = np.zeros(n + 1, dtype=np.int64)
+        np.add.at(spread, bad_idx, 1)
+        np.add.at(spread, np.minimum(bad_idx + settle, n), -1)
+        mask &= np.cumsum(spread[:n]) == 0
+    return mask
+
+
+def block_sums(loglik: FloatArray, mask: NDArray[np.bool_], per_block: int) -> tuple[FloatArray, int]:
+    """Sum the counted samples' log-likelihoods over whole blocks; returns (b, h) and b·per_block used."""
+    b = loglik.shape[0] // per_block
+    used = b * per_block
+    ll = np.where(mask[:used, None], loglik[:used], 0.0)
+    return ll.reshape(b, per_block, -1).sum(axis=1), used
+
+
+def events_from_posterior(hyps: tuple[Hypothesis, ...], times: FloatArray, posterior: FloatArray,
+                          previous: int = 0) -> tuple[HealthEvent, ...]:
+    """An event at each block where the most probable hypothesis differs from the block before."""
+    if posterior.shape[0] == 0:
+        return ()
+    best = np.argmax(posterior, axis=1)
+    prev = np.concatenate([[previous], best[:-1]])
+    out = []
+    for i in np.flatnonzero(best != prev):
+        h = hyps[int(best[i])]
+        out.append(HealthEvent(t_s=float(times[i]), state=h.state, leg=h.leg,
+                               probability=float(posterior[i, best[i]])))
+    return tuple(out)
+
+
+def diagnose(motion: MotionChannels, isolator: Isolator, config: HealthConfig | None = None,
+             bank: HypothesisBank | None = None) -> HealthResult:
+    """Probabilities of every leg hypothesis over a flight.
+
+    Parameters
+    ----------
+    motion
+        Band-passed model input and measurements (:func:`ident.health.motion.motion_channels`).
+    isolator
+        The intact isolator.
+    config
+        Diagnosis settings.
+    bank
+        A prebuilt bank for the same isolator, settings and sample rate (built when omitted).
+    """
+    cfg = config or HealthConfig()
+    if motion.time_s.size < 2:
+        raise InputError("health: fewer than two aligned samples")
+    bank = bank or HypothesisBank(isolator, cfg, motion.dt)
+    if abs(bank.dt - motion.dt) > 1e-6 * motion.dt:
+        raise InputError(f"health: bank built for {1 / bank.dt:g} Hz, data at {1 / motion.dt:g} Hz")
+    rate = 1.0 / motion.dt
+    per_block = max(int(round(cfg.block_s * rate)), 1)
+    ll = bank.sample_loglik(motion)
+    mask = evidence_mask(motion.valid, rate, cfg.settle_s)
+    blocks, used = block_sums(ll, mask, per_block)
+    times = motion.time_s[per_block - 1:used:per_block] if used else np.zeros(0)
+    post, _ = forward(blocks, cfg.prior)
+    return HealthResult(hypotheses=bank.hypotheses, block_time_s=times, posterior=post, block_loglik=blocks,
+                        events=events_from_posterior(bank.hypotheses, times, post))

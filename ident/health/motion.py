@@ -1,0 +1,191 @@
+"""Base and payload IMU samples → the model's base input p̈ and payload measurements, on one time grid.
+
+Conventions (CONTRACTS.md): an accelerometer at r (platform axes, about its platform's centre) with
+orientation R reads f = Rᵀ (ẍ + θ̈ × r + g0 e_z − g0 θ × e_z); a gyro reads Rᵀ θ̇.  The model's twists are
+about its reference point ρ (payload frame; the payload centre for the rigid-body default), the base twist
+being p = [x_B + θ_B × (h e_z + ρ), θ_B].
+
+The band-pass pre-filter (same filter on every channel, so the linear input–output relation is kept)
+removes biases, gravity and slow manoeuvres below the isolator's band and noise above it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.signal import butter, sosfilt
+
+from ident.errors import InputError
+from ident.linalg import FloatArray
+from ident.psd import G0
+
+GAP_FACTOR = 1.5
+
+
+@dataclass(frozen=True)
+class ImuGeometry:
+    """Where an IMU sits: position about its platform's centre (m) and orientation (columns = sensor axes)."""
+
+    position_m: FloatArray
+    orientation: FloatArray
+
+    @staticmethod
+    def centred() -> ImuGeometry:
+        """At the platform centre, axes along the platform's."""
+        return ImuGeometry(np.zeros(3), np.eye(3))
+
+
+@dataclass(frozen=True)
+class AlignedImus:
+    """Both IMUs on one regular time grid.
+
+    Attributes
+    ----------
+    time_s : (n,) array
+        Grid times (s, on the time base the samples were given in).
+    rate_hz : float
+    base_accel, base_gyro, payload_accel, payload_gyro : (n, 3) arrays
+        Sensor-axis readings (m/s², rad/s), interpolated where a sample was missing.
+    valid : (n,) bool array
+        False where either stream had to be bridged over missing samples.
+    """
+
+    time_s: FloatArray
+    rate_hz: float
+    base_accel: FloatArray
+    base_gyro: FloatArray
+    payload_accel: FloatArray
+    payload_gyro: FloatArray
+    valid: NDArray[np.bool_]
+
+
+def _regular_times(t: FloatArray, period: float) -> tuple[NDArray[np.int64], float, float]:
+    """Sample indices of a regularly sampled stream with jittered stamps, and the fitted t0, period."""
+    k = np.rint((t - t[0]) / period).astype(np.int64)
+    if k.size >= 3 and k[-1] > 0:
+        slope, icpt = np.polyfit(k.astype(float), t, 1)
+        return k, float(icpt), float(slope)
+    return k, float(t[0]), period
+
+
+def align_imus(base_time_s: FloatArray, base_accel: FloatArray, base_gyro: FloatArray,
+               payload_time_s: FloatArray, payload_accel: FloatArray, payload_gyro: FloatArray,
+               ) -> AlignedImus:
+    """Put both IMU streams on the base stream's regular grid (fitted to its jittered stamps).
+
+    Raises
+    ------
+    InputError
+        When either stream has fewer than 10 samples or the two do not overlap in time.
+    """
+    for name, t in (("base", base_time_s), ("payload", payload_time_s)):
+        if t.size < 10:
+            raise InputError(f"{name} IMU: {t.size} samples, need at least 10")
+    period = float(np.median(np.diff(base_time_s)))
+    if not period > 0:
+        raise InputError("base IMU: time stamps do not increase")
+    kb, t0b, per_b = _regular_times(base_time_s, period)
+    pp = float(np.median(np.diff(payload_time_s)))
+    kp, t0p, per_p = _regular_times(payload_time_s, pp)
+    tb_fit = t0b + kb * per_b
+    tp_fit = t0p + kp * per_p
+    start = max(tb_fit[0], tp_fit[0])
+    stop = min(tb_fit[-1], tp_fit[-1])
+    if stop - start < 10 * per_b:
+        raise InputError("base and payload IMU streams do not overlap in time")
+    k0 = int(np.ceil((start - t0b) / per_b - 1e-9))
+    k1 = int(np.floor((stop - t0b) / per_b + 1e-9))
+    grid_k = np.arange(k0, k1 + 1)
+    grid = t0b + grid_k * per_b
+
+    def onto(t_fit: FloatArray, k: NDArray[np.int64], per: float, values: FloatArray) -> tuple[FloatArray,
+                                                                                                NDArray[np.bool_]]:
+        out = np.column_stack([np.interp(grid, t_fit, values[:, i]) for i in range(values.shape[1])])
+        # neighbours of each grid time in this stream must be consecutive samples
+        pos = np.clip(np.searchsorted(t_fit, grid, side="right"), 1, t_fit.size - 1)
+        ok = (k[pos] - k[pos - 1]) <= 1
+        exact = np.abs(t_fit[np.clip(pos - 1, 0, None)] - grid) < 1e-3 * per
+        return out, ok | exact
+
+    ba, okb = onto(tb_fit, kb, per_b, base_accel)
+    bg, _ = onto(tb_fit, kb, per_b, base_gyro)
+    pa, okp = onto(tp_fit, kp, per_p, payload_accel)
+    pg, _ = onto(tp_fit, kp, per_p, payload_gyro)
+    return AlignedImus(time_s=grid, rate_hz=1.0 / per_b, base_accel=ba, base_gyro=bg, payload_accel=pa,
+                       payload_gyro=pg, valid=okb & okp)
+
+
+@dataclass(frozen=True)
+class MotionChannels:
+    """Band-passed model input and payload measurements.
+
+    Attributes
+    ----------
+    time_s : (n,) array
+    dt : float
+    base_input : (n, 6) array
+        p̈ about the model's reference point (m/s², rad/s²).
+    payload_output : (n, 6) array
+        Measured payload quantities the hypothesis models predict: q̈_t (m/s², translational acceleration
+        of the reference point) and the relative angular rate q̇_r − θ̇_B (rad/s).
+    payload_accel : (n, 6) array
+        q̈ (translations and angular accelerations) of the reference point, for the frequency tracks.
+    valid : (n,) bool array
+    """
+
+    time_s: FloatArray
+    dt: float
+    base_input: FloatArray
+    payload_output: FloatArray
+    payload_accel: FloatArray
+    valid: NDArray[np.bool_]
+
+
+def band_filter(rate_hz: float, band_hz: tuple[float, float]) -> FloatArray:
+    """Second-order sections of the pre-filter: 2nd-order Butterworth high-pass, 4th-order low-pass."""
+    lo, hi = band_hz
+    if not 0 < lo < hi < rate_hz / 2:
+        raise InputError(f"health band {band_hz} Hz: need 0 < low < high < {rate_hz / 2:g} Hz (Nyquist)")
+    hp = butter(2, lo, "highpass", fs=rate_hz, output="sos")
+    lp = butter(4, hi, "lowpass", fs=rate_hz, output="sos")
+    return np.vstack([hp, lp])
+
+
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    return np.cross(a, np.broadcast_to(b, a.shape))
+
+
+def motion_channels(imus: AlignedImus, base: ImuGeometry, payload: ImuGeometry, height_m: float,
+                    reference_point: FloatArray, band_hz: tuple[float, float] = (2.0, 40.0)) -> MotionChannels:
+    """Model input and measurements from aligned IMU readings (see the module docstring)."""
+    dt = 1.0 / imus.rate_hz
+    sos = band_filter(imus.rate_hz, band_hz)
+    rb = np.asarray(base.orientation, float)
+    rp = np.asarray(payload.orientation, float)
+    w_b = imus.base_gyro @ rb.T
+    w_p = imus.payload_gyro @ rp.T
+    w_b = w_b - w_b.mean(axis=0)
+    w_p = w_p - w_p.mean(axis=0)
+    f_b = imus.base_accel @ rb.T
+    f_p = imus.payload_accel @ rp.T
+    a_b = np.gradient(w_b, dt, axis=0)
+    a_p = np.gradient(w_p, dt, axis=0)
+    th_b = np.cumsum(w_b, axis=0) * dt
+    th_p = np.cumsum(w_p, axis=0) * dt
+    ez = np.array([0.0, 0.0, 1.0])
+    rho = np.asarray(reference_point, float)
+    # base centre acceleration (specific force form), then the base twist's translation at the reference
+    acc_bc = f_b - _cross(a_b, np.asarray(base.position_m, float)) - G0 * ez + G0 * _cross(th_b, ez)
+    p_t = acc_bc + _cross(a_b, height_m * ez + rho)
+    acc_pc = f_p - _cross(a_p, np.asarray(payload.position_m, float)) - G0 * ez + G0 * _cross(th_p, ez)
+    q_t = acc_pc + _cross(a_p, rho)
+    u = np.hstack([p_t, a_b])
+    y = np.hstack([q_t, w_p - w_b])
+    qa = np.hstack([q_t, a_p])
+    u = sosfilt(sos, u - u[:1], axis=0)
+    y = sosfilt(sos, y - y[:1], axis=0)
+    qa = sosfilt(sos, qa - qa[:1], axis=0)
+    return MotionChannels(time_s=imus.time_s, dt=dt, base_input=u, payload_output=y, payload_accel=qa,
+                          valid=imus.valid)

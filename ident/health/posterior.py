@@ -1,0 +1,84 @@
+"""Hypothesis probabilities over time: block log-likelihoods through a Markov switching prior."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ident.errors import InputError
+from ident.linalg import FloatArray
+
+
+@dataclass(frozen=True)
+class SwitchingPrior:
+    """Markov prior over the hypotheses.
+
+    Attributes
+    ----------
+    switch_probability : float
+        Probability per block of leaving the present hypothesis (spread evenly over the others).
+    initial_intact : float
+        Prior probability of "intact" (hypothesis 0) at the first block.
+    tempering : float
+        Factor (0, 1] on the block log-likelihoods: innovations of neighbouring samples are not independent
+        once the band-pass filter has coloured the noise, so the evidence is discounted accordingly.
+    """
+
+    switch_probability: float = 1e-6
+    initial_intact: float = 0.999
+    tempering: float = 0.2
+
+    def __post_init__(self) -> None:
+        if not 0 < self.switch_probability < 0.5:
+            raise InputError(f"switch_probability: must lie in (0, 0.5), got {self.switch_probability}")
+        if not 0 < self.initial_intact < 1:
+            raise InputError(f"initial_intact: must lie in (0, 1), got {self.initial_intact}")
+        if not 0 < self.tempering <= 1:
+            raise InputError(f"tempering: must lie in (0, 1], got {self.tempering}")
+
+    def initial_log(self, n: int) -> FloatArray:
+        """Log prior over ``n`` hypotheses at the start."""
+        p = np.full(n, (1 - self.initial_intact) / (n - 1))
+        p[0] = self.initial_intact
+        return np.log(p)
+
+
+def forward(block_loglik: FloatArray, prior: SwitchingPrior, log_alpha0: FloatArray | None = None,
+            ) -> tuple[FloatArray, FloatArray]:
+    """Filtered posterior of each hypothesis after each block (HMM forward recursion).
+
+    Parameters
+    ----------
+    block_loglik : (b, h) array
+        Log-likelihood of each block under each hypothesis (before tempering).
+    prior
+        Switching prior.
+    log_alpha0 : (h,) array, optional
+        Normalised log posterior before the first block (default: the initial prior, not yet switched).
+
+    Returns
+    -------
+    posterior : (b, h) array
+        Probabilities after each block (rows sum to 1).
+    log_alpha : (h,) array
+        Normalised log posterior after the last block, to continue a later call.
+    """
+    b, h = block_loglik.shape
+    stay = np.log1p(-prior.switch_probability)
+    move = np.log(prior.switch_probability / (h - 1))
+    la = prior.initial_log(h) if log_alpha0 is None else np.asarray(log_alpha0, float)
+    first = log_alpha0 is None
+    out = np.empty((b, h))
+    ll = prior.tempering * block_loglik
+    for i in range(b):
+        if first:
+            pred = la
+            first = False
+        else:
+            pred = np.logaddexp(stay + la, move + np.log(np.clip(-np.expm1(la), 1e-300, None)))
+        la = pred + ll[i]
+        top = la.max()
+        la = la - (top + np.log(np.exp(la - top).sum()))
+        out[i] = np.exp(la)
+    return out, la
