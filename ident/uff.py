@@ -1,0 +1,122 @@
+"""FRF exchange: UFF dataset 58 (via pyuff) and CSV.
+
+Convention: response node 1 is the payload, reference node 2 the base, directions 1–6 are
+Tx Ty Tz Rx Ry Rz (a negative direction flips the sign).  Function type 5 (transmissibility) is
+written for transmissibilities and 4 (FRF) otherwise; both are read.  Ordinates are complex double
+(ordinate data type 6); abscissa in Hz.
+"""
+
+from __future__ import annotations
+
+import csv
+import tempfile
+from pathlib import Path
+
+import numpy as np
+import pyuff
+
+from ident.dof import DOF_NAMES
+from ident.errors import InputError
+from ident.frf import MeasuredFRF
+
+PAYLOAD_NODE = 1
+BASE_NODE = 2
+FUNC_FRF = 4
+FUNC_TRANSMISSIBILITY = 5
+
+
+def write_uff(path: str | Path, frf: MeasuredFRF, binary: bool = True) -> None:
+    """Write every element of ``frf`` as one dataset 58 (binary 58b by default: lossless)."""
+    path = Path(path)
+    f = frf.frequencies_hz
+    func = FUNC_TRANSMISSIBILITY if frf.kind == "transmissibility" else FUNC_FRF
+    sets = []
+    for o, out in enumerate(frf.outputs):
+        for i, inp in enumerate(frf.inputs):
+            ds = {"type": 58, "binary": 1 if binary else 0, "func_type": func,
+                  "rsp_node": PAYLOAD_NODE, "rsp_dir": DOF_NAMES.index(out) + 1, "rsp_ent_name": "payload",
+                  "ref_node": BASE_NODE, "ref_dir": DOF_NAMES.index(inp) + 1, "ref_ent_name": "base",
+                  "id1": f"isobench {frf.method or 'measured'} H {out}/{inp}",
+                  "id2": f"reference {frf.reference}", "ord_data_type": 6,
+                  "data": np.ascontiguousarray(frf.matrix[:, o, i]), "x": np.ascontiguousarray(f),
+                  "abscissa_spacing": 0,  # abscissa stored explicitly: exact "abscissa_spec_data_type": 18,
+                  "ordinate_spec_data_type": 0, "orddenom_spec_data_type": 0}
+            sets.append(ds)
+    # pyuff's writer only accepts function types 0–4, 6, 9: write type 4 and patch record 6's first
+    # field (function type, I5) for transmissibilities.
+    with tempfile.TemporaryDirectory() as tmp, open(path, "wb") as out_fh:
+        tmp_path = str(Path(tmp) / "set.uff")
+        for ds in sets:
+            Path(tmp_path).unlink(missing_ok=True)
+            pyuff.UFF(tmp_path).write_sets(dict(ds, func_type=FUNC_FRF), mode="add")
+            raw = Path(tmp_path).read_bytes()
+            if func != FUNC_FRF:
+                pos = 0
+                for _ in range(7):  # "-1", "58[b]", id1…id5 → record 6 is line 8
+                    pos = raw.index(b"\n", pos) + 1
+                raw = raw[:pos] + b"%5i" % func + raw[pos + 5:]
+            out_fh.write(raw)
+
+
+def read_uff(path: str | Path) -> MeasuredFRF:
+    """Read the dataset-58 FRFs (function type 4 or 5) between node 1 (payload) and node 2 (base).
+
+    Raises
+    ------
+    InputError
+        No matching dataset, or datasets on different frequency axes.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: no such UFF file")
+    try:
+        sets = pyuff.UFF(str(path)).read_sets()
+    except Exception as exc:  # pyuff raises many kinds on malformed input
+        raise InputError(f"{path}: not a readable UFF file ({exc.__class__.__name__})") from exc
+    if isinstance(sets, dict):
+        sets = [sets]
+    entries: dict[tuple[int, int], np.ndarray] = {}
+    freqs = None
+    kinds = set()
+    for ds in sets:
+        if ds.get("type") != 58 or int(ds.get("func_type", 0)) not in (FUNC_FRF, FUNC_TRANSMISSIBILITY):
+            continue
+        if int(ds["rsp_node"]) != PAYLOAD_NODE or int(ds["ref_node"]) != BASE_NODE:
+            continue
+        rd, fd = int(ds["rsp_dir"]), int(ds["ref_dir"])
+        if not (1 <= abs(rd) <= 6 and 1 <= abs(fd) <= 6):
+            raise InputError(f"{path}: dataset 58 direction {rd}/{fd} outside 1–6")
+        x = np.asarray(ds["x"], float)
+        if freqs is None:
+            freqs = x
+        elif x.shape != freqs.shape or not np.allclose(x, freqs, rtol=1e-9):
+            raise InputError(f"{path}: dataset 58 {rd}/{fd} is on a different frequency axis")
+        entries[(abs(rd) - 1, abs(fd) - 1)] = np.asarray(ds["data"], complex) * np.sign(rd) * np.sign(fd)
+        kinds.add(int(ds["func_type"]))
+    if not entries or freqs is None:
+        raise InputError(f"{path}: no dataset 58 FRF between node 1 (payload) and node 2 (base)")
+    outs = sorted({k[0] for k in entries})
+    ins = sorted({k[1] for k in entries})
+    h = np.full((freqs.size, len(outs), len(ins)), np.nan + 0j)
+    for (o, i), d in entries.items():
+        h[:, outs.index(o), ins.index(i)] = d
+    if np.isnan(h.real).any():
+        raise InputError(f"{path}: the FRF matrix is incomplete (some response/reference pairs missing)")
+    kind = "transmissibility" if kinds == {FUNC_TRANSMISSIBILITY} else "frf"
+    return MeasuredFRF(freqs, h, tuple(DOF_NAMES[o] for o in outs), tuple(DOF_NAMES[i] for i in ins),
+                       kind=kind, method="uff")
+
+
+def write_csv(path: str | Path, frf: MeasuredFRF) -> None:
+    """CSV: ``frequency_hz`` then ``H_<out>_<in>_re`` and ``_im`` columns for every element."""
+    header = ["frequency_hz"]
+    cols = [frf.frequencies_hz]
+    for o, out in enumerate(frf.outputs):
+        for i, inp in enumerate(frf.inputs):
+            header += [f"H_{out}_{inp}_re", f"H_{out}_{inp}_im"]
+            cols += [frf.matrix[:, o, i].real, frf.matrix[:, o, i].imag]
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(header)
+        for row in np.column_stack(cols):
+            w.writerow([repr(float(v)) for v in row])
