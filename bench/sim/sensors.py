@@ -1,0 +1,330 @@
+"""Simulated triaxial accelerometers and gyros on the base and payload platforms (CONTRACTS.md).
+
+A sensor at position r (platform frame, about the platform centre) with orientation R (columns: the
+sensor's axes in platform axes) on a platform moving with twist X = [x, θ] about its centre reads
+
+    accelerometer  f = Rᵀ ( ẍ + θ̈ × r + g0 e_z − g0 (θ × e_z) )      (specific force, m/s²)
+    gyro           ω = Rᵀ θ̇                                           (rad/s)
+
+plus bias and white noise (given as a density), then saturation at full scale and quantisation to
+the LSB.  Each node samples on its own clock: nominal rate, a ppm frequency error and a start offset,
+so its k-th sample is taken at bench time t_k = (offset + k / fs) / (1 + ppm·10⁻⁶) and stamped with
+its own clock, offset + k / fs.  The platform motion comes on the plant's time grid and is
+interpolated to those instants: cubic Hermite with the next derivative where it is given (θ with θ̇,
+θ̇ with θ̈, accelerations with the jerk), linear otherwise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from bench.errors import BenchError
+from drivers.samples import SampleBlock
+from ident.psd import G0
+
+FloatArray = NDArray[np.float64]
+Platform = Literal["base", "payload"]
+E_Z = np.array([0.0, 0.0, 1.0])
+
+
+class SensorError(BenchError):
+    """An invalid simulated sensor description; one line naming the sensor and field."""
+
+
+class PlatformMotionLike(Protocol):
+    """What a sensor needs of a platform's motion (``bench.sim.plant.PlantResponse`` fits).
+
+    Attributes: ``time_s`` (n,), ``twist``, ``rate``, ``accel`` (n, 6) about the platform centre,
+    ``jerk`` (n, 6) or None.
+    """
+
+    time_s: FloatArray
+    twist: FloatArray
+    rate: FloatArray
+    accel: FloatArray
+    jerk: FloatArray | None
+
+
+@dataclass(frozen=True)
+class PlatformMotion:
+    """Motion of a platform about its own centre on a time grid.
+
+    Attributes
+    ----------
+    time_s : (n,) array
+        Bench time, increasing (s).
+    twist, rate, accel : (n, 6) arrays
+        [x (m), θ (rad)] and their first two time derivatives.
+    jerk : (n, 6) array or None
+        Third derivative, when known (improves interpolation of the accelerations).
+    """
+
+    time_s: FloatArray
+    twist: FloatArray
+    rate: FloatArray
+    accel: FloatArray
+    jerk: FloatArray | None = None
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """One simulated sensor node.
+
+    Attributes
+    ----------
+    name : str
+    platform : {"base", "payload"}
+    position_m : (3,) array
+        Position in the platform frame, about its centre (m).
+    orientation : (3, 3) array
+        Columns: sensor x, y, z axes in platform axes (orthonormal).
+    sample_rate_hz : float
+        Nominal sample rate of the node's clock (Hz).
+    accel, gyro : bool
+        Which instruments are fitted.
+    accel_noise_density : float
+        (m/s²)/√Hz; per-sample σ = density·√(fs/2).
+    gyro_noise_density : float
+        (rad/s)/√Hz.
+    accel_bias, gyro_bias : (3,) arrays
+        Constant offsets in sensor axes (m/s², rad/s).
+    accel_lsb, gyro_lsb : float
+        Quantisation step (m/s², rad/s); 0 disables quantisation.
+    accel_full_scale, gyro_full_scale : float
+        Saturation limit ± (m/s², rad/s).
+    clock_ppm : float
+        Node clock frequency error (ppm; positive: the node clock runs fast).
+    start_offset_s : float
+        Node clock reading at bench time 0 (s); its first sample is taken when it reads this value.
+    seed : int
+        Noise seed.
+    """
+
+    name: str
+    platform: Platform
+    position_m: FloatArray
+    orientation: FloatArray = field(default_factory=lambda: np.eye(3))
+    sample_rate_hz: float = 2000.0
+    accel: bool = True
+    gyro: bool = False
+    accel_noise_density: float = 100e-6 * G0
+    gyro_noise_density: float = float(np.deg2rad(0.005))
+    accel_bias: FloatArray = field(default_factory=lambda: np.zeros(3))
+    gyro_bias: FloatArray = field(default_factory=lambda: np.zeros(3))
+    accel_lsb: float = 16 * G0 / 32768
+    gyro_lsb: float = float(np.deg2rad(2000.0)) / 32768
+    accel_full_scale: float = 16 * G0
+    gyro_full_scale: float = float(np.deg2rad(2000.0))
+    clock_ppm: float = 0.0
+    start_offset_s: float = 0.0
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        where = f"sensor {self.name!r}"
+        if self.platform not in ("base", "payload"):
+            raise SensorError(f"{where}: platform must be base or payload, got {self.platform!r}")
+        pos = np.asarray(self.position_m, dtype=float)
+        ori = np.asarray(self.orientation, dtype=float)
+        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+            raise SensorError(f"{where}: position_m must be 3 finite numbers")
+        if ori.shape != (3, 3) or not np.allclose(ori.T @ ori, np.eye(3), atol=1e-6):
+            raise SensorError(f"{where}: orientation must be an orthonormal 3×3 matrix")
+        if not self.sample_rate_hz > 0:
+            raise SensorError(f"{where}: sample_rate_hz must be positive")
+        if not (self.accel or self.gyro):
+            raise SensorError(f"{where}: needs an accelerometer or a gyro")
+        for label in ("accel_noise_density", "gyro_noise_density", "accel_lsb", "gyro_lsb"):
+            if getattr(self, label) < 0:
+                raise SensorError(f"{where}: {label} must be ≥ 0")
+        for label in ("accel_full_scale", "gyro_full_scale"):
+            if not getattr(self, label) > 0:
+                raise SensorError(f"{where}: {label} must be positive")
+        if abs(self.clock_ppm) >= 1e5:
+            raise SensorError(f"{where}: clock_ppm {self.clock_ppm} is not a clock error")
+        object.__setattr__(self, "position_m", pos)
+        object.__setattr__(self, "orientation", ori)
+        for label in ("accel_bias", "gyro_bias"):
+            b = np.asarray(getattr(self, label), dtype=float)
+            if b.shape != (3,):
+                raise SensorError(f"{where}: {label} must be 3 numbers")
+            object.__setattr__(self, label, b)
+
+    def to_metadata(self) -> dict[str, object]:
+        """The recording's ``sensors`` entry (CONTRACTS.md)."""
+        return {"name": self.name, "platform": self.platform, "position_m": self.position_m.tolist(),
+                "orientation": self.orientation.tolist(), "accel": self.accel, "gyro": self.gyro,
+                "sample_rate_hz": self.sample_rate_hz}
+
+
+def specific_force(position_m: ArrayLike, orientation: ArrayLike, twist: ArrayLike,
+                   accel: ArrayLike) -> FloatArray:
+    """Ideal accelerometer reading (n, 3) in sensor axes (CONTRACTS.md), without errors.
+
+    Parameters
+    ----------
+    position_m : (3,) array
+        Sensor position about the platform centre (m).
+    orientation : (3, 3) array
+        Sensor axes in platform axes (columns).
+    twist, accel : (n, 6) arrays
+        Platform twist [x, θ] and its second derivative about the centre.
+    """
+    r = np.asarray(position_m, dtype=float)
+    rot = np.asarray(orientation, dtype=float)
+    tw = np.atleast_2d(np.asarray(twist, dtype=float))
+    ac = np.atleast_2d(np.asarray(accel, dtype=float))
+    f = ac[:, :3] + np.cross(ac[:, 3:], r) + G0 * E_Z - G0 * np.cross(tw[:, 3:], E_Z)
+    return np.asarray(f @ rot)  # rows: (Rᵀ f)ᵀ = fᵀ R
+
+
+def angular_rate(orientation: ArrayLike, rate: ArrayLike) -> FloatArray:
+    """Ideal gyro reading (n, 3) in sensor axes: Rᵀ θ̇."""
+    return np.asarray(np.atleast_2d(np.asarray(rate, dtype=float))[:, 3:] @ np.asarray(orientation, dtype=float))
+
+
+def _hermite(t: FloatArray, tg: FloatArray, y: FloatArray, dy: FloatArray | None) -> FloatArray:
+    """Interpolate y (m, k) given at grid tg (m,) to t (n,); cubic Hermite with dy, linear without."""
+    i = np.clip(np.searchsorted(tg, t, side="left"), 1, tg.size - 1)
+    t0, t1 = tg[i - 1], tg[i]
+    h = (t1 - t0)[:, None]
+    s = ((t - t0) / (t1 - t0))[:, None]
+    y0, y1 = y[i - 1], y[i]
+    if dy is None:
+        return np.asarray(y0 + s * (y1 - y0))
+    s2, s3 = s * s, s * s * s
+    return np.asarray((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * dy[i - 1]
+                      + (-2 * s3 + 3 * s2) * y1 + (s3 - s2) * h * dy[i])
+
+
+class SimulatedSensor:
+    """A sensor node sampling a platform's motion on its own clock.
+
+    Parameters
+    ----------
+    spec : SensorSpec
+
+    Notes
+    -----
+    Feed the platform motion block by block (consecutive, increasing plant-grid times) to
+    :meth:`sample`; each call returns the samples whose instants fall up to the block's last time.
+    The platform is taken at rest before the first block.
+    """
+
+    def __init__(self, spec: SensorSpec) -> None:
+        self.spec = spec
+        self._rng = np.random.default_rng(spec.seed)
+        self._next = 0
+        self._scale = 1.0 + spec.clock_ppm * 1e-6
+        fs = spec.sample_rate_hz
+        self._sigma_a = spec.accel_noise_density * np.sqrt(fs / 2.0)
+        self._sigma_g = spec.gyro_noise_density * np.sqrt(fs / 2.0)
+        self._last: tuple[float, FloatArray, FloatArray, FloatArray, FloatArray | None] = (
+            -np.inf, np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6))
+        self._forced_saturation = False
+        self.saturated_samples = 0
+
+    @property
+    def samples_taken(self) -> int:
+        """Samples produced so far (= the next sample counter)."""
+        return self._next
+
+    def bench_time_of(self, counter: ArrayLike) -> FloatArray:
+        """Bench time (s) at which samples ``counter`` are taken."""
+        k = np.asarray(counter, dtype=float)
+        return (self.spec.start_offset_s + k / self.spec.sample_rate_hz) / self._scale
+
+    def node_time_of(self, counter: ArrayLike) -> FloatArray:
+        """Node-clock stamp (s) of samples ``counter``."""
+        return self.spec.start_offset_s + np.asarray(counter, dtype=float) / self.spec.sample_rate_hz
+
+    def force_saturation(self, on: bool = True) -> None:
+        """Fault injection: pin every output at + full scale (a saturated / failed sensor)."""
+        self._forced_saturation = bool(on)
+
+    def sample(self, motion: PlatformMotionLike) -> SampleBlock:
+        """Samples taken while the platform moved as ``motion`` (up to its last instant).
+
+        Parameters
+        ----------
+        motion
+            Platform motion about its centre on the plant grid: ``time_s`` (n,), ``twist``, ``rate``,
+            ``accel``, optional ``jerk`` (n, 6).
+
+        Returns
+        -------
+        SampleBlock
+            counter, node-clock time_s, accel (n, 3) m/s² and / or gyro (n, 3) rad/s.
+        """
+        tg_new = np.asarray(motion.time_s, dtype=float)
+        if tg_new.size == 0:
+            return self._empty()
+        t_last = float(tg_new[-1])
+        # samples with bench instant ≤ t_last
+        k_end = int(np.floor((t_last * self._scale - self.spec.start_offset_s) * self.spec.sample_rate_hz
+                             + 1e-9)) + 1
+        k_end = max(k_end, self._next)
+        counter = np.arange(self._next, k_end, dtype=np.int64)
+        jerk_new = getattr(motion, "jerk", None)
+        t0, x0, v0, a0, j0 = self._last
+        if not np.isfinite(t0):
+            # at rest until the first block: at t = 0 when the grid starts after it (the plant's rest state)
+            t0 = 0.0 if tg_new[0] > 0 else float(tg_new[0]) - 1.0
+        tg = np.concatenate([[t0], tg_new])
+        tw = np.vstack([x0, motion.twist])
+        rt = np.vstack([v0, motion.rate])
+        ac = np.vstack([a0, motion.accel])
+        jk = None if jerk_new is None or j0 is None else np.vstack([j0, jerk_new])
+        self._last = (t_last, np.asarray(motion.twist[-1], dtype=float), np.asarray(motion.rate[-1], dtype=float),
+                      np.asarray(motion.accel[-1], dtype=float),
+                      None if jerk_new is None else np.asarray(jerk_new[-1], dtype=float))
+        self._next = k_end
+        if counter.size == 0:
+            return self._empty()
+        t = np.maximum(self.bench_time_of(counter), tg[0])
+        spec = self.spec
+        accel = gyro = None
+        n = counter.size
+        if spec.accel:
+            theta = _hermite(t, tg, tw[:, 3:], rt[:, 3:])
+            acc = _hermite(t, tg, ac, None if jk is None else jk)
+            twist = np.zeros((n, 6))
+            twist[:, 3:] = theta
+            f = specific_force(spec.position_m, spec.orientation, twist, acc)
+            f = f + spec.accel_bias + self._sigma_a * self._rng.standard_normal((n, 3))
+            accel = self._digitise(f, spec.accel_lsb, spec.accel_full_scale)
+        if spec.gyro:
+            rate6 = np.zeros((n, 6))
+            rate6[:, 3:] = _hermite(t, tg, rt[:, 3:], ac[:, 3:])
+            w = angular_rate(spec.orientation, rate6)
+            w = w + spec.gyro_bias + self._sigma_g * self._rng.standard_normal((n, 3))
+            gyro = self._digitise(w, spec.gyro_lsb, spec.gyro_full_scale)
+        return SampleBlock(sensor=spec.name, counter=counter, time_s=self.node_time_of(counter), accel=accel,
+                           gyro=gyro, lost_before=0)
+
+    def _digitise(self, x: FloatArray, lsb: float, full_scale: float) -> FloatArray:
+        if self._forced_saturation:
+            x = np.full_like(x, full_scale)
+        sat = np.abs(x) >= full_scale
+        self.saturated_samples += int(np.count_nonzero(np.any(sat, axis=1)))
+        x = np.clip(x, -full_scale, full_scale)
+        if lsb > 0:
+            top = np.floor(full_scale / lsb) * lsb
+            x = np.clip(np.round(x / lsb) * lsb, -top, top)
+        return x
+
+    def _empty(self) -> SampleBlock:
+        z = np.zeros((0, 3))
+        return SampleBlock(sensor=self.spec.name, counter=np.zeros(0, dtype=np.int64), time_s=np.zeros(0),
+                           accel=z if self.spec.accel else None, gyro=z.copy() if self.spec.gyro else None)
+
+
+def base_platform_motion(time_s: ArrayLike, twist: ArrayLike, rate: ArrayLike, accel: ArrayLike,
+                         jerk: ArrayLike | None = None) -> PlatformMotion:
+    """Bundle a base twist about B (e.g. ``BaseMotion.twist()`` etc.) as a :class:`PlatformMotion`."""
+    return PlatformMotion(time_s=np.asarray(time_s, dtype=float), twist=np.asarray(twist, dtype=float),
+                          rate=np.asarray(rate, dtype=float), accel=np.asarray(accel, dtype=float),
+                          jerk=None if jerk is None else np.asarray(jerk, dtype=float))

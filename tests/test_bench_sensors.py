@@ -1,0 +1,171 @@
+"""Simulated sensors: the contract's physics, own clocks, interpolation, noise, bias, LSB, saturation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.errors import BenchError
+from bench.sim.excitation import SineSweep
+from bench.sim.plant import IsolatorPlant
+from bench.sim.sensors import (
+    PlatformMotion,
+    SensorError,
+    SensorSpec,
+    SimulatedSensor,
+    angular_rate,
+    base_platform_motion,
+    specific_force,
+)
+from ident.formulation import system_matrices
+from ident.psd import G0
+from ident.transmissibility import transmissibility_response
+
+# sensor x along platform −y, sensor y along platform +x, z up
+ROT = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+DT = 1.0 / 4000.0
+W = 2 * np.pi * 37.0
+AMP = np.array([1e-4, -2e-4, 3e-4, 1e-3, -2e-3, 5e-4])
+
+
+def _sine(t: np.ndarray) -> PlatformMotion:
+    tt = np.asarray(t)[:, None]
+    return PlatformMotion(time_s=np.asarray(t), twist=AMP * np.sin(W * tt), rate=AMP * W * np.cos(W * tt),
+                          accel=-AMP * W**2 * np.sin(W * tt), jerk=-AMP * W**3 * np.cos(W * tt))
+
+
+def _ideal(**kw) -> SensorSpec:
+    base = dict(name="p1", platform="payload", position_m=np.array([0.1, 0.05, 0.02]), orientation=ROT,
+                sample_rate_hz=2000.0, accel=True, gyro=True, accel_noise_density=0.0, gyro_noise_density=0.0,
+                accel_lsb=0.0, gyro_lsb=0.0)
+    base.update(kw)
+    return SensorSpec(**base)
+
+
+def test_contract_formula_at_rest_and_by_hand():
+    # at rest, axes aligned: +g0 on z
+    f = specific_force([0.3, 0, 0], np.eye(3), np.zeros((1, 6)), np.zeros((1, 6)))
+    assert np.allclose(f, [[0, 0, G0]])
+    # a tilt θy = +0.01 rad: gravity leaks into x as −g0 (θ × e_z)_x = −g0 θy
+    f = specific_force([0, 0, 0], np.eye(3), [[0, 0, 0, 0, 0.01, 0]], np.zeros((1, 6)))
+    assert np.allclose(f, [[-G0 * 0.01, 0, G0]])
+    # θ̈z = 2 rad/s² at r = (0.1, 0, 0): tangential +0.2 m/s² along y; read by the rotated sensor on its −x
+    f = specific_force([0.1, 0, 0], ROT, np.zeros((1, 6)), [[0, 0, 0, 0, 0, 2.0]])
+    assert np.allclose(f, [[-0.2, 0, G0]])
+    assert np.allclose(angular_rate(ROT, [[0, 0, 0, 0.5, 0, 0]]), [[0, 0.5, 0]])
+
+
+def test_samples_follow_own_clock_and_interpolate_exactly():
+    spec = _ideal(clock_ppm=50.0, start_offset_s=3e-4)
+    sensor = SimulatedSensor(spec)
+    blocks = [sensor.sample(_sine((np.arange(400) + 1 + 400 * b) * DT)) for b in range(10)]
+    counter = np.concatenate([b.counter for b in blocks])
+    assert np.array_equal(counter, np.arange(counter.size))
+    # last sample not after t = 1 s: k ≤ (1·(1 + 50 ppm) − 0.3 ms)·2000
+    assert counter[-1] == int(np.floor((1.0 * (1 + 50e-6) - 3e-4) * 2000))
+    time_s = np.concatenate([b.time_s for b in blocks])
+    assert np.allclose(time_s, 3e-4 + counter / 2000.0, rtol=0, atol=1e-12)
+    tb = sensor.bench_time_of(counter)
+    assert np.all(np.diff(tb) == pytest.approx(1 / (2000.0 * (1 + 50e-6)), rel=1e-9))
+    truth = _sine(tb)
+    fa = specific_force(spec.position_m, ROT, truth.twist, truth.accel)
+    fg = angular_rate(ROT, truth.rate)
+    acc = np.concatenate([b.accel for b in blocks])
+    gyr = np.concatenate([b.gyro for b in blocks])
+    dyn = np.abs(fa - fa.mean(axis=0)).max()
+    # first sample falls between the rest state at t = 0 and the grid: skip it
+    assert np.abs(acc[1:] - fa[1:]).max() < 1e-6 * dyn  # cubic Hermite with the jerk
+    assert np.abs(gyr[1:] - fg[1:]).max() < 1e-6 * np.abs(fg).max()
+
+
+def test_linear_interpolation_without_jerk_is_coarser():
+    spec = _ideal(gyro=False, clock_ppm=120.0, start_offset_s=1e-4)  # instants off the plant grid
+    s_h, s_l = SimulatedSensor(spec), SimulatedSensor(spec)
+    tg = (np.arange(4000) + 1) * DT
+    m = _sine(tg)
+    a_h = s_h.sample(m).accel
+    a_l = s_l.sample(PlatformMotion(m.time_s, m.twist, m.rate, m.accel, None)).accel
+    tb = s_h.bench_time_of(np.arange(a_h.shape[0]))
+    truth = _sine(tb)
+    fa = specific_force(spec.position_m, ROT, truth.twist, truth.accel)
+    e_h, e_l = np.abs(a_h - fa)[1:].max(), np.abs(a_l - fa)[1:].max()
+    dyn = np.abs(fa - fa.mean(axis=0)).max()
+    assert e_h < 1e-6 * dyn < e_l < 1e-2 * dyn
+
+
+def test_noise_bias_quantisation_and_saturation():
+    fs = 1000.0
+    spec = SensorSpec(name="b1", platform="base", position_m=np.zeros(3), sample_rate_hz=fs, accel=True, gyro=True,
+                      accel_noise_density=2e-3, gyro_noise_density=1e-4, accel_bias=np.array([0.05, -0.02, 0.0]),
+                      gyro_bias=np.array([0.0, 0.0, 0.01]), accel_lsb=1e-3, gyro_lsb=1e-5, seed=7)
+    s = SimulatedSensor(spec)
+    tg = (np.arange(40000) + 1) * DT
+    z = np.zeros((tg.size, 6))
+    b = s.sample(PlatformMotion(tg, z, z, z))
+    a = b.accel
+    assert a.shape == (10001, 3)  # t = 0 … 10 s inclusive
+    sigma = 2e-3 * np.sqrt(fs / 2)
+    assert np.allclose(a.mean(axis=0), [0.05, -0.02, G0], rtol=0, atol=4 * sigma / np.sqrt(a.shape[0]))
+    assert np.std(a[:, 0]) == pytest.approx(2e-3 * np.sqrt(fs / 2), rel=0.05)
+    assert np.std(b.gyro[:, 2]) == pytest.approx(1e-4 * np.sqrt(fs / 2), rel=0.05)
+    assert np.allclose(a / 1e-3, np.round(a / 1e-3), atol=1e-6)  # on the LSB grid
+    # same seed, same samples; another seed, other noise
+    again = SimulatedSensor(spec).sample(PlatformMotion(tg, z, z, z))
+    assert np.array_equal(again.accel, a)
+    other = SimulatedSensor(SensorSpec(**{**spec.__dict__, "seed": 8})).sample(PlatformMotion(tg, z, z, z))
+    assert not np.array_equal(other.accel, a)
+    # saturation at full scale: a 3 g sine on a 2 g sensor is clipped
+    sat = SimulatedSensor(SensorSpec(name="s", platform="base", position_m=np.zeros(3), sample_rate_hz=fs,
+                                     accel_full_scale=2 * G0, accel_noise_density=0.0, accel_lsb=0.0))
+    acc6 = np.zeros((tg.size, 6))
+    acc6[:, 0] = 3 * G0 * np.sin(2 * np.pi * 20 * tg)
+    out = sat.sample(PlatformMotion(tg, np.zeros_like(acc6), np.zeros_like(acc6), acc6)).accel
+    assert out[:, 0].max() == pytest.approx(2 * G0) and out[:, 0].min() == pytest.approx(-2 * G0)
+    assert sat.saturated_samples > 0
+    sat.force_saturation()
+    forced = sat.sample(PlatformMotion(tg + tg[-1], np.zeros_like(acc6), np.zeros_like(acc6), acc6 * 0)).accel
+    assert np.all(forced == 2 * G0)
+
+
+def test_base_sensor_on_a_sweep_sees_the_drive():
+    sw = SineSweep.create("Tx", 5.0, 20.0, "0.5g", rate_oct_per_min=60.0, ramp_s=0.2)
+    tg = (np.arange(int(sw.duration_s / DT)) + 1) * DT
+    m = sw.motion(tg)
+    spec = _ideal(name="b1", platform="base", orientation=np.eye(3), gyro=False, position_m=np.array([0.1, 0, 0]))
+    s = SimulatedSensor(spec)
+    b = s.sample(base_platform_motion(tg, m.twist(), m.twist_rate(), m.twist_accel()))
+    mid = (b.time_s > 0.5) & (b.time_s < sw.duration_s - 0.5)
+    assert np.abs(b.accel[mid, 0]).max() / G0 == pytest.approx(0.5, rel=5e-3)
+    assert np.allclose(b.accel[:, 2], G0)
+
+
+def test_payload_sensor_on_the_plant(paper_spec):
+    """A payload sensor at the centre reads the base motion through the model's H_zz (after the transient)."""
+    sm = system_matrices(paper_spec.isolator)
+    plant = IsolatorPlant(sm, DT)
+    tg = (np.arange(8000) + 1) * DT
+    w = 2 * np.pi * 1.0
+    p = np.zeros((tg.size, 6))
+    v = np.zeros_like(p)
+    a = np.zeros_like(p)
+    p[:, 2], v[:, 2], a[:, 2] = 1e-3 * np.sin(w * tg), 1e-3 * w * np.cos(w * tg), -1e-3 * w**2 * np.sin(w * tg)
+    r = plant.payload_about_centre(plant.advance(p, v, a))
+    s = SimulatedSensor(_ideal(orientation=np.eye(3), gyro=False, position_m=np.zeros(3)))
+    b = s.sample(r)
+    late = b.time_s > 1.5
+    tb = s.bench_time_of(b.counter)
+    h = transmissibility_response(sm, np.array([1.0])).element("Tz", "Tz")[0]
+    expected = -1e-3 * w**2 * np.imag(h * np.exp(1j * w * tb[late]))
+    assert np.abs(b.accel[late, 2] - G0 - expected).max() < 1e-3 * 1e-3 * w**2
+
+
+def test_invalid_specs():
+    with pytest.raises(SensorError, match="orientation"):
+        _ideal(orientation=np.ones((3, 3)))
+    with pytest.raises(SensorError, match="platform"):
+        _ideal(platform="roof")
+    with pytest.raises(SensorError, match="sample_rate_hz"):
+        _ideal(sample_rate_hz=0.0)
+    assert issubclass(SensorError, BenchError)
+    meta = _ideal().to_metadata()
+    assert meta["platform"] == "payload" and meta["orientation"] == ROT.tolist() and meta["gyro"] is True
