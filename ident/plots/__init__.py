@@ -1,5 +1,1 @@
-"""Plots of ident's data objects (matplotlib, Agg backend).  Each ``*_plot`` returns the Figure."""
-
-import matplotlib
-
-matplotlib.use("Agg")
+"""Plots of identification results (matplotlib, Agg backend); each function writes one figure file."""
