@@ -208,3 +208,71 @@ def diagnose(motion: MotionChannels, isolator: Isolator, config: HealthConfig | 
     post, _ = forward(blocks, cfg.prior)
     return HealthResult(hypotheses=bank.hypotheses, block_time_s=times, posterior=post, block_loglik=blocks,
                         events=events_from_posterior(bank.hypotheses, times, post))
+
+
+class HealthMonitor:
+    """Streaming diagnosis: evidence accumulates block by block over successive trailing windows.
+
+    Each :meth:`update` gets the band-passed channels of a trailing window of data (which may overlap the
+    previous one); its blocks are placed on an absolute grid (``origin_s`` + i · block), and only complete
+    blocks later than those already counted, and at least ``settle_s`` after the window's start (the filters
+    restart from zero on each window), add evidence.
+
+    Parameters
+    ----------
+    bank
+        Hypothesis bank at the data's sample rate.
+    origin_s
+        Time of the block grid's origin (s).
+    """
+
+    def __init__(self, bank: HypothesisBank, origin_s: float = 0.0) -> None:
+        self.bank = bank
+        self.config = bank.config
+        self.origin_s = origin_s
+        self.last_block = -1
+        self.log_alpha: FloatArray | None = None
+        self.best_index = 0
+        self.times: list[float] = []
+        self.posterior: list[FloatArray] = []
+
+    @property
+    def best(self) -> Hypothesis | None:
+        """Most probable hypothesis so far (None before any evidence)."""
+        return self.bank.hypotheses[self.best_index] if self.posterior else None
+
+    def update(self, motion: MotionChannels) -> tuple[HealthEvent, ...]:
+        """Add the evidence of the new complete blocks in ``motion``; returns the state changes."""
+        cfg = self.config
+        t = motion.time_s
+        if t.size < 2:
+            return ()
+        ll = self.bank.sample_loglik(motion)
+        mask = evidence_mask(motion.valid, 1.0 / motion.dt, cfg.settle_s)
+        idx = np.floor((t - self.origin_s) / cfg.block_s + 1e-9).astype(np.int64)
+        first_ok = t[0] + cfg.settle_s
+        per_block = max(int(round(cfg.block_s / motion.dt)), 1)
+        blocks: list[FloatArray] = []
+        ends: list[float] = []
+        done = self.last_block
+        for b in range(max(self.last_block + 1, int(idx[0])), int(idx[-1])):  # the last index may be partial
+            sel = idx == b
+            if not sel.any():
+                continue
+            if self.origin_s + b * cfg.block_s < first_ok:
+                continue
+            count = int(sel.sum())
+            if count < per_block // 2:
+                continue
+            blocks.append(np.where(mask[sel, None], ll[sel], 0.0).sum(axis=0))
+            ends.append(float(t[sel][-1]))
+            done = b
+        if not blocks:
+            return ()
+        post, self.log_alpha = forward(np.array(blocks), cfg.prior, self.log_alpha)
+        self.last_block = done
+        events = events_from_posterior(self.bank.hypotheses, np.array(ends), post, previous=self.best_index)
+        self.best_index = int(np.argmax(post[-1]))
+        self.times += ends
+        self.posterior += list(post)
+        return events

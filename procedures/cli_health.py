@@ -1,0 +1,164 @@
+"""``isobench health``: replay, fleet, live and simulate.
+
+Exit codes: 0 when every flight ends intact or holds no base/payload IMU stream (the latter reported as a
+plain finding), 1 when at least one flight ends with a leg broken or degraded, 2 for bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+EXIT_OK, EXIT_FAIL = 0, 1
+
+
+def register(subparsers: Any) -> None:
+    """Add ``health`` and its sub-commands."""
+    health = subparsers.add_parser("health", help="in-flight leg health from MAVLink telemetry",
+                                   description=__doc__)
+    sub = health.add_subparsers(dest="health_command", required=True, parser_class=type(health))
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--flight", metavar="FILE", help="flight configuration TOML (default: the design's "
+                       "convention on procedures/isolators/paper.toml, rigid-body)")
+
+    def fleet_options(p: argparse.ArgumentParser) -> None:
+        p.add_argument("logs", nargs="+", metavar="FLIGHT.tlog")
+        common(p)
+        p.add_argument("--json", action="store_true", help="print the result as JSON")
+        p.add_argument("--report", metavar="DIR", help="write PNG plots and an HTML page per flight")
+        p.add_argument("--workers", type=int, default=1, metavar="N", help="local worker processes")
+        p.add_argument("--dask", metavar="ADDRESS", help="run on a dask.distributed scheduler")
+        p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    replay = sub.add_parser("replay", help="diagnose .tlog files")
+    fleet_options(replay)
+    replay.set_defaults(func=cmd_replay)
+    fleet = sub.add_parser("fleet", help="diagnose many .tlog files and summarise by final state")
+    fleet_options(fleet)
+    fleet.set_defaults(func=cmd_fleet)
+
+    live = sub.add_parser("live", help="monitor live UDP telemetry; print state changes, send STATUSTEXT")
+    common(live)
+    live.add_argument("--udp", default="127.0.0.1:14550", metavar="HOST:PORT", help="address to bind")
+    live.add_argument("--reply-to", metavar="HOST:PORT", help="STATUSTEXT destination (default: the sender)")
+    live.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
+    live.add_argument("--idle-timeout", type=float, metavar="S", help="stop after S seconds without data")
+    live.add_argument("--window", type=float, default=12.0, metavar="S", help="trailing analysis window (s)")
+    live.set_defaults(func=cmd_live)
+
+    sim = sub.add_parser("simulate", help="write a simulated flight as a real .tlog")
+    common(sim)
+    sim.add_argument("--duration", type=float, required=True, metavar="S")
+    sim.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                     help="broken-leg:N@T or degraded-leg:N:FRACTION@T (repeatable)")
+    sim.add_argument("--seed", type=int, default=0, metavar="K")
+    sim.add_argument("-o", "--output", required=True, metavar="FLIGHT.tlog")
+    sim.set_defaults(func=cmd_simulate)
+
+
+def _workers(n: int) -> int:
+    from ident.errors import InputError
+
+    if n < 1:
+        raise InputError(f"--workers {n}: must be ≥ 1")
+    return n
+
+
+def _replay(args: argparse.Namespace) -> list[dict[str, Any]]:
+    from procedures.health import progress_printer, replay_many, write_fleet_index
+
+    summaries = replay_many(args.logs, args.flight, workers=_workers(args.workers), dask_address=args.dask,
+                            report_dir=args.report, progress=progress_printer(args.quiet))
+    if args.report:
+        write_fleet_index(summaries, Path(args.report))
+    return summaries
+
+
+def _code(summaries: list[dict[str, Any]]) -> int:
+    bad = any(s["final"]["state"] in ("leg_broken", "leg_degraded") for s in summaries)
+    return EXIT_FAIL if bad else EXIT_OK
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    """``isobench health replay``."""
+    summaries = _replay(args)
+    if args.json:
+        print(json.dumps({"flights": summaries}))
+    else:
+        for s in summaries:
+            c = s["counts"]
+            print(f"{s['file']}: {s['finding']}")
+            print(f"  {c['frames']} frames, {c['crc_failures']} CRC failures, {c['bad_bytes']} bad bytes, "
+                  f"{c['foreign_system']} from other systems, {s['duration_s']:.1f} s")
+            for e in s["events"]:
+                leg = f" leg {e['leg']}" if e["leg"] else ""
+                print(f"  t = {e['t_s']:9.2f} s  {e['state']}{leg}  (p = {e['probability']:.3f})")
+    return _code(summaries)
+
+
+def cmd_fleet(args: argparse.Namespace) -> int:
+    """``isobench health fleet``: replay plus a summary by final state."""
+    summaries = _replay(args)
+    tally: dict[str, int] = {}
+    for s in summaries:
+        f = s["final"]
+        key = f["state"] if not f.get("leg") else f"{f['state']} {f['leg']}"
+        tally[key] = tally.get(key, 0) + 1
+    if args.json:
+        print(json.dumps({"flights": summaries, "summary": tally}))
+    else:
+        for s in summaries:
+            print(f"{s['file']}: {s['finding']}")
+        print("summary: " + ", ".join(f"{k}: {v}" for k, v in sorted(tally.items())))
+    return _code(summaries)
+
+
+def cmd_live(args: argparse.Namespace) -> int:
+    """``isobench health live``."""
+    from procedures.health import live_monitor, load_flight
+
+    flight = load_flight(args.flight)
+
+    def ready(addr: tuple[str, int]) -> None:
+        print(f"isobench: listening on {addr[0]}:{addr[1]}", file=sys.stderr, flush=True)
+
+    try:
+        summary = live_monitor(args.udp, flight, duration_s=args.duration, idle_timeout_s=args.idle_timeout,
+                               window_s=args.window, reply_to=args.reply_to, ready=ready)
+    except KeyboardInterrupt:
+        return 3
+    print(json.dumps({"final": summary.final, "frames": summary.frames, "crc_failures": summary.crc_failures,
+                      "foreign_system": summary.foreign_system, "samples": summary.samples}))
+    return EXIT_FAIL if summary.final["state"] in ("leg_broken", "leg_degraded") else EXIT_OK
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """``isobench health simulate``."""
+    from bench.sim.flight import FlightSimConfig, ImuModel, parse_faults, simulate_flight, write_flight_tlog
+    from procedures.health import load_flight
+
+    flight = load_flight(args.flight)
+    faults = parse_faults(args.fault)
+    imus = {}
+    for role in ("base", "payload"):
+        g = flight.geometry[role]
+        imus[role] = ImuModel(position_m=tuple(float(v) for v in g.position_m),  # type: ignore[arg-type]
+                              orientation=tuple(tuple(float(v) for v in row) for row in g.orientation))
+    cfg = FlightSimConfig(duration_s=args.duration, faults=faults, seed=args.seed, base_imu=imus["base"],
+                          payload_imu=imus["payload"], formulation=flight.formulation)
+    sim = simulate_flight(flight.spec, cfg)
+    sel = flight.selection
+    if sel.message.message != "HIGHRES_IMU" or sel.streams["base"].component_id != sel.streams["payload"].component_id:
+        from ident.errors import InputError
+
+        raise InputError(f"{flight.source}: simulate writes HIGHRES_IMU from one component only")
+    frames = write_flight_tlog(sim, args.output, system_id=sel.system_id,
+                               component_id=sel.streams["base"].component_id,
+                               base_id=sel.streams["base"].imu_id, payload_id=sel.streams["payload"].imu_id)
+    print(json.dumps({"file": args.output, "frames": frames, "duration_s": args.duration, "seed": args.seed,
+                      "faults": [f.spec() for f in faults]}))
+    return EXIT_OK
