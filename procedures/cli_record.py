@@ -93,7 +93,8 @@ def _print_text(d: dict[str, Any], max_events: int) -> None:
         p(f"{d['file']}: not an isobench recording — MCAP from {d['library'] or 'an unknown writer'}"
           f"{' (profile ' + d['profile'] + ')' if d['profile'] else ''}; generic summary")
     comp = ", ".join(f"{n} {k or 'uncompressed'}" for k, n in sorted(d["chunk_compressions"].items())) or "none"
-    p(f"duration: {d['duration_s']:.3f} s   messages: {d['messages']}   chunks: {comp}   size: {_size(d['size_bytes'])}")
+    p(f"duration: {d['duration_s']:.3f} s   messages: {d['messages']}   chunks: {comp}   "
+      f"size: {_size(d['size_bytes'])}")
     if d["truncated"]:
         p(f"TRUNCATED: {d['incomplete_bytes']} bytes after the last complete record are unreadable")
     if d.get("excitation"):
@@ -109,7 +110,8 @@ def _print_text(d: dict[str, Any], max_events: int) -> None:
     if "sensors" in d:
         p(f"raw CAN frames: {d['raw_frames']}")
         p("sensors:")
-        p(f"  {'name':<12} {'platform':<8} {'samples':>9} {'rate Hz':>9} {'measured':>9} {'lost':>6} {'gaps':>5}  inst.")
+        p(f"  {'name':<12} {'platform':<8} {'samples':>9} {'rate Hz':>9} {'measured':>9} {'lost':>6} {'gaps':>5}"
+          "  inst.")
         for s in d["sensors"]:
             inst = "+".join(x for x in ("accel", "gyro") if s[x])
             rate = "-" if s["sample_rate_hz"] is None else f"{s['sample_rate_hz']:.1f}"
