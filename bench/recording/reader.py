@@ -612,6 +612,9 @@ def _sensor_records(name: str, meta: dict[str, str], blocks: dict[str, list[Samp
     for sensor in list(described) + [s for s in blocks if s not in described]:
         d = described.get(sensor, {})
         counter, time_s, accel, gyro, lost = _concat_blocks(blocks.get(sensor, []))
+        if not blocks.get(sensor):  # described but no samples (yet): empty arrays for its instruments
+            accel = np.zeros((0, 3)) if d.get("accel", True) else None
+            gyro = np.zeros((0, 3)) if d.get("gyro", False) else None
         rate = float(d["sample_rate_hz"]) if d.get("sample_rate_hz") else float("nan")
         if not np.isfinite(rate) and time_s.size > 1 and time_s[-1] > time_s[0]:
             rate = float((counter[-1] - counter[0]) / (time_s[-1] - time_s[0]))
