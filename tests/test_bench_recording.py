@@ -339,7 +339,8 @@ CHILD = textwrap.dedent("""
     while True:
         c = np.arange(k * 100, (k + 1) * 100)
         rec.write_samples(SampleBlock("b1", c, c / 1000.0, np.column_stack([c, -c, 2 * c]).astype(float), None))
-        rec.write_can_frames([can.Message(timestamp=i / 1e4, arbitration_id=i % 2048, data=(i % 2**32).to_bytes(4, "little"))
+        rec.write_can_frames([can.Message(timestamp=i / 1e4, arbitration_id=i % 2048,
+                                          data=(i % 2**32).to_bytes(4, "little"))
                               for i in range(k * 50, (k + 1) * 50)])
         k += 1
         if k % 25 == 0:
