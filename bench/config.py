@@ -10,14 +10,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
 
 from drivers.can.bus import BusConfig
 from drivers.can.protocol import MAX_SENSOR_NODES
 from ident.errors import InputError
+from ident.linalg import FloatArray
 from ident.toml_fields import Fields, load_toml
 
-FloatArray = NDArray[np.float64]
 PLATFORMS = ("base", "payload")
 G0 = 9.80665
 
@@ -337,10 +336,10 @@ def parse_bench_config(data: dict[str, object], source: str, text: str = "",
     sensors = tuple(_sensor(f) for f in root.tables("sensors"))
     if not sensors:
         raise root.error("sensors", "at least one [[sensors]] entry is needed")
-    for key, values in (("name", [x.name for x in sensors]), ("node", [x.node for x in sensors])):
-        dup = {v for v in values if values.count(v) > 1}
+    for key, values in (("name", [x.name for x in sensors]), ("node", [str(x.node) for x in sensors])):
+        dup = sorted({v for v in values if values.count(v) > 1})
         if dup:
-            raise root.error("sensors", f"{key} {sorted(dup)[0]!r} used twice")
+            raise root.error("sensors", f"{key} {dup[0]} used twice")
     sim_f = root.table("sim", {})
     sim_f.reject_unknown(("isolator", "formulation", "plant_rate_hz", "control_loop_hz"))
     iso: Path | None = None

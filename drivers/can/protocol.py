@@ -8,7 +8,7 @@ Every frame of the bench is defined in ``isobench.dbc`` (shipped as package data
 0x100-12F  host commands (``SHAKER_CMD``, ``STAGE_CMD``, ``SENSOR_CMD``)
 0x101...   acknowledgements (``SHAKER_ACK``, ``STAGE_ACK``, ``SENSOR_ACK_n`` at 0x140+n)
 0x200-21F  sensor streaming (``SENSOR_ACC_n`` 0x200+n, ``SENSOR_IMU_n`` 0x210+n)
-0x300-31F  status (``SHAKER_STATUS``, ``STAGE_STATUS`` at 100 Hz, ``SENSOR_STATUS_n`` at 10 Hz)
+0x300-31F  status (``SHAKER_STATUS``, ``STAGE_STATUS`` at ≥ 50 Hz, ``SENSOR_STATUS_n`` at 1 Hz)
 0x700-71F  heartbeats (``HOST_HEARTBEAT``, ``SHAKER_HEARTBEAT``, ``STAGE_HEARTBEAT``, ``SENSOR_HEARTBEAT_n``)
 =========  ==========================================================
 

@@ -9,6 +9,7 @@ cantools frame by frame.
 
 from __future__ import annotations
 
+import binascii
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -37,8 +38,16 @@ def _crc_table() -> NDArray[np.uint32]:
 _CRC_TABLE = _crc_table()
 
 
+#: Below this many frames a per-frame C loop (binascii) beats the column-wise table lookup.
+_CRC_VECTOR_MIN = 256
+
+
 def crc16_batch(data: NDArray[np.uint8], nbytes: int = CRC_BYTES) -> NDArray[np.uint32]:
     """CRC-16/CCITT-FALSE of the first ``nbytes`` bytes of every row of ``data`` (N, L) → (N,)."""
+    if data.shape[0] < _CRC_VECTOR_MIN:
+        raw = np.ascontiguousarray(data[:, :nbytes]).tobytes()
+        return np.array([binascii.crc_hqx(raw[i:i + nbytes], 0xFFFF) for i in range(0, len(raw), nbytes)],
+                        dtype=np.uint32).reshape(data.shape[0])
     cols = np.ascontiguousarray(data[:, :nbytes].T).astype(np.uint32)
     crc = np.full(data.shape[0], 0xFFFF, dtype=np.uint32)
     for col in cols:
@@ -65,11 +74,19 @@ class _FieldGroup:
         self.scale = np.array([float(s.scale) for s in sigs])
         self.offset = np.array([float(s.offset) for s in sigs])
         self.aligned = bool(np.all(start % 8 == 0) and np.all(self.length % 8 == 0))
+        # fast path: consecutive 16-bit little-endian signals of one signedness → a numpy view
+        self.view: tuple[int, int, str] | None = None
+        if (self.aligned and np.all(self.length == 16) and np.all(np.diff(self.byte0) == 2)
+                and (self.signed.all() or not self.signed.any())):
+            self.view = (int(self.byte0[0]), int(self.byte0[0]) + 2 * len(sigs), "<i2" if self.signed[0] else "<u2")
         self.lo = np.where(self.signed, -(2 ** (self.length - 1)), 0).astype(np.int64)
         self.hi = np.where(self.signed, 2 ** (self.length - 1) - 1, 2 ** self.length - 1).astype(np.int64)
 
     def raw(self, data: NDArray[np.uint8]) -> NDArray[np.int64]:
         """Raw integer values (N, k); ``data`` must be padded by ``nbytes`` zero bytes."""
+        if self.view is not None:
+            a, b, dt = self.view
+            return np.ascontiguousarray(data[:, a:b]).view(dt).astype(np.int64)
         acc = data[:, self.byte0].astype(np.uint64)
         for j in range(1, self.nbytes):
             acc |= data[:, self.byte0 + j].astype(np.uint64) << np.uint64(8 * j)
@@ -95,6 +112,10 @@ class _FieldGroup:
         """Write raw values (N, k) into ``out`` (N, L) (byte-aligned signals only)."""
         if not self.aligned:
             raise ProtocolError("packing needs byte-aligned signals")
+        if self.view is not None:
+            a, b, dt = self.view
+            out[:, a:b] = raw.astype(dt).view(np.uint8).reshape(raw.shape[0], b - a)
+            return
         u = raw.astype(np.int64) & self.mask.astype(np.int64)
         nb = self.length // 8
         for j in range(self.nbytes):
