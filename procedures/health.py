@@ -157,13 +157,15 @@ def load_flight(path: str | Path | None = None) -> FlightConfig:
     try:
         prior = SwitchingPrior(switch_probability=d.number("switch_probability", 1e-6),
                                initial_intact=d.number("initial_intact", 0.999),
-                               tempering=d.number("tempering", 0.2))
+                               tempering=d.number("tempering", 0.2),
+                               max_block_evidence=d.number("max_block_evidence", 6.0))
     except InputError as exc:
         raise d.error("switch_probability", str(exc)) from None
     health = HealthConfig(formulation=check_formulation(formulation),
                           degraded_fraction=frac if 0 < frac < 1 else None,
                           block_s=d.number("block_s", 0.25, positive=True), band_hz=_band(d, "band_hz", (2.0, 40.0)),
-                          noise=noise, prior=prior, settle_s=d.number("settle_s", 1.0, minimum=0.0))
+                          noise=noise, prior=prior, settle_s=d.number("settle_s", 1.0, minimum=0.0),
+                          gap_settle_s=d.number("gap_settle_s", 0.25, minimum=0.0))
     tr = root.table("tracks", {})
     tracks = TrackSettings(window_s=tr.number("window_s", 4.0, positive=True), hop_s=tr.number("hop_s", 2.0,
                                                                                                positive=True),
@@ -554,4 +556,31 @@ def cpu_count() -> int:
 
 __all__ = ["FlightAnalysis", "FlightConfig", "GeometricallyUnstable", "LiveSummary", "NO_STREAM", "TrackSettings",
            "analyse_log", "bank_for", "default_flight_path", "live_monitor", "load_flight", "replay_file",
-           "replay_many", "write_fleet_index", "write_flight_report"]
+           "replay_many", "write_fleet_index", "write_flight_report", "diagnose_arrays"]
+
+
+def diagnose_arrays(flight_sim: Any, flight: FlightConfig | None = None, with_tracks: bool = False,
+                    drop_lost: bool = True) -> tuple[HealthResult, FrequencyTracks | None]:
+    """Diagnose a :class:`bench.sim.flight.SimulatedFlight` straight from its arrays (no tlog).
+
+    The samples are taken at their sent time stamps (vehicle clock with jitter, shifted to the log's time
+    base) and, with ``drop_lost``, thinned by the flight's own single-message loss probability, so the
+    array path sees the same kind of data as a replay of the written log.
+    """
+    fl = flight or load_flight()
+    cfg = flight_sim.config
+    rng = np.random.default_rng([cfg.seed, 0xA77A])
+    parts = []
+    for trace in (flight_sim.base, flight_sim.payload):
+        keep = rng.random(trace.time_s.size) >= (cfg.loss_probability if drop_lost else 0.0)
+        parts.append((trace.stamp_s[keep] - cfg.boot_offset_s, trace.accel[keep], trace.gyro[keep]))
+    aligned = align_imus(*parts[0], *parts[1])
+    sm = system_matrices(fl.spec.isolator, fl.formulation)
+    motion = motion_channels(aligned, fl.geometry["base"], fl.geometry["payload"], fl.spec.isolator.layout.height,
+                             sm.reference_point, fl.health.band_hz)
+    result = diagnose(motion, fl.spec.isolator, fl.health, bank_for(fl, aligned.rate_hz))
+    tracks = None
+    if with_tracks:
+        ts = fl.tracks
+        tracks = frequency_tracks(motion, fl.spec.isolator, fl.formulation, ts.window_s, ts.hop_s, ts.band_hz)
+    return result, tracks

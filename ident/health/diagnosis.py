@@ -47,7 +47,9 @@ class HealthConfig:
     noise : NoiseModel
     prior : SwitchingPrior
     settle_s : float
-        Evidence ignored after the start of the data and after any gap (s), while the filters settle.
+        Evidence ignored after the start of the data (s), while the filters settle.
+    gap_settle_s : float
+        Evidence ignored after a bridged gap (s).
     """
 
     formulation: str = "rigid-body"
@@ -57,6 +59,7 @@ class HealthConfig:
     noise: NoiseModel = field(default_factory=default_noise)
     prior: SwitchingPrior = field(default_factory=SwitchingPrior)
     settle_s: float = 1.0
+    gap_settle_s: float = 0.25
 
 
 @dataclass(frozen=True)
@@ -139,10 +142,12 @@ class HypothesisBank:
         return out
 
 
-def evidence_mask(valid: NDArray[np.bool_], rate_hz: float, settle_s: float) -> NDArray[np.bool_]:
-    """Samples whose evidence counts: valid, at least ``settle_s`` after the start and after any bridged gap."""
+def evidence_mask(valid: NDArray[np.bool_], rate_hz: float, settle_s: float,
+                  gap_settle_s: float = 0.1) -> NDArray[np.bool_]:
+    """Samples whose evidence counts: valid, ``settle_s`` after the start and ``gap_settle_s`` after a gap."""
     n = valid.size
     settle = int(round(settle_s * rate_hz))
+    gap_settle = max(int(round(gap_settle_s * rate_hz)), 1)
     bad = ~valid
     bad_idx = np.flatnonzero(bad)
     mask = valid.copy()
@@ -150,7 +155,7 @@ def evidence_mask(valid: NDArray[np.bool_], rate_hz: float, settle_s: float) -> 
     if bad_idx.size:
         spread = np.zeros(n + 1, dtype=np.int64)
         np.add.at(spread, bad_idx, 1)
-        np.add.at(spread, np.minimum(bad_idx + settle, n), -1)
+        np.add.at(spread, np.minimum(bad_idx + gap_settle, n), -1)
         mask &= np.cumsum(spread[:n]) == 0
     return mask
 
@@ -202,7 +207,7 @@ def diagnose(motion: MotionChannels, isolator: Isolator, config: HealthConfig | 
     rate = 1.0 / motion.dt
     per_block = max(int(round(cfg.block_s * rate)), 1)
     ll = bank.sample_loglik(motion)
-    mask = evidence_mask(motion.valid, rate, cfg.settle_s)
+    mask = evidence_mask(motion.valid, rate, cfg.settle_s, cfg.gap_settle_s)
     blocks, used = block_sums(ll, mask, per_block)
     times = motion.time_s[per_block - 1:used:per_block] if used else np.zeros(0)
     post, _ = forward(blocks, cfg.prior)
@@ -248,7 +253,7 @@ class HealthMonitor:
         if t.size < 2:
             return ()
         ll = self.bank.sample_loglik(motion)
-        mask = evidence_mask(motion.valid, 1.0 / motion.dt, cfg.settle_s)
+        mask = evidence_mask(motion.valid, 1.0 / motion.dt, cfg.settle_s, cfg.gap_settle_s)
         idx = np.floor((t - self.origin_s) / cfg.block_s + 1e-9).astype(np.int64)
         first_ok = t[0] + cfg.settle_s
         per_block = max(int(round(cfg.block_s / motion.dt)), 1)

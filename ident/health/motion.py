@@ -63,7 +63,10 @@ class AlignedImus:
 
 def _regular_times(t: FloatArray, period: float) -> tuple[NDArray[np.int64], float, float]:
     """Sample indices of a regularly sampled stream with jittered stamps, and the fitted t0, period."""
-    k = np.rint((t - t[0]) / period).astype(np.int64)
+    # index steps from neighbouring stamps (robust to jitter and to slow clock drift), then a straight-line
+    # fit of the stamps over the indices for the exact period and phase
+    steps = np.maximum(np.rint(np.diff(t) / period).astype(np.int64), 1)
+    k = np.concatenate([[0], np.cumsum(steps)])
     if k.size >= 3 and k[-1] > 0:
         slope, icpt = np.polyfit(k.astype(float), t, 1)
         return k, float(icpt), float(slope)

@@ -23,11 +23,17 @@ class SwitchingPrior:
     tempering : float
         Factor (0, 1] on the block log-likelihoods: innovations of neighbouring samples are not independent
         once the band-pass filter has coloured the noise, so the evidence is discounted accordingly.
+    max_block_evidence : float
+        Largest log-likelihood ratio (after tempering, nats) one block may contribute between any two
+        hypotheses.  With the switching prior this means no single block, however odd (a transient after
+        lost samples), can change the most probable state: a change needs consistent evidence over
+        several consecutive blocks.
     """
 
     switch_probability: float = 1e-6
     initial_intact: float = 0.999
     tempering: float = 0.2
+    max_block_evidence: float = 6.0
 
     def __post_init__(self) -> None:
         if not 0 < self.switch_probability < 0.5:
@@ -36,6 +42,8 @@ class SwitchingPrior:
             raise InputError(f"initial_intact: must lie in (0, 1), got {self.initial_intact}")
         if not 0 < self.tempering <= 1:
             raise InputError(f"tempering: must lie in (0, 1], got {self.tempering}")
+        if not self.max_block_evidence > 0:
+            raise InputError(f"max_block_evidence: must be positive, got {self.max_block_evidence}")
 
     def initial_log(self, n: int) -> FloatArray:
         """Log prior over ``n`` hypotheses at the start."""
@@ -70,7 +78,9 @@ def forward(block_loglik: FloatArray, prior: SwitchingPrior, log_alpha0: FloatAr
     la = prior.initial_log(h) if log_alpha0 is None else np.asarray(log_alpha0, float)
     first = log_alpha0 is None
     out = np.empty((b, h))
-    ll = prior.tempering * block_loglik
+    ll = prior.tempering * np.asarray(block_loglik, float)
+    if b:
+        ll = np.maximum(ll - ll.max(axis=1, keepdims=True), -prior.max_block_evidence)
     for i in range(b):
         if first:
             pred = la

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
+from numpy.typing import NDArray
 
 from ident.dof import DOF_NAMES
 from ident.formulation import SystemMatrices, system_matrices
@@ -53,7 +54,8 @@ class FrequencyTracks:
 
 
 def identify_window(sm: SystemMatrices, u: FloatArray, qa: FloatArray, rate_hz: float,
-                    band_hz: tuple[float, float], segment: int) -> tuple[FloatArray, FloatArray] | None:
+                    band_hz: tuple[float, float], segment: int,
+                    valid: NDArray[np.bool_] | None = None) -> tuple[FloatArray, FloatArray] | None:
     """Per-leg stiffness k (n,) and damping c (n,) from one window.
 
     Least squares on M Q̈ + Jᵀ diag(c) J Ż + Jᵀ diag(k) J Z = 0 over Hann-windowed segments and the bins
@@ -65,6 +67,8 @@ def identify_window(sm: SystemMatrices, u: FloatArray, qa: FloatArray, rate_hz: 
         Base input p̈.
     qa : (n, 6) array
         Payload acceleration q̈ (translations and angular accelerations).
+    valid : (n,) bool array, optional
+        Segments holding an invalid (bridged) sample are left out; None when fewer than two remain.
     """
     n = u.shape[0]
     if n < segment:
@@ -78,7 +82,11 @@ def identify_window(sm: SystemMatrices, u: FloatArray, qa: FloatArray, rate_hz: 
     iw = 2j * np.pi * freqs[sel]
     normal = np.zeros((2 * legs, 2 * legs))
     rhs = np.zeros(2 * legs)
+    used = 0
     for s0 in range(0, n - segment + 1, segment // 2):
+        if valid is not None and not valid[s0:s0 + segment].all():
+            continue
+        used += 1
         uq = np.fft.rfft(win[:, None] * u[s0:s0 + segment], axis=0)[sel].T  # (6, f)
         aq = np.fft.rfft(win[:, None] * qa[s0:s0 + segment], axis=0)[sel].T
         rel = aq - uq
@@ -90,6 +98,8 @@ def identify_window(sm: SystemMatrices, u: FloatArray, qa: FloatArray, rate_hz: 
             rhs[a_i * legs:(a_i + 1) * legs] += np.einsum("if,if->i", target, ra.conj()).real
             for b_i, rb in enumerate(regs):
                 normal[a_i * legs:(a_i + 1) * legs, b_i * legs:(b_i + 1) * legs] += gram * (ra @ rb.conj().T).real
+    if used < 2:
+        return None
     try:
         theta = np.linalg.solve(normal, rhs)
     except np.linalg.LinAlgError:
@@ -158,10 +168,8 @@ def frequency_tracks(motion: MotionChannels, isolator: Isolator, formulation: st
     times = np.zeros(len(starts))
     for w, s0 in enumerate(starts):
         times[w] = motion.time_s[min(s0 + win // 2, n - 1)]
-        if not motion.valid[s0:s0 + win].all():
-            continue
         kc = identify_window(sm, motion.base_input[s0:s0 + win], motion.payload_accel[s0:s0 + win], rate,
-                             band_hz, seg)
+                             band_hz, seg, motion.valid[s0:s0 + win])
         if kc is None:
             continue
         k_legs, c_legs = kc
