@@ -6,8 +6,9 @@ Which formulation fits better is decided by two stated metrics, each computed fo
     RMS over the six modes of the relative damped-frequency error (f_meas − f_model)/f_model, modes
     matched by DOF label.
 ``frf_residual_db``
-    RMS over the measured lines and elements of 20 log10 |H_meas/H_model|, each element weighted by
-    |H_meas|/(|H_meas| + ε_j) (ε_j = 1 % of column j's largest |H|), both matrices about the payload
+    Weighted RMS over the measured lines and elements of 20 log10 ((|H_meas| + ε_j)/(|H_model| + ε_j)),
+    weights |H_meas|/(|H_meas| + ε_j), ε_j = 1 % of column j's largest measured |H| (elements far
+    below their column's level count little and cannot blow up), both matrices about the payload
     centre (the paper model, written about the CoM, is moved there).
 
 The verdict ranks by ``frf_residual_db`` when an FRF is available (it uses all the data), else by
@@ -156,10 +157,9 @@ def frf_residual_db(measured: MeasuredFRF, model: ComplexArray) -> float:
     m = model[:, out_idx][:, :, in_idx]
     h = measured.matrix
     mag = np.abs(h)
-    w = mag / (mag + 0.01 * mag.max(axis=(0, 1), keepdims=True))
-    with np.errstate(divide="ignore"):
-        r = 20 * np.log10(np.abs(h) / np.maximum(np.abs(m), 1e-300))
-    r = np.where(np.isfinite(r), r, 0.0)
+    eps = 0.01 * mag.max(axis=(0, 1), keepdims=True)
+    w = mag / (mag + eps)
+    r = 20 * np.log10((mag + eps) / (np.abs(m) + eps))
     return float(np.sqrt(np.sum(w * r**2) / np.sum(w)))
 
 
@@ -178,7 +178,8 @@ def compare_formulations(estimate: ModalEstimate, isolator: Isolator, frf: Measu
     """
     data = frf if frf is not None else estimate.frf
     results: dict[str, FormulationComparison] = {}
-    meas_shapes = np.column_stack([m.shape for m in estimate.modes]) if estimate.modes else np.zeros((6, 0))
+    meas_shapes: ComplexArray = (np.column_stack([m.shape for m in estimate.modes]) if estimate.modes
+                                 else np.zeros((6, 0), complex))
     for form in FORMULATIONS:
         shapes, res = model_shapes_at_payload_centre(isolator, form)
         rows = []

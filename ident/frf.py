@@ -532,7 +532,9 @@ class CrossSpectra:
             h_mimo = np.swapaxes(np.linalg.solve(np.swapaxes(self.sxx, 1, 2), np.swapaxes(syx, 1, 2)), 1, 2)
             explained = np.real(np.einsum("foi,fij,foj->fo", h_mimo, self.sxx, np.conj(h_mimo)))
             mcoh = explained / syy_d
-        return RandomFRF(self.frequencies_hz, self.inputs, h1, h2, hv, coh, h_mimo, mcoh, self.n_averages)
+        return RandomFRF(self.frequencies_hz, self.inputs, h1, h2, np.asarray(hv, complex), np.asarray(coh, float),
+                         np.asarray(h_mimo, complex),
+                         np.asarray(mcoh, float), self.n_averages)
 
 
 def uniform_chunks(samples: Sequence[SensorSamples], sample_rate_hz: float, chunk: int = 65536,
@@ -551,7 +553,7 @@ def uniform_chunks(samples: Sequence[SensorSamples], sample_rate_hz: float, chun
     chans = [s.channels() for s in samples]
     for start in range(0, n_total, chunk):
         grid = t0 + np.arange(start, min(start + chunk, n_total)) / sample_rate_hz
-        cols = []
+        cols: list[np.ndarray] = []
         for s, c in zip(samples, chans, strict=True):
             i0 = max(int(np.searchsorted(s.time_s, grid[0])) - 1, 0)
             i1 = min(int(np.searchsorted(s.time_s, grid[-1])) + 2, s.time_s.size)

@@ -20,13 +20,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
 from ident.linalg import ComplexArray, FloatArray, skew
+
+Twist = np.ndarray[Any, Any]
 
 G0 = 9.80665
 Platform = Literal["base", "payload"]
@@ -99,7 +101,7 @@ def observation_matrix(sensors: Sequence[Sensor], omega: FloatArray, weighted: b
     if np.any(w == 0):
         raise InputError("kinematics: frequency 0 cannot be solved (gravity tilt term)")
     ez = np.array([0.0, 0.0, 1.0])
-    blocks: list[ComplexArray] = []
+    blocks: list[np.ndarray] = []
     for s in sensors:
         rt = s.orientation.T
         if s.accel:
@@ -189,8 +191,8 @@ class PlatformKinematics:
 
 # ---------------------------------------------------------------------------------------------- twists
 
-def shift_twist(twist: FloatArray | ComplexArray, from_point: FloatArray, to_point: FloatArray
-                ) -> FloatArray | ComplexArray:
+def shift_twist(twist: Twist, from_point: FloatArray, to_point: FloatArray
+                ) -> Twist:
     """Small twist (…, 6) about ``from_point`` rewritten about ``to_point``: x' = x + θ × (b − a)."""
     out = np.array(twist, copy=True)
     d = np.asarray(to_point, float) - np.asarray(from_point, float)
@@ -206,25 +208,25 @@ def shift_matrix(from_point: FloatArray, to_point: FloatArray) -> FloatArray:
     return t
 
 
-def base_twist_about_centre(p: FloatArray | ComplexArray, height: float) -> FloatArray | ComplexArray:
+def base_twist_about_centre(p: Twist, height: float) -> Twist:
     """Model base input p (about P0 = B + h e_z) → base twist about B: x_B = x − θ × (h e_z)."""
     return shift_twist(p, np.array([0.0, 0.0, height]), np.zeros(3))
 
 
-def base_centre_to_reference(x_b: FloatArray | ComplexArray, height: float,
-                             reference_point: FloatArray | None = None) -> FloatArray | ComplexArray:
+def base_centre_to_reference(x_b: Twist, height: float,
+                             reference_point: FloatArray | None = None) -> Twist:
     """Base twist about B → about the model's reference point (P0 + ``reference_point`` in P)."""
     ref = np.zeros(3) if reference_point is None else np.asarray(reference_point, float)
     return shift_twist(x_b, np.zeros(3), np.array([0.0, 0.0, height]) + ref)
 
 
-def reference_to_platform_centre(q: FloatArray | ComplexArray, reference_point: FloatArray
-                                 ) -> FloatArray | ComplexArray:
+def reference_to_platform_centre(q: Twist, reference_point: FloatArray
+                                 ) -> Twist:
     """Payload twist about the reference point (in P) → about the payload platform centre."""
     return shift_twist(q, reference_point, np.zeros(3))
 
 
-def payload_centre_to_reference(x_p: FloatArray | ComplexArray, reference_point: FloatArray
-                                ) -> FloatArray | ComplexArray:
+def payload_centre_to_reference(x_p: Twist, reference_point: FloatArray
+                                ) -> Twist:
     """Payload twist about its platform centre → about the model's reference point (in P)."""
     return shift_twist(x_p, np.zeros(3), reference_point)

@@ -187,14 +187,17 @@ def lsfd(frf: MeasuredFRF, eigenvalues: ComplexArray, lower: bool = True, upper:
     return LsfdFit(lam, res, ur, lr, res_std)
 
 
-def default_weights(frf: MeasuredFRF, floor: float = 1e-3) -> FloatArray:
-    """Per-element weights 1/max(|H|, floor·max|H|) (n_freq, n_out, n_in): relative-error weighting.
+def default_weights(frf: MeasuredFRF, floor: float = 1e-2) -> FloatArray:
+    """Per-element weights 1/max(|H|, floor·max_j) (n_freq, n_out, n_in): relative-error weighting.
+
+    max_j is the largest |H| in input column j, so elements far below their column's level (zero
+    by symmetry, or pure noise) are weighted as absolute errors at ``floor`` of the column level.
 
     When coherence is known, the weights are |H|⁻¹·√(γ²/(1 − γ²)) (noise ∝ |H|√((1 − γ²)/γ²)),
     bounded to a 10⁴ dynamic range.
     """
     mag = np.abs(frf.matrix)
-    w = 1.0 / np.maximum(mag, floor * float(mag.max()))
+    w = 1.0 / np.maximum(mag, floor * mag.max(axis=(0, 1), keepdims=True))
     if frf.coherence is not None:
         coh = np.clip(np.nan_to_num(frf.coherence, nan=0.0), 0.0, 1.0 - 1e-8)
         snr = np.sqrt(coh / (1.0 - coh))

@@ -301,14 +301,35 @@ def sensor_readings(sensors: Sequence[Sensor], time_s: FloatArray, base: tuple[F
 
 
 def simulate_sensors(sm: SystemMatrices, motion: BaseMotion, sensors: Sequence[Sensor], height: float,
-                     imperfections: SensorImperfections | None = None) -> list[SensorSamples]:
+                     imperfections: SensorImperfections | None = None, decimate: int = 1) -> list[SensorSamples]:
     """Base motion → payload response → readings of every sensor on both platforms.
 
     ``sm`` must be written about the payload centre or the CoM; its reference point is used to
-    convert the payload twist to the payload platform centre.
+    convert the payload twist to the payload platform centre.  The plant is integrated on the
+    motion's own grid (first-order hold: simulate at several times the highest frequency of interest,
+    the hold attenuates a sampled sine by sinc²(ω dt/2)) and the sensors read every ``decimate``-th
+    instant.
     """
     resp = simulate_response(sm, motion)
-    base = tuple(base_twist_about_centre(a, height) for a in (motion.p, motion.p_dot, motion.p_ddot))
-    payload = tuple(reference_to_platform_centre(a, sm.reference_point)
+    sl = slice(None, None, max(int(decimate), 1))
+    base = tuple(np.asarray(base_twist_about_centre(a[sl], height), float)
+                 for a in (motion.p, motion.p_dot, motion.p_ddot))
+    payload = tuple(np.asarray(reference_to_platform_centre(a[sl], sm.reference_point), float)
                     for a in (resp.q, resp.q_dot, resp.q_ddot))
-    return sensor_readings(sensors, motion.time_s, base, payload, imperfections)
+    return sensor_readings(sensors, motion.time_s[sl], base, payload, imperfections)
+
+
+def default_sensors(radius_m: float = 0.3) -> list[Sensor]:
+    """A sensor layout that sees all six DOFs of each platform.
+
+    Three triaxial accelerometers at 0°, 120° and 240° on a circle of ``radius_m`` and one gyro at
+    the centre (together with its accelerometer), on each platform; axes along the platform's.
+    """
+    out: list[Sensor] = []
+    for plat in ("base", "payload"):
+        for k, ang in enumerate((0.0, 120.0, 240.0)):
+            a = np.radians(ang)
+            out.append(Sensor(f"{plat}-acc{k + 1}", plat, np.array([radius_m * np.cos(a), radius_m * np.sin(a), 0.0]),
+                              accel=True, gyro=False))
+        out.append(Sensor(f"{plat}-imu", plat, np.zeros(3), accel=True, gyro=True))
+    return out

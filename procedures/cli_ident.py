@@ -1,0 +1,235 @@
+"""``isobench ident``: FRFs, modal parameters, comparison with the model, per-leg updating.
+
+FILE arguments are one UFF file (dataset 58, base-to-payload transmissibility) or one or more MCAP
+recordings of the bench (one per driven axis, or one multi-input random run).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from ident.comparison import (
+    compare_formulations,
+    model_shapes_at_payload_centre,
+    model_transmissibility_at_payload_centre,
+)
+from ident.dof import DOF_NAMES
+from ident.errors import InputError
+from ident.formulation import DEFAULT_FORMULATION, FORMULATIONS
+from ident.frf import MeasuredFRF
+from ident.isolator_file import IsolatorSpec, load_isolator
+from ident.modal import ModalEstimate, estimate_modes, real_shape
+from ident.uff import read_uff, write_csv, write_uff
+from ident.updating import BROKEN_BELOW, DEGRADED_BELOW, update_legs
+
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+
+
+def _band(text: str | None) -> tuple[float, float] | None:
+    if text is None:
+        return None
+    try:
+        lo, hi = (float(x) for x in text.split(":"))
+    except ValueError:
+        raise InputError(f"--band: expected LO:HI in Hz, got {text!r}") from None
+    if not 0 <= lo < hi:
+        raise InputError(f"--band: need 0 ≤ LO < HI, got {text!r}")
+    return lo, hi
+
+
+def _is_mcap(path: Path) -> bool:
+    try:
+        with open(path, "rb") as fh:
+            return fh.read(8) == MCAP_MAGIC
+    except OSError:
+        return False
+
+
+def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = True,
+             bandwidth_hz: float = 1.0) -> tuple[MeasuredFRF, list[Any]]:
+    """The FRF matrix of FILE...: a UFF file, or MCAP recordings (analysed)."""
+    paths = [Path(f) for f in files]
+    for p in paths:
+        if not p.is_file():
+            raise InputError(f"{p}: no such file")
+    mcaps = [p for p in paths if _is_mcap(p)]
+    if not mcaps:
+        if len(paths) != 1:
+            raise InputError("give one UFF file, or one or more MCAP recordings")
+        frf = read_uff(paths[0])
+        return (frf.band(*band) if band else frf), []
+    if len(mcaps) != len(paths):
+        bad = next(p for p in paths if p not in mcaps)
+        raise InputError(f"{bad}: not an MCAP recording (mixing UFF and MCAP files is not supported)")
+    from procedures.recording_analysis import frf_from_recordings
+
+    show = not quiet and sys.stderr.isatty()
+    with tqdm(total=len(paths), desc="analysing recordings", disable=not show, file=sys.stderr) as bar:
+        frf, runs = frf_from_recordings([str(p) for p in paths], band_hz=band, bandwidth_hz=bandwidth_hz)
+        bar.update(len(paths))
+    return frf, runs
+
+
+def _spec(args: argparse.Namespace) -> IsolatorSpec:
+    if getattr(args, "isolator", None):
+        return load_isolator(args.isolator)
+    mcaps = [f for f in args.files if _is_mcap(Path(f))]
+    if mcaps:
+        from procedures.recording_analysis import recording_spec
+
+        return recording_spec(mcaps)
+    return load_isolator()
+
+
+def _label_weights(spec: IsolatorSpec) -> np.ndarray:
+    return np.diag(spec.isolator.mass.mass_matrix(np.zeros(3))).copy()
+
+
+def _estimate(args: argparse.Namespace) -> tuple[ModalEstimate, MeasuredFRF, IsolatorSpec]:
+    band = _band(args.band)
+    frf, _ = load_frf(args.files, band, args.quiet)
+    spec = _spec(args)
+    est = estimate_modes(frf, max_order=args.max_order, label_weights=_label_weights(spec))
+    return est, frf, spec
+
+
+def run_modal(args: argparse.Namespace) -> int:
+    """``isobench ident modal``."""
+    est, frf, spec = _estimate(args)
+    if args.plot:
+        from ident.plots.modal_plots import plot_stabilization, plot_synthesis
+
+        plot_stabilization(est, Path(args.plot) / "stabilization.png")
+        plot_synthesis(est, Path(args.plot) / "synthesis.png")
+    if args.json:
+        print(json.dumps(est.to_json()))
+        return 0
+    print(f"identified modes ({frf.method or 'FRF'}, {frf.frequencies_hz[0]:.3g}–{frf.frequencies_hz[-1]:.3g} Hz,"
+          f" {len(frf.inputs)} input(s))")
+    print(f"{'DOF':<5}{'f_d Hz':>10}{'± Hz':>8}{'f_n Hz':>10}{'ζ':>8}{'± ζ':>8}  shape (Tx Ty Tz Rx Ry Rz)")
+    for m in est.modes:
+        shape = " ".join(f"{v:+.3f}" for v in real_shape(m.shape))
+        print(f"{m.dof:<5}{m.damped_hz:>10.4f}{m.std_damped_hz:>8.4f}{m.undamped_hz:>10.4f}"
+              f"{m.damping_ratio:>8.4f}{m.std_damping:>8.4f}  {shape}")
+    if est.peaks:
+        print("peak picking (CMIF, half-power damping): " + ", ".join(
+            f"{p.frequency_hz:.3f} Hz ζ≈{p.damping_ratio:.3f}" for p in est.peaks))
+    return 0
+
+
+def run_update(args: argparse.Namespace) -> int:
+    """``isobench ident update``."""
+    band = _band(args.band)
+    frf, _ = load_frf(args.files, band, args.quiet)
+    spec = load_isolator(args.isolator)
+    res = update_legs(frf, spec.isolator, args.formulation)
+    if args.json:
+        print(json.dumps(res.to_json()))
+        return 0
+    print(f"per-leg updating ({args.formulation} formulation, residual RMS {res.residual_rms:.4f};"
+          f" broken < {BROKEN_BELOW:.0%}, degraded < {DEGRADED_BELOW:.0%} of nominal stiffness)")
+    print(f"{'leg':>4}{'k/k0':>9}{'±':>8}{'c/c0':>9}{'±':>8}  state")
+    for leg in res.legs:
+        extra = f" by {leg.degradation_percent:.1f} %" if leg.state == "degraded" else ""
+        print(f"{leg.leg:>4}{leg.stiffness_ratio:>9.4f}{leg.stiffness_ratio_std:>8.4f}"
+              f"{leg.damping_ratio_to_nominal:>9.4f}{leg.damping_ratio_std:>8.4f}  {leg.state}{extra}")
+    ident = res.identifiability
+    print(f"identifiability: condition {ident.condition:.3g}; singular values "
+          + " ".join(f"{s:.3g}" for s in ident.singular_values))
+    if ident.correlated_pairs:
+        print("strongly correlated parameters: " + ", ".join(f"{a}/{b} ({r:+.2f})"
+                                                             for a, b, r in ident.correlated_pairs))
+    return 0
+
+
+def run_compare(args: argparse.Namespace) -> int:
+    """``isobench ident compare``."""
+    est, frf, spec = _estimate(args)
+    cmp = compare_formulations(est, spec.isolator, frf)
+    if args.plot:
+        from ident.plots.modal_plots import plot_mac, plot_overlay
+
+        out = Path(args.plot)
+        for form, fres in cmp.results.items():
+            plot_mac(fres.mac, [m.dof for m in est.modes], DOF_NAMES, out / f"mac_{form}.png",
+                     f"MAC: identified vs {form} model")
+        curves = {"measured": frf.matrix}
+        oi = [DOF_NAMES.index(d) for d in frf.outputs]
+        ii = [DOF_NAMES.index(d) for d in frf.inputs]
+        for form in FORMULATIONS:
+            h = model_transmissibility_at_payload_centre(spec.isolator, form, frf.frequencies_hz)
+            curves[form] = h[:, oi][:, :, ii]
+        elements = [(frf.outputs.index(d), j) for j, d in enumerate(frf.inputs) if d in frf.outputs]
+        plot_overlay(frf.frequencies_hz, curves, frf.outputs, frf.inputs, out / "frf_overlay.png", elements,
+                     "measured vs model transmissibility")
+    if args.json:
+        print(json.dumps(cmp.to_json()))
+    else:
+        print(cmp.table())
+        for form in FORMULATIONS:
+            _, res = model_shapes_at_payload_centre(spec.isolator, form)
+            mac = cmp.results[form].mac
+            diag = [float(mac[k, DOF_NAMES.index(m.dof)]) for k, m in enumerate(est.modes)]
+            print(f"MAC (identified vs {form}, matched by label): " + " ".join(
+                f"{m.dof} {d:.3f}" for m, d in zip(est.modes, diag, strict=True)))
+    return 0
+
+
+def run_frf(args: argparse.Namespace) -> int:
+    """``isobench ident frf``."""
+    frf, _ = load_frf(args.files, _band(args.band), args.quiet, args.bandwidth)
+    if args.output is None and args.csv is None:
+        raise InputError("ident frf: give -o FRF.uff and/or --csv FILE")
+    if args.output is not None:
+        write_uff(args.output, frf)
+    if args.csv is not None:
+        write_csv(args.csv, frf)
+    print(f"FRF {len(frf.outputs)}×{len(frf.inputs)} ({frf.method}), {frf.frequencies_hz.size} lines "
+          f"{frf.frequencies_hz[0]:.3g}–{frf.frequencies_hz[-1]:.3g} Hz"
+          + (f" → {args.output}" if args.output else "") + (f", {args.csv}" if args.csv else ""))
+    return 0
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("files", nargs="+", metavar="FILE", help="a UFF file or MCAP recording(s)")
+    p.add_argument("--band", metavar="LO:HI", help="analysis band (Hz)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``ident`` and its sub-commands."""
+    ident = sub.add_parser("ident", help="identification: FRFs, modal parameters, model comparison, updating")
+    isub = ident.add_subparsers(dest="ident_command", required=True)
+    md = isub.add_parser("modal", help="modal parameters (pLSCF + stabilization + LSFD)")
+    _common(md)
+    md.add_argument("--json", action="store_true")
+    md.add_argument("--plot", metavar="DIR", help="write stabilization.png and synthesis.png there")
+    md.add_argument("--max-order", type=int, default=24, help="highest pLSCF order (default 24)")
+    md.add_argument("--isolator", metavar="ISOLATOR.toml", help="for mass-weighted mode labels")
+    md.set_defaults(func=run_modal)
+    up = isub.add_parser("update", help="fit every leg's stiffness and damping to the FRF matrix")
+    _common(up)
+    up.add_argument("--isolator", required=True, metavar="ISOLATOR.toml", help="nominal isolator")
+    up.add_argument("--formulation", choices=FORMULATIONS, default=DEFAULT_FORMULATION)
+    up.add_argument("--json", action="store_true")
+    up.set_defaults(func=run_update)
+    cp = isub.add_parser("compare", help="identified modes against both model formulations")
+    _common(cp)
+    cp.add_argument("--isolator", metavar="ISOLATOR.toml", help="model isolator (default: the recording's)")
+    cp.add_argument("--json", action="store_true")
+    cp.add_argument("--plot", metavar="DIR", help="write MAC matrices and FRF overlays there")
+    cp.add_argument("--max-order", type=int, default=24)
+    cp.set_defaults(func=run_compare)
+    fr = isub.add_parser("frf", help="FRF matrix of recordings → UFF 58 / CSV")
+    _common(fr)
+    fr.add_argument("-o", "--output", metavar="FRF.uff", help="UFF file to write")
+    fr.add_argument("--csv", metavar="FILE.csv", help="CSV file to write")
+    fr.add_argument("--bandwidth", type=float, default=1.0, help="tracking filter bandwidth (Hz, default 1)")
+    fr.set_defaults(func=run_frf)

@@ -1,0 +1,224 @@
+"""From bench recordings (MCAP) to identification inputs: sensors, drive phase, FRF matrices.
+
+A recording carries everything its analysis needs (CONTRACTS.md): the sensors' geometry
+(``sensors`` metadata), the isolator (``isolator`` metadata, TOML text), the excitation
+(``excitation`` metadata: axis, kind sweep|stepped|random, band) and the drive controller's status
+trace (device ``shaker`` for Tx/Ty/Tz, ``stage`` for Rx/Ry/Rz, field ``frequency_hz``).
+"""
+
+from __future__ import annotations
+
+import tomllib
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from bench.errors import RecordingError
+from bench.recording import read_recording
+from bench.recording.reader import Recording
+from ident.dof import DOF_NAMES
+from ident.errors import InputError
+from ident.frf import (
+    DrivePhase,
+    MeasuredFRF,
+    SineRunEstimate,
+    random_frf,
+    sine_run,
+    transmissibility_from_runs,
+)
+from ident.isolator_file import IsolatorSpec, load_isolator, parse_isolator
+from ident.kinematics import Sensor
+from ident.signals import SensorSamples
+
+DRIVE_DEVICES = ("shaker", "stage")
+
+
+@dataclass(frozen=True)
+class RunInputs:
+    """What one recording gives the estimators.
+
+    Attributes
+    ----------
+    source : str
+    samples : list of SensorSamples
+    axis : str
+        Driven DOF (or ``"multi"``).
+    kind : str
+        ``"sweep"``, ``"stepped"`` or ``"random"``.
+    drive : DrivePhase or None
+        For sine runs.
+    spec : IsolatorSpec or None
+        The isolator recorded with the run.
+    band_hz : (lo, hi) or None
+        The excitation band.
+    truth : dict
+        The ``sim`` metadata (simulated truth) when present.
+    """
+
+    source: str
+    samples: list[SensorSamples]
+    axis: str
+    kind: str
+    drive: DrivePhase | None
+    spec: IsolatorSpec | None
+    band_hz: tuple[float, float] | None
+    truth: dict[str, object]
+
+
+def _recording(path: str | Path) -> Recording:
+    try:
+        return read_recording(path)
+    except RecordingError:
+        raise
+    except (OSError, ValueError) as exc:
+        raise InputError(f"{path}: cannot read recording ({exc})") from exc
+
+
+def _spec_from_text(text: str, source: str) -> IsolatorSpec:
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(f"{source}: metadata 'isolator' is not valid TOML ({exc})") from exc
+    return parse_isolator(data, f"{source} [isolator]")
+
+
+def run_inputs(path: str | Path) -> RunInputs:
+    """Read one recording into :class:`RunInputs`.
+
+    Raises
+    ------
+    RecordingError / InputError
+        Not an isobench recording, sensors not described, no drive trace for a sine run.
+    """
+    rec = _recording(path)
+    src = str(path)
+    samples: list[SensorSamples] = []
+    for name, s in rec.sensors.items():
+        if s.platform not in ("base", "payload"):
+            raise InputError(f"{src}: sensor {name} is not described in the 'sensors' metadata")
+        if s.time_s.size < 16:
+            continue
+        if not np.all(np.isfinite(s.position_m)) or not np.all(np.isfinite(s.orientation)):
+            raise InputError(f"{src}: sensor {name} has no position/orientation in the 'sensors' metadata")
+        sensor = Sensor(name, s.platform, s.position_m, s.orientation,  # type: ignore[arg-type]
+                        accel=s.accel is not None, gyro=s.gyro is not None)
+        order = np.argsort(s.time_s, kind="stable")
+        samples.append(SensorSamples(sensor, s.time_s[order],
+                                     None if s.accel is None else s.accel[order],
+                                     None if s.gyro is None else s.gyro[order], s.lost))
+    exc = rec.excitation
+    axis = str(exc.get("axis", ""))
+    kind = str(exc.get("kind", ""))
+    if axis not in DOF_NAMES and axis != "multi":
+        raise InputError(f"{src}: excitation axis {axis!r} is not one of {', '.join(DOF_NAMES)} or multi")
+    if kind not in ("sweep", "stepped", "random"):
+        raise InputError(f"{src}: excitation kind {kind!r} is not sweep, stepped or random")
+    band = None
+    if exc.get("from_hz") is not None and exc.get("to_hz") is not None:
+        band = (float(exc["from_hz"]), float(exc["to_hz"]))
+    drive = None
+    if kind in ("sweep", "stepped"):
+        drive = _drive_phase(rec, axis, samples, src)
+    spec = _spec_from_text(rec.metadata["isolator"], src) if rec.metadata.get("isolator") else None
+    truth = rec._json("sim", {})
+    return RunInputs(src, samples, axis, kind, drive, spec, band, truth if isinstance(truth, dict) else {})
+
+
+def _drive_phase(rec: Recording, axis: str, samples: Sequence[SensorSamples], src: str) -> DrivePhase:
+    preferred = ["shaker", "stage"] if axis.startswith("T") else ["stage", "shaker"]
+    for dev in preferred + [d for d in rec.devices if d not in DRIVE_DEVICES]:
+        if dev not in rec.devices:
+            continue
+        st = rec.status(dev)
+        if "frequency_hz" not in st or st["frequency_hz"].dtype == object:
+            continue
+        if "axis" in st and st["axis"].dtype == object:
+            sel = np.array([a in (axis, None, "") for a in st["axis"]])
+        else:
+            sel = np.ones(st["time_s"].size, dtype=bool)
+        t, f = st["time_s"][sel], st["frequency_hz"][sel]
+        good = np.isfinite(t) & np.isfinite(f)
+        if np.count_nonzero(good) >= 2:
+            return DrivePhase(t[good], f[good])
+    # Fall back on the base reference channel along the drive axis.
+    j = DOF_NAMES.index(axis)
+    base = [s for s in samples if s.sensor.platform == "base"]
+    for s in base:
+        if j >= 3 and s.gyro is not None:
+            return DrivePhase.from_reference(s.time_s, (s.gyro @ s.sensor.orientation.T)[:, j - 3])
+        if j < 3 and s.accel is not None:
+            return DrivePhase.from_reference(s.time_s, (s.accel @ s.sensor.orientation.T)[:, j])
+    raise InputError(f"{src}: no drive frequency trace (status shaker/stage frequency_hz) and no reference channel")
+
+
+def recording_spec(paths: Sequence[str | Path], isolator: str | Path | None = None) -> IsolatorSpec:
+    """The isolator to analyse with: the ``--isolator`` file, else the first recording's, else the paper's."""
+    if isolator is not None:
+        return load_isolator(isolator)
+    for p in paths:
+        if str(p).endswith(".mcap"):
+            rec = _recording(p)
+            if rec.metadata.get("isolator"):
+                return _spec_from_text(rec.metadata["isolator"], str(p))
+    return load_isolator()
+
+
+def frf_from_recordings(paths: Sequence[str | Path], *, band_hz: tuple[float, float] | None = None,
+                        bandwidth_hz: float = 1.0, estimator: str = "H1",
+                        height: float | None = None) -> tuple[MeasuredFRF, list[RunInputs]]:
+    """FRF matrix from one or more recordings.
+
+    Sine runs (one per driven DOF) are tracked/locked-in and combined by
+    :func:`ident.frf.transmissibility_from_runs` (full 6×6 when all six axes are present).  A random
+    run with axis ``multi`` gives H1-MIMO over all six base DOFs; single-axis random runs give one
+    column each (``estimator`` H1, H2 or Hv), combined side by side.
+    """
+    if not paths:
+        raise InputError("no recording given")
+    runs = [run_inputs(p) for p in paths]
+    h = height
+    if h is None:
+        spec = next((r.spec for r in runs if r.spec is not None), None) or load_isolator()
+        h = float(spec.isolator.layout.height)
+    sine: list[SineRunEstimate] = []
+    random_cols: list[MeasuredFRF] = []
+    for r in runs:
+        if r.kind in ("sweep", "stepped"):
+            assert r.drive is not None
+            lo_hi = band_hz or _inner_band(r.band_hz)
+            sine.append(sine_run(r.samples, r.drive, r.axis, h, stepped=r.kind == "stepped",
+                                 bandwidth_hz=bandwidth_hz, band_hz=lo_hi))
+        else:
+            inputs = DOF_NAMES if r.axis == "multi" else (r.axis,)
+            rf = random_frf(r.samples, h, band_hz=band_hz or r.band_hz, inputs=inputs)
+            random_cols.append(rf.estimate("H1-MIMO" if r.axis == "multi" else estimator))
+    if sine and random_cols:
+        raise InputError("recordings mix sine and random runs; analyse them separately")
+    if sine:
+        return transmissibility_from_runs(sine), runs
+    if len(random_cols) == 1:
+        return random_cols[0], runs
+    f0 = random_cols[0].frequencies_hz
+    if any(c.frequencies_hz.shape != f0.shape or not np.allclose(c.frequencies_hz, f0) for c in random_cols):
+        raise InputError("random runs are on different frequency lines (sample rate or segment length)")
+    inputs_all = [i for c in random_cols for i in c.inputs]
+    if len(set(inputs_all)) != len(inputs_all):
+        raise InputError("two random runs drive the same DOF")
+    order = sorted(range(len(inputs_all)), key=lambda k: DOF_NAMES.index(inputs_all[k]))
+    mat = np.concatenate([c.matrix for c in random_cols], axis=2)[:, :, order]
+    coh = np.concatenate([c.coherence for c in random_cols if c.coherence is not None], axis=2)[:, :, order]
+    return MeasuredFRF(f0, mat, DOF_NAMES, tuple(inputs_all[k] for k in order), coh,
+                       method=random_cols[0].method), runs
+
+
+def _inner_band(band: tuple[float, float] | None) -> tuple[float, float] | None:
+    """The sweep band without its ends (ramps): 5 % inside in log frequency."""
+    if band is None:
+        return None
+    lo, hi = band
+    if lo <= 0:
+        lo = hi / 1000
+    ratio = (hi / lo) ** 0.05
+    return (lo * ratio, hi / ratio)
