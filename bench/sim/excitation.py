@@ -219,6 +219,9 @@ class _Envelope:
         return 1 - s, -ds / length, -dds / length**2
 
     def evaluate(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        if t.size and t[0] >= self.ramp_up_s and t[-1] < min(self.ramp_down_start_s, self.abort_s) \
+                and np.all(np.diff(t) >= 0):
+            return np.ones_like(t), np.zeros_like(t), np.zeros_like(t)  # flat part (the usual block)
         if self.ramp_up_s > 0:
             s, ds, dds = _raised_cosine(t / self.ramp_up_s)
             e, de, dde = s, ds / self.ramp_up_s, dds / self.ramp_up_s**2
@@ -358,12 +361,16 @@ class _SineProgramme(Excitation):
         ph = np.zeros_like(t)
         code = np.zeros(t.size, dtype=np.uint8)
         idx = self._segment_index(t)
-        for i, seg in enumerate(self.segments):
-            sel = idx == i
-            if not np.any(sel):
-                continue
-            f[sel], fd[sel], fdd[sel], ph[sel] = seg.evaluate(t[sel] - seg.t0)
-            code[sel] = _STATE[seg.state]
+        if t.size and int(idx[0]) == int(idx[-1]):  # the usual case: one block inside one segment
+            seg = self.segments[int(idx[0])]
+            f, fd, fdd, ph = seg.evaluate(t - seg.t0)
+            code[:] = _STATE[seg.state]
+        else:
+            for i in np.unique(idx):
+                seg = self.segments[int(i)]
+                sel = idx == i
+                f[sel], fd[sel], fdd[sel], ph[sel] = seg.evaluate(t[sel] - seg.t0)
+                code[sel] = _STATE[seg.state]
         # displacement amplitude G(f) = c f^m, m = slope (−2 for g); chain rule through f(t)
         ref, slope = self.profile.value_and_slope(f)
         unit = self.profile.unit

@@ -41,6 +41,9 @@ FloatArray = NDArray[np.float64]
 MODAL_CONDITION_LIMIT = 1e8
 #: Steps processed together inside :meth:`IsolatorPlant.advance` (keeps the working set in cache).
 SUB_BLOCK = 4096
+#: Blocks up to this many steps use a cached per-mode Toeplitz product instead of ``lfilter``
+#: (whose per-call overhead dominates short blocks).
+SMALL_BLOCK = 128
 
 Hold = Literal["hermite", "foh"]
 
@@ -96,6 +99,12 @@ def hermite_hold_matrices(a: FloatArray, b_pos: FloatArray, b_rate: FloatArray, 
     return phi, gamma0, gamma1
 
 
+def cross_matrix(v: ArrayLike) -> FloatArray:
+    """S(v) (3, 3) with S(v) x = v × x; for row vectors, a × v = a @ S(v)."""
+    x, y, z = np.asarray(v, dtype=float).reshape(3)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
 def shift_twist(twist: ArrayLike, offset_m: ArrayLike) -> FloatArray:
     """Move small-motion twists to another point of the same rigid body.
 
@@ -113,7 +122,7 @@ def shift_twist(twist: ArrayLike, offset_m: ArrayLike) -> FloatArray:
     """
     tw = np.asarray(twist, dtype=float)
     out = tw.copy()
-    out[..., :3] = tw[..., :3] + np.cross(tw[..., 3:], np.asarray(offset_m, dtype=float))
+    out[..., :3] += tw[..., 3:] @ cross_matrix(offset_m)  # θ × d, row-wise
     return out
 
 
@@ -237,6 +246,13 @@ class IsolatorPlant:
             v = vec[:, keep] * weight[None, :]
             self._v_re, self._v_im = np.ascontiguousarray(v.real.T), np.ascontiguousarray(v.imag.T)
             self._w = w
+            self._g0c, self._g1c = np.ascontiguousarray(g0.T), np.ascontiguousarray(g1.T)
+            # powers λd^p, p = 0 … SMALL_BLOCK, and the lower-triangular Toeplitz T[i, k, j] = λd_i^(k−j)
+            pw = self._lam_d[None, :] ** np.arange(SMALL_BLOCK + 1)[:, None]
+            self._powers = pw
+            kk, jj = np.meshgrid(np.arange(SMALL_BLOCK), np.arange(SMALL_BLOCK), indexing="ij")
+            lag = kk - jj
+            self._toeplitz = np.where(lag[None] >= 0, pw[np.clip(lag, 0, None)].transpose(2, 0, 1), 0.0)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -324,7 +340,17 @@ class IsolatorPlant:
         return PlantResponse(time_s=t, twist=q, rate=qd, accel=acc, jerk=jerk)
 
     def _advance_modal(self, u: FloatArray) -> FloatArray:
+        n = u.shape[0]
         u_prev = np.concatenate([self._u[None, :], u[:-1]])
+        if n <= SMALL_BLOCK:
+            # y_k = z_{k+1} = λ^{k+1} z_0 + Σ_{j ≤ k} λ^{k−j} d_j, all modes at once
+            drive = u_prev @ self._g0c + u @ self._g1c  # (n, modes) complex
+            conv = np.matmul(self._toeplitz[:, :n, :n], drive.T[:, :, None])[:, :, 0].T
+            z = self._powers[1:n + 1] * self._z[None, :] + conv
+            self._z = z[-1].copy()
+            x = z.real @ self._v_re - z.imag @ self._v_im
+            self._x = x[-1].copy()
+            return x
         # z[k+1] = λd z[k] + drive[k], one complex first-order recursion per kept mode
         drive_re = u_prev @ self._g0_re + u @ self._g1_re
         drive_im = u_prev @ self._g0_im + u @ self._g1_im

@@ -186,18 +186,32 @@ def angular_rate(orientation: ArrayLike, rate: ArrayLike) -> FloatArray:
     return np.asarray(np.atleast_2d(np.asarray(rate, dtype=float))[:, 3:] @ np.asarray(orientation, dtype=float))
 
 
-def _hermite(t: FloatArray, tg: FloatArray, y: FloatArray, dy: FloatArray | None) -> FloatArray:
-    """Interpolate y (m, k) given at grid tg (m,) to t (n,); cubic Hermite with dy, linear without."""
-    i = np.clip(np.searchsorted(tg, t, side="left"), 1, tg.size - 1)
-    t0, t1 = tg[i - 1], tg[i]
-    h = (t1 - t0)[:, None]
-    s = ((t - t0) / (t1 - t0))[:, None]
-    y0, y1 = y[i - 1], y[i]
-    if dy is None:
-        return np.asarray(y0 + s * (y1 - y0))
-    s2, s3 = s * s, s * s * s
-    return np.asarray((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * dy[i - 1]
-                      + (-2 * s3 + 3 * s2) * y1 + (s3 - s2) * h * dy[i])
+def _cross_matrix(v: FloatArray) -> FloatArray:
+    """S(v): for row vectors a (n, 3), a × v = a @ S(v)."""
+    x, y, z = v
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+
+
+class _Interpolator:
+    """Interpolation weights from a grid tg (m,) to instants t (n,), computed once, used for many columns."""
+
+    def __init__(self, t: FloatArray, tg: FloatArray) -> None:
+        i = np.clip(np.searchsorted(tg, t, side="left"), 1, tg.size - 1)
+        t0, t1 = tg[i - 1], tg[i]
+        self.i = i
+        self.h = (t1 - t0)[:, None]
+        s = ((t - t0) / (t1 - t0))[:, None]
+        s2, s3 = s * s, s * s * s
+        self.s = s
+        self.h00, self.h10, self.h01, self.h11 = 2 * s3 - 3 * s2 + 1, s3 - 2 * s2 + s, -2 * s3 + 3 * s2, s3 - s2
+
+    def __call__(self, y: FloatArray, dy: FloatArray | None) -> FloatArray:
+        """Cubic Hermite of y (m, k) with derivative dy (m, k); linear without."""
+        i = self.i
+        y0, y1 = y[i - 1], y[i]
+        if dy is None:
+            return np.asarray(y0 + self.s * (y1 - y0))
+        return np.asarray(self.h00 * y0 + self.h01 * y1 + self.h * (self.h10 * dy[i - 1] + self.h11 * dy[i]))
 
 
 class SimulatedSensor:
@@ -222,10 +236,13 @@ class SimulatedSensor:
         fs = spec.sample_rate_hz
         self._sigma_a = spec.accel_noise_density * np.sqrt(fs / 2.0)
         self._sigma_g = spec.gyro_noise_density * np.sqrt(fs / 2.0)
-        self._last: tuple[float, FloatArray, FloatArray, FloatArray, FloatArray | None] = (
-            -np.inf, np.zeros(6), np.zeros(6), np.zeros(6), np.zeros(6))
+        self._last: tuple[float, FloatArray, FloatArray, bool] = (-np.inf, np.zeros(12), np.zeros(12), True)
         self._forced_saturation = False
         self.saturated_samples = 0
+        rot = spec.orientation
+        # rows acting on [ẍ (3), θ̈ (3), θ (3)]: ẍ + θ̈ × r − g0 θ × e_z, then Rᵀ (row form: @ R)
+        self._accel_map = np.vstack([rot, _cross_matrix(spec.position_m) @ rot, -G0 * _cross_matrix(E_Z) @ rot])
+        self._gravity = G0 * E_Z @ rot + spec.accel_bias
 
     @property
     def samples_taken(self) -> int:
@@ -269,51 +286,57 @@ class SimulatedSensor:
         k_end = max(k_end, self._next)
         counter = np.arange(self._next, k_end, dtype=np.int64)
         jerk_new = getattr(motion, "jerk", None)
-        t0, x0, v0, a0, j0 = self._last
+        # columns: [ẍ θ̈ (6) | θ (3) | θ̇ (3)] and their derivatives [jerk (6) | θ̇ | θ̈]
+        y_new = np.hstack([motion.accel, motion.twist[:, 3:], motion.rate[:, 3:]])
+        d_new = np.hstack([motion.accel if jerk_new is None else jerk_new, motion.rate[:, 3:], motion.accel[:, 3:]])
+        t0, y0, d0, had_jerk = self._last
         if not np.isfinite(t0):
             # at rest until the first block: at t = 0 when the grid starts after it (the plant's rest state)
             t0 = 0.0 if tg_new[0] > 0 else float(tg_new[0]) - 1.0
-        tg = np.concatenate([[t0], tg_new])
-        tw = np.vstack([x0, motion.twist])
-        rt = np.vstack([v0, motion.rate])
-        ac = np.vstack([a0, motion.accel])
-        jk = None if jerk_new is None or j0 is None else np.vstack([j0, jerk_new])
-        self._last = (t_last, np.asarray(motion.twist[-1], dtype=float), np.asarray(motion.rate[-1], dtype=float),
-                      np.asarray(motion.accel[-1], dtype=float),
-                      None if jerk_new is None else np.asarray(jerk_new[-1], dtype=float))
+            had_jerk = True
+        with_jerk = jerk_new is not None and had_jerk
+        self._last = (t_last, y_new[-1].copy(), d_new[-1].copy(), jerk_new is not None)
         self._next = k_end
         if counter.size == 0:
             return self._empty()
-        t = np.maximum(self.bench_time_of(counter), tg[0])
+        tg = np.concatenate([[t0], tg_new])
+        y = np.vstack([y0, y_new])
+        d = np.vstack([d0, d_new])
+        t = np.maximum(self.bench_time_of(counter), t0)
+        interp = _Interpolator(t, tg)
+        if with_jerk:
+            v = interp(y, d)
+        else:
+            v = np.hstack([interp(y[:, :6], None), interp(y[:, 6:], d[:, 6:])])
         spec = self.spec
         accel = gyro = None
         n = counter.size
         if spec.accel:
-            theta = _hermite(t, tg, tw[:, 3:], rt[:, 3:])
-            acc = _hermite(t, tg, ac, None if jk is None else jk)
-            twist = np.zeros((n, 6))
-            twist[:, 3:] = theta
-            f = specific_force(spec.position_m, spec.orientation, twist, acc)
-            f = f + spec.accel_bias + self._sigma_a * self._rng.standard_normal((n, 3))
+            # f (sensor axes) = [ẍ, θ̈, θ] @ M + g0 e_z R: the contract's formula as one product
+            f = v[:, :9] @ self._accel_map + self._gravity
+            if self._sigma_a > 0:
+                f += self._sigma_a * self._rng.standard_normal((n, 3))
             accel = self._digitise(f, spec.accel_lsb, spec.accel_full_scale)
         if spec.gyro:
-            rate6 = np.zeros((n, 6))
-            rate6[:, 3:] = _hermite(t, tg, rt[:, 3:], ac[:, 3:])
-            w = angular_rate(spec.orientation, rate6)
-            w = w + spec.gyro_bias + self._sigma_g * self._rng.standard_normal((n, 3))
+            w = v[:, 9:] @ spec.orientation + spec.gyro_bias
+            if self._sigma_g > 0:
+                w += self._sigma_g * self._rng.standard_normal((n, 3))
             gyro = self._digitise(w, spec.gyro_lsb, spec.gyro_full_scale)
         return SampleBlock(sensor=spec.name, counter=counter, time_s=self.node_time_of(counter), accel=accel,
                            gyro=gyro, lost_before=0)
 
     def _digitise(self, x: FloatArray, lsb: float, full_scale: float) -> FloatArray:
+        """Saturate at ± full scale (counted), then quantise to the LSB (within full scale)."""
         if self._forced_saturation:
             x = np.full_like(x, full_scale)
-        sat = np.abs(x) >= full_scale
-        self.saturated_samples += int(np.count_nonzero(np.any(sat, axis=1)))
-        x = np.clip(x, -full_scale, full_scale)
+        sat = np.abs(x).max(axis=1) >= full_scale
+        if sat.any():
+            self.saturated_samples += int(np.count_nonzero(sat))
+            np.clip(x, -full_scale, full_scale, out=x)
         if lsb > 0:
+            x = np.round(x * (1.0 / lsb)) * lsb
             top = np.floor(full_scale / lsb) * lsb
-            x = np.clip(np.round(x / lsb) * lsb, -top, top)
+            np.clip(x, -top, top, out=x)
         return x
 
     def _empty(self) -> SampleBlock:
