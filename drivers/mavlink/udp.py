@@ -70,6 +70,10 @@ class UdpTelemetry:
         self._reply = parse_address(reply_to) if reply_to else None
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
+            self._sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+        except OSError:  # pragma: no cover - the OS keeps its default
+            pass
+        try:
             self._sock.bind((host, port))
         except OSError as exc:
             self._sock.close()

@@ -230,7 +230,7 @@ def reference_innovations(filt: SteadyFilter, u: FloatArray, y: FloatArray) -> F
     kf = KalmanFilter(dim_x=12, dim_z=6, dim_u=12)
     kf.F, kf.B, kf.H, kf.Q, kf.R = filt.phi, np.eye(12), filt.h, filt.kf.Q, filt.kf.R
     kf.P = filt.kf.P.copy()
-    kf.x = np.zeros((12, 1))
+    kf.x = np.zeros(12)
     out = np.zeros_like(y)
     for k in range(u.shape[0]):
         kf.update(y[k])

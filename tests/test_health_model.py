@@ -1,0 +1,129 @@
+"""Health model: discretisation, the steady-state filter bank against filterpy, posterior, alignment."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.signal import StateSpace, lsim
+
+from bench.sim.flight import FlightSimConfig, simulate_flight
+from ident.formulation import system_matrices
+from ident.health.bank import (
+    NoiseModel,
+    fast_log_likelihoods,
+    hypothesis_set,
+    innovations,
+    log_likelihoods,
+    reference_innovations,
+    steady_filter,
+)
+from ident.health.diagnosis import default_noise, evidence_mask
+from ident.health.model import foh_discretise, modal_recursion, relative_model
+from ident.health.motion import ImuGeometry, align_imus, motion_channels
+from ident.health.posterior import SwitchingPrior, forward
+from ident.isolator_file import IsolatorSpec
+
+
+def test_foh_discretisation_is_exact_for_piecewise_linear_input(paper_spec: IsolatorSpec) -> None:
+    sm = system_matrices(paper_spec.isolator.with_broken_leg(2), "paper")
+    rm = relative_model(sm)
+    dt = 2e-3
+    t = np.arange(1500) * dt
+    rng = np.random.default_rng(0)
+    u = rng.standard_normal((6, t.size))
+    d = foh_discretise(rm.a, rm.b, dt)
+    drive = d.b0 @ u[:, :-1] + d.b1 @ u[:, 1:]
+    x, x_next = modal_recursion(d.phi, drive)
+    _, y, _ = lsim(StateSpace(rm.a, rm.b, np.eye(12), np.zeros((12, 6))), u.T, t)
+    np.testing.assert_allclose(x.T, y[:-1], atol=1e-9 * np.abs(y).max())
+    np.testing.assert_allclose(x_next, y[-1], atol=1e-9 * np.abs(y).max())
+    # continuing from x_next equals one long run
+    x1, xn1 = modal_recursion(d.phi, drive[:, :700])
+    x2, _ = modal_recursion(d.phi, drive[:, 700:], xn1)
+    np.testing.assert_allclose(np.hstack([x1, x2]), x, atol=1e-12)
+
+
+def test_fast_bank_equals_filterpy_predict_update(paper_spec: IsolatorSpec) -> None:
+    iso = paper_spec.isolator
+    hyps = hypothesis_set(iso.n_legs)
+    assert len(hyps) == 17 and hyps[0].state == "intact"
+    rng = np.random.default_rng(3)
+    u = rng.standard_normal((400, 6))
+    y = rng.standard_normal((400, 6)) * 0.1
+    for h in (hyps[0], hyps[3], hyps[12]):
+        f = steady_filter(iso, h, "rigid-body", 1 / 200, default_noise())
+        ref = reference_innovations(f, u, y)
+        fast = innovations(f, u, y)
+        # filterpy starts from the steady covariance too, so the two agree from the first sample
+        np.testing.assert_allclose(fast, ref, rtol=1e-7, atol=1e-9)
+        np.testing.assert_allclose(fast_log_likelihoods(f, u, y), log_likelihoods(f, ref), rtol=1e-8)
+
+
+def test_geometrically_unstable_hypothesis_is_reported() -> None:
+    from ident.errors import GeometricallyUnstable
+    from ident.geometry import grouped_layout
+    from ident.isolator import Isolator
+    from ident.mass import MassProperties
+
+    layout = grouped_layout(n_groups=3, base_radius=0.5, payload_radius=0.44, height=0.1,
+                            payload_angle_rad=np.radians(35), base_angle_rad=np.radians(20))
+    iso = Isolator(layout=layout, stiffness=17000.0, damping=120.0,
+                   mass=MassProperties(mass=25.0, com=np.array([0, 0, 0.1]), inertia_com=np.diag([0.5, 0.5, 0.3])))
+    with pytest.raises(GeometricallyUnstable):
+        steady_filter(iso, hypothesis_set(6)[1], "rigid-body", 1 / 200,
+                      NoiseModel(np.ones(6), np.ones(6)))
+
+
+def test_posterior_switches_only_on_consistent_evidence() -> None:
+    prior = SwitchingPrior()
+    h = 5
+    ll = np.zeros((40, h))
+    ll[10, 3] = 1e4  # one wild block
+    post, _ = forward(ll, prior)
+    assert np.all(np.argmax(post, axis=1) == 0)
+    ll[20:, 2] = 1e3  # persistent evidence
+    post, la = forward(ll, prior)
+    best = np.argmax(post, axis=1)
+    assert best[19] == 0 and best[-1] == 2
+    switch = int(np.flatnonzero(best == 2)[0])
+    assert 20 < switch <= 24
+    np.testing.assert_allclose(post.sum(axis=1), 1.0)
+    # continuing the recursion in two calls equals one call
+    p1, la1 = forward(ll[:25], prior)
+    p2, _ = forward(ll[25:], prior, la1)
+    np.testing.assert_allclose(np.vstack([p1, p2]), post, rtol=1e-9)
+
+
+def test_evidence_mask() -> None:
+    valid = np.ones(1000, dtype=bool)
+    valid[500] = False
+    m = evidence_mask(valid, 200.0, 1.0, 0.25)
+    assert not m[:200].any() and m[200:500].all()
+    assert not m[500:550].any() and m[550:].all()
+
+
+def test_alignment_and_kinematics_with_offset_rotated_imus(paper_spec: IsolatorSpec) -> None:
+    from bench.sim.flight import ImuModel
+
+    c, s = np.cos(np.radians(30)), np.sin(np.radians(30))
+    rot = ((c, -s, 0.0), (s, c, 0.0), (0.0, 0.0, 1.0))
+    flip = ((1.0, 0.0, 0.0), (0.0, -1.0, 0.0), (0.0, 0.0, -1.0))
+    cfg = FlightSimConfig(duration_s=8, seed=4, base_imu=ImuModel(position_m=(0.1, -0.05, 0.02), orientation=rot),
+                          payload_imu=ImuModel(position_m=(0.0, 0.12, 0.05), orientation=flip))
+    sim = simulate_flight(paper_spec, cfg)
+    ref = simulate_flight(paper_spec, FlightSimConfig(duration_s=8, seed=4))
+    sm = system_matrices(paper_spec.isolator)
+    out = []
+    for flight, gb, gp in ((sim, ImuGeometry(np.array([0.1, -0.05, 0.02]), np.array(rot)),
+                            ImuGeometry(np.array([0.0, 0.12, 0.05]), np.array(flip))),
+                           (ref, ImuGeometry.centred(), ImuGeometry.centred())):
+        al = align_imus(flight.base.stamp_s, flight.base.accel, flight.base.gyro, flight.payload.stamp_s,
+                        flight.payload.accel, flight.payload.gyro)
+        assert al.rate_hz == pytest.approx(200.0, rel=1e-6)
+        out.append(motion_channels(al, gb, gp, paper_spec.isolator.layout.height, sm.reference_point))
+    a, b = out
+    sl = slice(400, None)
+    # same physics seen through differently mounted sensors: the same model input and output
+    for x, y in ((a.base_input, b.base_input), (a.payload_output, b.payload_output)):
+        err = np.abs(x[sl, :3] - y[sl, :3]).std(axis=0) / y[sl, :3].std(axis=0)
+        assert np.all(err < 0.05)
