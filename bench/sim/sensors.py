@@ -42,11 +42,20 @@ class PlatformMotionLike(Protocol):
     ``jerk`` (n, 6) or None.
     """
 
-    time_s: FloatArray
-    twist: FloatArray
-    rate: FloatArray
-    accel: FloatArray
-    jerk: FloatArray | None
+    @property
+    def time_s(self) -> FloatArray: ...
+
+    @property
+    def twist(self) -> FloatArray: ...
+
+    @property
+    def rate(self) -> FloatArray: ...
+
+    @property
+    def accel(self) -> FloatArray: ...
+
+    @property
+    def jerk(self) -> FloatArray | None: ...
 
 
 @dataclass(frozen=True)
@@ -275,44 +284,30 @@ class SimulatedSensor:
         -------
         SampleBlock
             counter, node-clock time_s, accel (n, 3) m/s² and / or gyro (n, 3) rad/s.
+
+        See Also
+        --------
+        sample_group : several sensors of one platform at once (faster).
         """
-        tg_new = np.asarray(motion.time_s, dtype=float)
-        if tg_new.size == 0:
-            return self._empty()
-        t_last = float(tg_new[-1])
-        # samples with bench instant ≤ t_last
+        return sample_group([self], motion)[0]
+
+    # -- stages shared with sample_group
+    def _counters(self, t_last: float) -> NDArray[np.int64]:
+        """Counters of the samples taken up to bench time ``t_last`` and not yet produced."""
         k_end = int(np.floor((t_last * self._scale - self.spec.start_offset_s) * self.spec.sample_rate_hz
                              + 1e-9)) + 1
         k_end = max(k_end, self._next)
         counter = np.arange(self._next, k_end, dtype=np.int64)
-        jerk_new = getattr(motion, "jerk", None)
-        # columns: [ẍ θ̈ (6) | θ (3) | θ̇ (3)] and their derivatives [jerk (6) | θ̇ | θ̈]
-        y_new = np.hstack([motion.accel, motion.twist[:, 3:], motion.rate[:, 3:]])
-        d_new = np.hstack([motion.accel if jerk_new is None else jerk_new, motion.rate[:, 3:], motion.accel[:, 3:]])
-        t0, y0, d0, had_jerk = self._last
-        if not np.isfinite(t0):
-            # at rest until the first block: at t = 0 when the grid starts after it (the plant's rest state)
-            t0 = 0.0 if tg_new[0] > 0 else float(tg_new[0]) - 1.0
-            had_jerk = True
-        with_jerk = jerk_new is not None and had_jerk
-        self._last = (t_last, y_new[-1].copy(), d_new[-1].copy(), jerk_new is not None)
         self._next = k_end
-        if counter.size == 0:
-            return self._empty()
-        tg = np.concatenate([[t0], tg_new])
-        y = np.vstack([y0, y_new])
-        d = np.vstack([d0, d_new])
-        t = np.maximum(self.bench_time_of(counter), t0)
-        interp = _Interpolator(t, tg)
-        if with_jerk:
-            v = interp(y, d)
-        else:
-            v = np.hstack([interp(y[:, :6], None), interp(y[:, 6:], d[:, 6:])])
+        return counter
+
+    def _finish(self, counter: NDArray[np.int64], v: FloatArray) -> SampleBlock:
+        """Readings from the interpolated platform quantities v (n, 12) = [ẍ θ̈ | θ | θ̇]."""
         spec = self.spec
-        accel = gyro = None
         n = counter.size
+        accel = gyro = None
         if spec.accel:
-            # f (sensor axes) = [ẍ, θ̈, θ] @ M + g0 e_z R: the contract's formula as one product
+            # f (sensor axes) = [ẍ, θ̈, θ] @ M + g0 e_z R + bias: the contract's formula as one product
             f = v[:, :9] @ self._accel_map + self._gravity
             if self._sigma_a > 0:
                 f += self._sigma_a * self._rng.standard_normal((n, 3))
@@ -329,20 +324,69 @@ class SimulatedSensor:
         """Saturate at ± full scale (counted), then quantise to the LSB (within full scale)."""
         if self._forced_saturation:
             x = np.full_like(x, full_scale)
-        sat = np.abs(x).max(axis=1) >= full_scale
-        if sat.any():
-            self.saturated_samples += int(np.count_nonzero(sat))
-            np.clip(x, -full_scale, full_scale, out=x)
+        if x.size and (x.max() >= full_scale or x.min() <= -full_scale):
+            self.saturated_samples += int(np.count_nonzero(np.abs(x).max(axis=1) >= full_scale))
+            np.minimum(x, full_scale, out=x)
+            np.maximum(x, -full_scale, out=x)
         if lsb > 0:
             x = np.round(x * (1.0 / lsb)) * lsb
             top = np.floor(full_scale / lsb) * lsb
-            np.clip(x, -top, top, out=x)
+            np.minimum(x, top, out=x)
+            np.maximum(x, -top, out=x)
         return x
 
     def _empty(self) -> SampleBlock:
         z = np.zeros((0, 3))
         return SampleBlock(sensor=self.spec.name, counter=np.zeros(0, dtype=np.int64), time_s=np.zeros(0),
                            accel=z if self.spec.accel else None, gyro=z.copy() if self.spec.gyro else None)
+
+
+def sample_group(sensors: list[SimulatedSensor], motion: PlatformMotionLike) -> list[SampleBlock]:
+    """:meth:`SimulatedSensor.sample` for several sensors on the same platform, sharing the work.
+
+    The platform quantities are stacked and interpolated once for all the sensors' sample instants
+    (each sensor keeps its own clock, noise stream and counters); the result is identical to calling
+    ``sample`` on each sensor.  Sensors must have been fed the same motion history (always true when
+    they are always sampled together); otherwise each is handled on its own.
+    """
+    tg_new = np.asarray(motion.time_s, dtype=float)
+    if tg_new.size == 0 or not sensors:
+        return [s._empty() for s in sensors]
+    first = sensors[0]._last
+    if any(s._last[0] != first[0] or not np.array_equal(s._last[1], first[1]) for s in sensors[1:]):
+        return [sample_group([s], motion)[0] for s in sensors]
+    jerk_new = getattr(motion, "jerk", None)
+    rate3 = motion.rate[:, 3:]
+    # columns: [ẍ θ̈ (6) | θ (3) | θ̇ (3)] and their derivatives [jerk (6) | θ̇ | θ̈]
+    y_new = np.concatenate([motion.accel, motion.twist[:, 3:], rate3], axis=1)
+    d_new = np.concatenate([motion.accel if jerk_new is None else jerk_new, rate3, motion.accel[:, 3:]], axis=1)
+    t0, y0, d0, had_jerk = first
+    if not np.isfinite(t0):
+        # at rest until the first block: at t = 0 when the grid starts after it (the plant's rest state)
+        t0 = 0.0 if tg_new[0] > 0 else float(tg_new[0]) - 1.0
+        had_jerk = True
+    with_jerk = jerk_new is not None and had_jerk
+    t_last = float(tg_new[-1])
+    last = (t_last, y_new[-1].copy(), d_new[-1].copy(), jerk_new is not None)
+    counters = []
+    for s in sensors:
+        counters.append(s._counters(t_last))
+        s._last = last
+    sizes = [c.size for c in counters]
+    if sum(sizes) == 0:
+        return [s._empty() for s in sensors]
+    t = np.concatenate([np.maximum(s.bench_time_of(c), t0) for s, c in zip(sensors, counters, strict=True)])
+    tg = np.concatenate([[t0], tg_new])
+    y = np.concatenate([y0[None, :], y_new])
+    d = np.concatenate([d0[None, :], d_new])
+    interp = _Interpolator(t, tg)
+    v = interp(y, d) if with_jerk else np.concatenate([interp(y[:, :6], None), interp(y[:, 6:], d[:, 6:])], axis=1)
+    out = []
+    lo = 0
+    for s, c in zip(sensors, counters, strict=True):
+        out.append(s._finish(c, v[lo:lo + c.size]) if c.size else s._empty())
+        lo += c.size
+    return out
 
 
 def base_platform_motion(time_s: ArrayLike, twist: ArrayLike, rate: ArrayLike, accel: ArrayLike,
