@@ -1,0 +1,157 @@
+"""Acceptance of a built isolator: identify, compare with the model, update the legs, judge.
+
+``analyse`` turns a measured transmissibility matrix into a :class:`CampaignAnalysis` (plain data);
+``judge`` turns that and the procedure's limits into measurements with outcomes.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ident.comparison import compare_formulations, model_transmissibility_at_payload_centre
+from ident.dof import DOF_NAMES, ROTATIONS, TRANSLATIONS
+from ident.errors import GeometricallyUnstable
+from ident.formulation import FORMULATIONS
+from ident.frf import MeasuredFRF
+from ident.isolator_file import IsolatorSpec
+from ident.line_of_sight import line_of_sight_report
+from ident.modal import ModalEstimate, cmif, estimate_modes
+from ident.updating import UpdateResult, update_legs
+from procedures.campaign_results import BandMargin, CampaignAnalysis, LegRow, ModeRow, StabilizationPoints
+from procedures.measurements import Measurement, judge, relative_band
+from procedures.procedure_file import AcceptanceLimits
+
+
+def _stabilization(est: ModalEstimate) -> StabilizationPoints:
+    order, fd, zeta, label = [], [], [], []
+    for op, lab in zip(est.diagram.orders, est.diagram.labels, strict=True):
+        order += [op.order] * op.eigenvalues.size
+        fd += (op.eigenvalues.imag / (2 * np.pi)).tolist()
+        zeta += op.damping.tolist()
+        label += [str(x) for x in lab]
+    lo, hi = est.diagram.band_hz
+    return StabilizationPoints(tuple(order), tuple(fd), tuple(zeta), tuple(label), (float(lo), float(hi)))
+
+
+def _line_of_sight(spec: IsolatorSpec, update: UpdateResult, formulation: str) -> tuple[BandMargin, ...]:
+    if not spec.optics or spec.random_vibration is None:
+        return ()
+    try:
+        rep = line_of_sight_report(update.updated, spec.optics, spec.tracking, spec.random_vibration,
+                                   formulation, spec.peak_factor, with_broken_legs=False)
+    except GeometricallyUnstable:
+        return tuple(BandMargin(b.name, spec.tracking.tolerance_rad(b) * 1e6, (np.inf, np.inf, np.inf))
+                     for b in spec.optics)
+    case = rep.cases[0]
+    assert case.peak_rotation_rad is not None
+    peak = tuple(float(x) * 1e6 for x in case.peak_rotation_rad)
+    return tuple(BandMargin(b.name, b.tolerance_rad * 1e6, (peak[0], peak[1], peak[2])) for b in rep.bands)
+
+
+def analyse(frf: MeasuredFRF, spec: IsolatorSpec, formulation: str,
+            band_hz: tuple[float, float] | None = None) -> CampaignAnalysis:
+    """Identify modes, compare both formulations, update each leg, predict the line-of-sight margin.
+
+    Parameters
+    ----------
+    frf
+        Measured 6×6 transmissibility about the payload centre.
+    spec
+        The isolator's description (its nominal legs are the reference of the ratios).
+    formulation
+        The formulation the verdict will be judged against.
+    band_hz
+        Identification band (Hz); default all lines.
+    """
+    est = estimate_modes(frf, band_hz=band_hz)
+    comparison = compare_formulations(est, spec.isolator, frf)
+    update = update_legs(frf, spec.isolator, formulation)
+    other = next(f for f in FORMULATIONS if f != formulation)
+    judged, alt = comparison.results[formulation], comparison.results[other]
+    measured_index = {m.dof: k for k, m in enumerate(est.modes)}
+    mac = np.full((6, 6), np.nan)
+    for dof, k in measured_index.items():
+        if judged.mac.shape[0] > k:
+            mac[DOF_NAMES.index(dof)] = judged.mac[k]
+    rows = []
+    for j, (r, r_alt) in enumerate(zip(judged.rows, alt.rows, strict=True)):
+        found = [m for m in est.modes if m.dof == r.dof]
+        rows.append(ModeRow(dof=r.dof, model_hz=r.model_hz, model_damping=r.model_damping,
+                            other_model_hz=r_alt.model_hz, measured_hz=r.measured_hz,
+                            measured_damping=r.measured_damping,
+                            measured_hz_std=found[0].std_damped_hz if found else float("nan"),
+                            measured_damping_std=found[0].std_damping if found else float("nan"),
+                            mac=float(mac[j, j])))
+    f = frf.frequencies_hz
+    ident = update.identifiability
+    return CampaignAnalysis(
+        formulation=formulation, other_formulation=other, frequencies_hz=f, measured=frf.matrix,
+        model=model_transmissibility_at_payload_centre(spec.isolator, formulation, f),
+        other_model=model_transmissibility_at_payload_centre(spec.isolator, other, f),
+        cmif=np.asarray(cmif(frf)), modes=tuple(rows), mac=mac,
+        better_formulation=comparison.better, fit_metric=comparison.metric, fit_factor=comparison.factor,
+        fit_metrics={k: float(getattr(v, comparison.metric)) for k, v in comparison.results.items()},
+        legs=tuple(LegRow(v.leg, v.stiffness_ratio, v.stiffness_ratio_std, v.damping_ratio_to_nominal, v.state)
+                   for v in update.legs),
+        line_of_sight=_line_of_sight(spec, update, formulation),
+        stabilization=_stabilization(est),
+        identifiability={"condition": ident.condition,
+                         "correlated_pairs": [list(p) for p in ident.correlated_pairs],
+                         "residual_rms": update.residual_rms},
+    )
+
+
+def _peak_db(h: np.ndarray) -> float:
+    mag = np.abs(h)
+    return float(20 * np.log10(mag.max())) if mag.size and mag.max() > 0 else float("-inf")
+
+
+def judge_analysis(analysis: CampaignAnalysis, limits: AcceptanceLimits) -> tuple[list[Measurement], list[int]]:
+    """Measurements with outcomes, and the legs that failed their stiffness check.
+
+    Checks: each mode's damped frequency and damping ratio against the judged model, each mode's MAC,
+    the transmissibility envelopes, the largest translation→translation and rotation→rotation
+    cross-coupling peaks, each leg's identified stiffness ratio, and the line-of-sight margin of
+    every band predicted from the updated model.
+    """
+    out: list[Measurement] = []
+    for m in analysis.modes:
+        out.append(relative_band(f"mode.{m.dof}.frequency", "frequency", m.dof, m.measured_hz, m.model_hz,
+                                 limits.frequency_tolerance, "Hz",
+                                 f"damped natural frequency within ±{limits.frequency_tolerance:.0%} of the model"))
+        out.append(relative_band(f"mode.{m.dof}.damping", "damping", m.dof, m.measured_damping, m.model_damping,
+                                 limits.damping_tolerance, "",
+                                 f"damping ratio within ±{limits.damping_tolerance:.0%} of the model"))
+        out.append(judge(f"mode.{m.dof}.mac", "mac", m.dof, m.mac, low=limits.mac_min, high=1.0 + 1e-9,
+                         description="MAC of the identified shape with the model's"))
+    f = analysis.frequencies_hz
+    for env in limits.envelopes:
+        sel = (f >= env.from_hz) & (f <= env.to_hz)
+        o, i = DOF_NAMES.index(env.output), DOF_NAMES.index(env.input)
+        value = _peak_db(analysis.measured[sel, o, i]) if sel.any() else float("nan")
+        out.append(judge(f"transmissibility.{env.output}/{env.input}.envelope", "transmissibility",
+                         f"{env.output}/{env.input}", value, high=env.max_db, units="dB",
+                         description=f"|H| from {env.from_hz:g} to {min(env.to_hz, float(f.max())):g} Hz"))
+    if limits.cross_coupling_max_db is not None:
+        for name, block in (("translations", TRANSLATIONS), ("rotations", ROTATIONS)):
+            idx = [DOF_NAMES.index(d) for d in block]
+            sub = analysis.measured[:, idx][:, :, idx].copy()
+            for k in range(len(idx)):
+                sub[:, k, k] = 0.0
+            out.append(judge(f"coupling.{name}", "coupling", name, _peak_db(sub),
+                             high=limits.cross_coupling_max_db, units="dB",
+                             description=f"largest off-diagonal {name[:-1]}→{name[:-1]} transmissibility peak"))
+    failed_legs: list[int] = []
+    for leg in analysis.legs:
+        check = relative_band(f"leg.{leg.leg}.stiffness_ratio", "leg_stiffness", f"leg {leg.leg}", leg.stiffness_ratio,
+                          1.0, limits.leg_stiffness_tolerance, "k/k0",
+                          f"identified stiffness within ±{limits.leg_stiffness_tolerance:.0%} of nominal "
+                          f"(state: {leg.state})")
+        out.append(check)
+        if check.outcome == "FAIL":
+            failed_legs.append(leg.leg)
+    for band in analysis.line_of_sight:
+        out.append(judge(f"line_of_sight.{band.band}.margin", "line_of_sight", band.band, band.margin_urad,
+                         low=0.0, units="µrad", expected=band.tolerance_urad,
+                         description="tracking tolerance minus peak (3σ) random-vibration rotation"))
+    return out, failed_legs
