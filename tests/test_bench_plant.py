@@ -8,12 +8,14 @@ from scipy.linalg import expm
 
 import bench.sim.plant as plant_mod
 from bench.sim.plant import IsolatorPlant, base_twist_about_reference, shift_twist
+from ident.dof import DOF_NAMES
 from ident.errors import GeometricallyUnstable
 from ident.formulation import system_matrices
 from ident.modes import modal_analysis
 from ident.transmissibility import transmissibility_response
 
 DT = 1.0 / 4000.0
+DOF_INDEX = {name: i for i, name in enumerate(DOF_NAMES)}
 
 
 def _steady_state_column(plant: IsolatorPlant, dof: int, f_hz: float, settle_s: float = 6.0,
@@ -167,3 +169,26 @@ def test_plant_base_input_and_payload_centre(paper_spec):
     # θy about the CoM moves the platform centre (0.1 m below it) along −x
     assert r.twist[0, 0] == pytest.approx(raw.twist[0, 0] - 0.1 * raw.twist[0, 4], rel=1e-12)
     assert r.twist[0, 4] == raw.twist[0, 4] and abs(raw.twist[0, 4]) > 0.9e-3
+
+
+@pytest.mark.parametrize("case", ["rigid-body", "paper", "broken-6"])
+def test_free_decay_reproduces_modal_analysis(paper_spec, case):
+    """Started on one mode (shape and eigenvalue from ident.modes), the plant rings at that mode only."""
+    iso = paper_spec.isolator.with_broken_leg(6) if case == "broken-6" else paper_spec.isolator
+    sm = system_matrices(iso, "paper" if case == "paper" else "rigid-body")
+    for mode in modal_analysis(sm).modes:
+        lam, phi = mode.eigenvalue, mode.shape
+        plant = IsolatorPlant(sm, DT)
+        plant.reset(state=np.real(np.concatenate([phi, lam * phi])))
+        q = plant.advance(np.zeros((600, 6)), np.zeros((600, 6))).twist
+        # the response stays proportional to Re(φ e^{λt}) in every DOF ...
+        t = np.arange(1, 601) * DT
+        expected = np.real(phi[None, :] * np.exp(lam * t)[:, None])
+        assert np.abs(q - expected).max() < 1e-9 * np.abs(expected).max(), mode.dof
+        # ... and a two-term linear prediction of the dominant DOF recovers λ: f_d and ζ to the digit
+        y = q[:, DOF_INDEX[mode.dof]]
+        a, *_ = np.linalg.lstsq(np.column_stack([y[1:-1], y[:-2]]), y[2:], rcond=None)
+        z = np.roots([1.0, -a[0], -a[1]])
+        est = np.log(z[np.argmax(z.imag)]) / DT
+        assert abs(est.imag) / (2 * np.pi) == pytest.approx(mode.damped_hz, rel=1e-8)
+        assert -est.real / abs(est) == pytest.approx(mode.damping_ratio, rel=1e-7)

@@ -15,6 +15,7 @@ from bench.sim.sensors import (
     SimulatedSensor,
     angular_rate,
     base_platform_motion,
+    sample_group,
     specific_force,
 )
 from ident.formulation import system_matrices
@@ -169,3 +170,19 @@ def test_invalid_specs():
     assert issubclass(SensorError, BenchError)
     meta = _ideal().to_metadata()
     assert meta["platform"] == "payload" and meta["orientation"] == ROT.tolist() and meta["gyro"] is True
+
+
+def test_sample_group_equals_individual_sampling():
+    specs = [_ideal(name=f"n{i}", clock_ppm=30.0 * i - 40.0, start_offset_s=1e-4 * i, accel_noise_density=1e-3,
+                    gyro_noise_density=1e-4, accel_lsb=1e-3, gyro=bool(i % 2), seed=i) for i in range(3)]
+    alone = [SimulatedSensor(s) for s in specs]
+    group = [SimulatedSensor(s) for s in specs]
+    for b in range(6):
+        m = _sine((np.arange(173) + 1 + 173 * b) * DT)
+        one = [s.sample(m) for s in alone]
+        many = sample_group(group, m)
+        for x, y in zip(one, many, strict=True):
+            assert x.sensor == y.sensor and np.array_equal(x.counter, y.counter)
+            assert np.array_equal(x.time_s, y.time_s) and np.array_equal(x.accel, y.accel)
+            assert (x.gyro is None and y.gyro is None) or np.array_equal(x.gyro, y.gyro)
+    assert [s.samples_taken for s in group] == [s.samples_taken for s in alone]
