@@ -52,7 +52,8 @@ def summary_dict(summary: McapSummary, recording: Recording | None) -> dict[str,
         "file": summary.source, "isobench": summary.is_isobench,
         "kind": summary.metadata.get("isobench", {}).get("isobench.kind"),
         "profile": summary.profile, "library": summary.library, "size_bytes": ext.size,
-        "truncated": ext.truncated, "incomplete_bytes": ext.lost_bytes, "chunks": ext.chunks,
+        "truncated": ext.truncated, "incomplete_bytes": ext.lost_bytes, "incomplete_record": ext.incomplete_record,
+        "chunks": ext.chunks,
         "chunk_compressions": summary.chunk_compressions, "messages": summary.messages,
         "start_s": _finite(summary.start_s), "end_s": _finite(summary.end_s), "duration_s": summary.duration_s,
         "channels": [{"topic": c.topic, "message_encoding": c.message_encoding, "schema": c.schema_name,
@@ -96,7 +97,8 @@ def _print_text(d: dict[str, Any], max_events: int) -> None:
     p(f"duration: {d['duration_s']:.3f} s   messages: {d['messages']}   chunks: {comp}   "
       f"size: {_size(d['size_bytes'])}")
     if d["truncated"]:
-        p(f"TRUNCATED: {d['incomplete_bytes']} bytes after the last complete record are unreadable")
+        cut = f" ({d['incomplete_record']})" if d["incomplete_record"] else " (no footer)"
+        p(f"TRUNCATED: {d['incomplete_bytes']} bytes after the last complete record are unreadable{cut}")
     if d.get("excitation"):
         e = d["excitation"]
         p("excitation: " + ", ".join(f"{k}={e[k]}" for k in ("axis", "kind", "from_hz", "to_hz", "rate_oct_per_min",

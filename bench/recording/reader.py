@@ -14,6 +14,7 @@ import struct
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import IO, Any
 
 import can
@@ -69,6 +70,8 @@ class Extent:
     footer: bool
     records: int
     chunks: int
+    incomplete_opcode: int | None = None
+    incomplete_length: int | None = None
 
     @property
     def truncated(self) -> bool:
@@ -79,6 +82,21 @@ class Extent:
     def lost_bytes(self) -> int:
         """Bytes after the last complete record (a partial record that was being written)."""
         return self.size - self.complete_end
+
+    @property
+    def incomplete_record(self) -> str:
+        """What was cut: e.g. ``"CHUNK of 131 kB, 20 kB present"`` ("" when nothing, "record header" when
+        even the 9-byte record header is cut)."""
+        if self.lost_bytes == 0:
+            return ""
+        if self.incomplete_opcode is None:
+            return "record header"
+        try:
+            name = Opcode(self.incomplete_opcode).name
+        except ValueError:
+            name = f"opcode 0x{self.incomplete_opcode:02x}"
+        have = self.lost_bytes - _RECORD_HEADER.size
+        return f"{name} of {self.incomplete_length} bytes, {max(have, 0)} present"
 
 
 def _name(source: Any) -> str:
@@ -104,11 +122,14 @@ def scan_extent(stream: IO[bytes], name: str = "<stream>") -> Extent:
     pos = MAGIC_SIZE
     records = chunks = 0
     footer = False
+    cut_opcode: int | None = None
+    cut_length: int | None = None
     while pos + _RECORD_HEADER.size <= size:
         stream.seek(pos)
         opcode, length = _RECORD_HEADER.unpack(stream.read(_RECORD_HEADER.size))
         end = pos + _RECORD_HEADER.size + length
         if end > size:
+            cut_opcode, cut_length = opcode, length
             break
         pos = end
         records += 1
@@ -121,7 +142,8 @@ def scan_extent(stream: IO[bytes], name: str = "<stream>") -> Extent:
                 pos += MAGIC_SIZE
             break
     stream.seek(0)
-    return Extent(size=size, complete_end=pos, footer=footer, records=records, chunks=chunks)
+    return Extent(size=size, complete_end=pos, footer=footer, records=records, chunks=chunks,
+                  incomplete_opcode=cut_opcode, incomplete_length=cut_length)
 
 
 class _Bounded(io.RawIOBase):
@@ -482,6 +504,10 @@ class Recording:
         """The parsed ``faults`` metadata (empty when absent)."""
         return self._json("faults", [])
 
+    def metadata_json(self, key: str, default: Any = None) -> Any:
+        """A metadata value parsed as JSON (``default`` when absent); raises RecordingError when invalid."""
+        return self._json(key, default)
+
     def _json(self, key: str, default: Any) -> Any:
         text = self.metadata.get(key)
         if not text:
@@ -520,7 +546,7 @@ class Recording:
                 out[k] = np.asarray(col, dtype=object)
         return out
 
-    @property
+    @cached_property
     def frame_count(self) -> int:
         """Raw CAN frames recorded."""
         return int(sum(decode_frame_arrays(p)["timestamp"].size for p in self._frame_payloads))
