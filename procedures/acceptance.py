@@ -8,12 +8,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from ident.comparison import compare_formulations, model_transmissibility_at_payload_centre
+from ident.comparison import (
+    compare_formulations,
+    model_shapes_at_payload_centre,
+    model_transmissibility_at_payload_centre,
+)
 from ident.dof import DOF_NAMES, ROTATIONS, TRANSLATIONS
 from ident.errors import GeometricallyUnstable
 from ident.formulation import FORMULATIONS
 from ident.frf import MeasuredFRF
 from ident.isolator_file import IsolatorSpec
+from ident.linalg import ComplexArray, FloatArray
 from ident.line_of_sight import line_of_sight_report
 from ident.modal import ModalEstimate, cmif, estimate_modes
 from ident.updating import UpdateResult, update_legs
@@ -48,6 +53,35 @@ def _line_of_sight(spec: IsolatorSpec, update: UpdateResult, formulation: str) -
     return tuple(BandMargin(b.name, b.tolerance_rad * 1e6, (peak[0], peak[1], peak[2])) for b in rep.bands)
 
 
+REPEATED_MODE_TOLERANCE = 0.02
+
+
+def subspace_mac(shape: ComplexArray, model_shapes: ComplexArray, model_hz: FloatArray, dof: int,
+                 rel_tol: float = REPEATED_MODE_TOLERANCE) -> float:
+    """MAC of an identified shape with the model mode ``dof``, or with its repeated-mode subspace.
+
+    Model modes within ``rel_tol`` of mode ``dof``'s frequency form one subspace (the paper's isolator
+    has Tx and Ty exactly repeated, where any combination is an equally valid model shape); the MAC is
+    then that of the identified shape with its projection on the subspace, ‖P ψ‖² / ‖ψ‖², which
+    reduces to the ordinary MAC for a single mode.
+
+    Parameters
+    ----------
+    shape : (6,) complex array
+    model_shapes : (6 DOF, 6 modes) complex array
+        Model shapes in DOF-label order.
+    model_hz : (6,) array
+        Model frequencies in DOF-label order (Hz).
+    dof : int
+        Index of the model mode the identified one is labelled as.
+    """
+    cluster = np.flatnonzero(np.abs(model_hz / model_hz[dof] - 1.0) <= rel_tol)
+    basis = model_shapes[:, cluster]
+    coef, *_ = np.linalg.lstsq(basis, shape, rcond=None)
+    proj = basis @ coef
+    return float(np.vdot(proj, proj).real / np.vdot(shape, shape).real)
+
+
 def analyse(frf: MeasuredFRF, spec: IsolatorSpec, formulation: str,
             band_hz: tuple[float, float] | None = None) -> CampaignAnalysis:
     """Identify modes, compare both formulations, update each leg, predict the line-of-sight margin.
@@ -73,6 +107,8 @@ def analyse(frf: MeasuredFRF, spec: IsolatorSpec, formulation: str,
     for dof, k in measured_index.items():
         if judged.mac.shape[0] > k:
             mac[DOF_NAMES.index(dof)] = judged.mac[k]
+    model_shapes, _ = model_shapes_at_payload_centre(spec.isolator, formulation)
+    model_hz = np.array([r.model_hz for r in judged.rows])
     rows = []
     for j, (r, r_alt) in enumerate(zip(judged.rows, alt.rows, strict=True)):
         found = [m for m in est.modes if m.dof == r.dof]
@@ -81,7 +117,8 @@ def analyse(frf: MeasuredFRF, spec: IsolatorSpec, formulation: str,
                             measured_damping=r.measured_damping,
                             measured_hz_std=found[0].std_damped_hz if found else float("nan"),
                             measured_damping_std=found[0].std_damping if found else float("nan"),
-                            mac=float(mac[j, j])))
+                            mac=subspace_mac(found[0].shape, model_shapes, model_hz, j) if found
+                            else float("nan")))
     f = frf.frequencies_hz
     ident = update.identifiability
     return CampaignAnalysis(
@@ -123,7 +160,8 @@ def judge_analysis(analysis: CampaignAnalysis, limits: AcceptanceLimits) -> tupl
                                  limits.damping_tolerance, "",
                                  f"damping ratio within ±{limits.damping_tolerance:.0%} of the model"))
         out.append(judge(f"mode.{m.dof}.mac", "mac", m.dof, m.mac, low=limits.mac_min, high=1.0 + 1e-9,
-                         description="MAC of the identified shape with the model's"))
+                         description="MAC of the identified shape with the model's (repeated modes: with "
+                                     "their subspace)"))
     f = analysis.frequencies_hz
     for env in limits.envelopes:
         sel = (f >= env.from_hz) & (f <= env.to_hz)
