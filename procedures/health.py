@@ -165,7 +165,8 @@ def load_flight(path: str | Path | None = None) -> FlightConfig:
                           degraded_fraction=frac if 0 < frac < 1 else None,
                           block_s=d.number("block_s", 0.25, positive=True), band_hz=_band(d, "band_hz", (2.0, 40.0)),
                           noise=noise, prior=prior, settle_s=d.number("settle_s", 1.0, minimum=0.0),
-                          gap_settle_s=d.number("gap_settle_s", 0.25, minimum=0.0))
+                          gap_settle_s=d.number("gap_settle_s", 0.05, minimum=0.0),
+                          robust_dof=d.number("robust_dof", 4.0, minimum=0.0) or None)
     tr = root.table("tracks", {})
     tracks = TrackSettings(window_s=tr.number("window_s", 4.0, positive=True), hop_s=tr.number("hop_s", 2.0,
                                                                                                positive=True),

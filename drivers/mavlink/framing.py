@@ -18,8 +18,6 @@ from numpy.typing import NDArray
 MAGIC_V1 = 0xFE
 MAGIC_V2 = 0xFD
 _MIN_FRAME = 8  # smallest MAVLink 1 frame (empty payload)
-_TS_FORWARD_US = 86_400 * 10**6  # a record may follow the previous one by at most a day
-_TS_BACKWARD_US = 60 * 10**6  # or precede it by at most a minute (ground station clock steps)
 
 
 @dataclass(frozen=True)
@@ -86,8 +84,18 @@ def _next_magic(buf: bytes, start: int) -> int:
     return min(a, b)
 
 
+def _plausible_stamp(buf: bytes, at: int) -> bool:
+    """Whether the 8 bytes at ``at`` read as a wall-clock stamp in µs (between 1973 and 5138)."""
+    return 10**14 <= int.from_bytes(buf[at:at + 8], "big") <= 10**17
+
+
 def scan_tlog(buf: bytes) -> FrameIndex:
     """Find every record of a .tlog buffer.
+
+    A record is accepted when its frame starts with a magic byte and the next record's frame starts with
+    one too (or the buffer ends there): a corrupted length byte or stray magic byte does not line up with
+    the record after it.  Otherwise the scan resyncs at the next magic byte preceded by a plausible stamp;
+    the bytes skipped are counted as bad.
 
     Parameters
     ----------
@@ -105,61 +113,46 @@ def scan_tlog(buf: bytes) -> FrameIndex:
     bad = 0
     truncated = False
     pos = 0
-    last_ts = -1
-    prev_start = -1  # record start of the last accepted record
     from_bytes = int.from_bytes
     while pos + 8 + _MIN_FRAME <= n:
-        flen = _frame_length(buf, pos + 8) if pos + 10 < n else 0
-        ok = flen > 0
-        if ok:
+        flen = _frame_length(buf, pos + 8)
+        end = pos + 8 + flen
+        if flen and (end == n or (end + 10 <= n and buf[end + 8] in (MAGIC_V1, MAGIC_V2))):
             ts = from_bytes(buf[pos:pos + 8], "big")
-            if last_ts >= 0:
-                ok = last_ts - _TS_BACKWARD_US <= ts <= last_ts + _TS_FORWARD_US
-            else:
-                ok = 10**14 <= ts <= 10**17  # between 1973 and 5138: a real wall-clock stamp
-        if ok:
-            end = pos + 8 + flen
-            if end > n:
-                truncated = True
-                bad += n - pos
-                pos = n
-                break
+            if not 10**14 <= ts <= 10**17:  # a damaged stamp: keep the previous one (0 = none yet)
+                ts = stamps[-1] if stamps else 0
             starts.append(pos + 8)
             stamps.append(ts)
-            last_ts = ts
-            prev_start = pos
             pos = end
             continue
-        # resync: look for the next plausible record, from inside the previous record when its
-        # length byte may have been corrupted (the record found then replaces it)
-        search = prev_start + 9 if prev_start >= 0 and prev_start + 9 < pos else pos + 1
+        if flen and end > n and pos == (starts[-1] + _frame_length(buf, starts[-1]) if starts else 0):
+            truncated = True  # the last record is cut
+            break
+        # resync at the next magic byte that has a plausible stamp before it and lines up with a next record
+        search = pos + 1
         while True:
             m = _next_magic(buf, max(search, 8))
             if m < 0 or m + _MIN_FRAME > n:
-                bad += n - pos
-                pos = n
+                m = -1
                 break
-            cand = m - 8
             flen = _frame_length(buf, m) if m + 2 < n else 0
-            ts = from_bytes(buf[cand:m], "big")
-            ref = stamps[-2] if cand < pos and len(stamps) >= 2 else (last_ts if cand >= pos else -1)
-            plausible = (10**14 <= ts <= 10**17) if ref < 0 else (ref - _TS_BACKWARD_US <= ts <= ref + _TS_FORWARD_US)
-            if flen > 0 and plausible:
-                if cand < pos:  # the previous record was mis-sized: drop it, its bytes are bad
-                    starts.pop()
-                    stamps.pop()
-                    bad += cand - prev_start
-                    last_ts = stamps[-1] if stamps else -1
-                else:
-                    bad += cand - pos
-                prev_start = -1
-                pos = cand
+            end = m + flen
+            if flen and _plausible_stamp(buf, m - 8) and (
+                    end == n or (end + 10 <= n and buf[end + 8] in (MAGIC_V1, MAGIC_V2))):
                 break
             search = m + 1
-    if 0 < n - pos:
+        if m < 0:
+            break
+        bad += m - 8 - pos
+        pos = m - 8
+    if pos < n:
         bad += n - pos
-        truncated = truncated or n - pos > 0
-    return _index(buf, np.asarray(starts, dtype=np.int64), np.asarray(stamps, dtype=np.int64), bad, truncated)
+        truncated = truncated or pos + 8 < n
+    st = np.asarray(stamps, dtype=np.int64)
+    if st.size and st[0] == 0:
+        good = np.flatnonzero(st)
+        st[: good[0] if good.size else st.size] = st[good[0]] if good.size else 0
+    return _index(buf, np.asarray(starts, dtype=np.int64), st, bad, truncated)
 
 
 def scan_stream(buf: bytes) -> FrameIndex:

@@ -184,10 +184,22 @@ def innovations(filt: SteadyFilter, u: FloatArray, y: FloatArray) -> FloatArray:
     return y - (filt.h @ xs).T
 
 
-def log_likelihoods(filt: SteadyFilter, e: FloatArray) -> FloatArray:
-    """Gaussian log-likelihood of each innovation e (n, 6) under N(0, S); returns (n,)."""
+def _loglik_from_squares(r2: FloatArray, log_det_s: float, dof: float | None) -> FloatArray:
+    """Log-likelihood from squared whitened innovations r² (Gaussian, or Student t with ``dof``)."""
+    m = 6
+    if dof is None:
+        return -0.5 * (r2 + log_det_s + m * np.log(2 * np.pi))
+    from scipy.special import gammaln
+
+    const = gammaln((dof + m) / 2) - gammaln(dof / 2) - 0.5 * m * np.log(dof * np.pi)
+    return const - 0.5 * log_det_s - 0.5 * (dof + m) * np.log1p(r2 / dof)
+
+
+def log_likelihoods(filt: SteadyFilter, e: FloatArray, dof: float | None = None) -> FloatArray:
+    """Log-likelihood of each innovation e (n, 6): N(0, S), or a multivariate Student t with scale S and
+    ``dof`` degrees of freedom (heavy tails: a transient after lost samples weighs little); returns (n,)."""
     w = solve_triangular(filt.s_chol, e.T, lower=True)
-    return -0.5 * (np.einsum("ij,ij->j", w, w) + filt.log_det_s + 6 * np.log(2 * np.pi))
+    return _loglik_from_squares(np.einsum("ij,ij->j", w, w), filt.log_det_s, dof)
 
 
 def stacked_regressors(u: FloatArray, y: FloatArray) -> FloatArray:
@@ -196,7 +208,7 @@ def stacked_regressors(u: FloatArray, y: FloatArray) -> FloatArray:
 
 
 def fast_log_likelihoods(filt: SteadyFilter, u: FloatArray, y: FloatArray,
-                         regressors: FloatArray | None = None) -> FloatArray:
+                         regressors: FloatArray | None = None, dof: float | None = None) -> FloatArray:
     """:func:`log_likelihoods` of :func:`innovations`, fused for speed (modal form, whitened once).
 
     The predictor x̂⁻[k+1] = F̃ x̂⁻[k] + [ΦK, B0, B1] [y[k]; u[k]; u[k+1]] is diagonalised
@@ -204,7 +216,7 @@ def fast_log_likelihoods(filt: SteadyFilter, u: FloatArray, y: FloatArray,
     """
     n = u.shape[0]
     if n < 2:
-        return log_likelihoods(filt, y)
+        return log_likelihoods(filt, y, dof)
     ftilde = filt.phi @ (np.eye(12) - filt.gain @ filt.h)
     mix = np.hstack([filt.phi @ filt.gain, filt.b0, filt.b1])
     lam, vec = np.linalg.eig(ftilde)
@@ -222,7 +234,7 @@ def fast_log_likelihoods(filt: SteadyFilter, u: FloatArray, y: FloatArray,
     linv = np.linalg.inv(filt.s_chol)
     out_map = linv @ filt.h @ (vec[:, keep] * np.where(pair, 2.0, 1.0)[None, :])  # (6, m) complex
     white = linv @ y.T - (np.hstack([out_map.real, -out_map.imag]) @ np.vstack([etas.real, etas.imag]))
-    return -0.5 * (np.einsum("ij,ij->j", white, white) + filt.log_det_s + 6 * np.log(2 * np.pi))
+    return _loglik_from_squares(np.einsum("ij,ij->j", white, white), filt.log_det_s, dof)
 
 
 def reference_innovations(filt: SteadyFilter, u: FloatArray, y: FloatArray) -> FloatArray:

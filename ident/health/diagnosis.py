@@ -50,6 +50,9 @@ class HealthConfig:
         Evidence ignored after the start of the data (s), while the filters settle.
     gap_settle_s : float
         Evidence ignored after a bridged gap (s).
+    robust_dof : float or None
+        Degrees of freedom of the Student-t innovation likelihood (None: Gaussian).  Heavy tails keep the
+        transient that a lost sample leaves in every filter from deciding between hypotheses.
     """
 
     formulation: str = "rigid-body"
@@ -59,7 +62,8 @@ class HealthConfig:
     noise: NoiseModel = field(default_factory=default_noise)
     prior: SwitchingPrior = field(default_factory=SwitchingPrior)
     settle_s: float = 1.0
-    gap_settle_s: float = 0.25
+    gap_settle_s: float = 0.05
+    robust_dof: float | None = 4.0
 
 
 @dataclass(frozen=True)
@@ -138,7 +142,7 @@ class HypothesisBank:
         u, y = motion.base_input, motion.payload_output
         reg = stacked_regressors(u, y) if u.shape[0] >= 2 else None
         for j, f in enumerate(self.filters):
-            out[:, j] = fast_log_likelihoods(f, u, y, reg)
+            out[:, j] = fast_log_likelihoods(f, u, y, reg, self.config.robust_dof)
         return out
 
 
