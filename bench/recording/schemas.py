@@ -17,13 +17,14 @@ speed (JSON text would cost ~0.4 µs per number, too slow for a saturated bus).
 from __future__ import annotations
 
 import json
+import struct
 from collections.abc import Sequence
 from typing import Any
 
 import can
 import numpy as np
 
-from bench.recording.cdr import CdrReader, CdrWriter
+from bench.recording.cdr import HEADER, CdrReader, CdrWriter
 from drivers.samples import SampleBlock
 
 FRAMES_TOPIC = "/can/frames"
@@ -68,9 +69,7 @@ bool has_gyro
 """
 
 FRAME_DATA_BYTES = 64
-_FLAG_BITS = ("is_extended_id", "is_remote_frame", "is_error_frame", "is_fd", "bitrate_switch",
-              "error_state_indicator", "is_rx")
-
+_FRAME_HEAD = np.dtype([("t", "<f8"), ("id", "<u4"), ("flags", "u1"), ("dlc", "u1")])
 
 def json_schema(title: str, example: dict[str, Any]) -> bytes:
     """A JSON schema (draft 2020-12) describing ``example``'s fields by type (numbers stay numbers)."""
@@ -95,6 +94,8 @@ def json_schema(title: str, example: dict[str, Any]) -> bytes:
 
 def to_jsonable(value: Any) -> Any:
     """numpy scalars / arrays → plain Python for JSON."""
+    if isinstance(value, float | int | str | bool) or value is None:
+        return value
     if isinstance(value, np.generic):
         return value.item()
     if isinstance(value, np.ndarray):
@@ -110,15 +111,14 @@ def to_jsonable(value: Any) -> Any:
 def encode_frames(messages: Sequence[can.Message]) -> bytes:
     """Pack frames into one ``CanFrameBatch`` CDR message (lossless for every python-can field used)."""
     n = len(messages)
-    ts = np.fromiter((m.timestamp for m in messages), dtype=np.float64, count=n)
-    ids = np.fromiter((m.arbitration_id for m in messages), dtype=np.uint32, count=n)
-    flags = np.zeros(n, dtype=np.uint8)
-    for bit, attr in enumerate(_FLAG_BITS):
-        flags |= np.fromiter((getattr(m, attr) for m in messages), dtype=np.uint8, count=n) << bit
-    dlc = np.fromiter((m.dlc for m in messages), dtype=np.uint8, count=n)
+    head = np.array([(m.timestamp, m.arbitration_id,
+                      m.is_extended_id | m.is_remote_frame << 1 | m.is_error_frame << 2 | m.is_fd << 3
+                      | m.bitrate_switch << 4 | m.error_state_indicator << 5 | m.is_rx << 6, m.dlc)
+                     for m in messages], dtype=_FRAME_HEAD)
+    ts, ids, flags, dlc = head["t"], head["id"], head["flags"], head["dlc"]
     datas = [bytes(m.data or b"") for m in messages]
-    length = np.fromiter((len(d) for d in datas), dtype=np.uint8, count=n)
-    data = b"".join(d.ljust(FRAME_DATA_BYTES, b"\x00") for d in datas)
+    length = np.fromiter(map(len, datas), dtype=np.uint8, count=n)
+    data = b"".join([d.ljust(FRAME_DATA_BYTES, b"\x00") for d in datas])
     names: list[str] = []
     index = np.zeros(n, dtype=np.uint8)
     lookup: dict[str, int] = {}
@@ -177,19 +177,52 @@ def decode_frames(payload: bytes) -> list[can.Message]:
 
 # ---------------------------------------------------------------------------------------- samples
 def encode_samples(block: SampleBlock) -> bytes:
-    """One ``SampleBlock`` CDR message."""
-    w = CdrWriter()
-    w.string(block.sensor)
-    w.uint32(int(block.lost_before))
-    w.sequence(block.counter, "<i8")
-    w.sequence(block.time_s, "<f8")
-    empty = np.zeros(0)
-    for arr in (block.accel, block.gyro):
-        for axis in range(3):
-            w.sequence(empty if arr is None else np.asarray(arr)[:, axis], "<f8")
-    w.boolean(block.accel is not None)
-    w.boolean(block.gyro is not None)
-    return w.bytes()
+    """One ``SampleBlock`` CDR message.
+
+    Same bytes as writing the fields one by one with :class:`CdrWriter` (u32 counts 4-aligned, the
+    values of a non-empty sequence 8-aligned), but the arrays go through one numpy buffer.
+    """
+    name = block.sensor.encode("utf-8") + b"\x00"
+    parts: list[bytes | memoryview] = [HEADER, struct.pack("<I", len(name)), name]
+    off = 4 + len(name)  # body offset
+    pad = (-off) % 4
+    parts.append(b"\x00" * pad)
+    off += pad
+    parts.append(struct.pack("<I", int(block.lost_before)))
+    off += 4
+    n = len(block)
+    has_a, has_g = block.accel is not None, block.gyro is not None
+    present = (True, True, has_a, has_a, has_a, has_g, has_g, has_g)
+    buf = np.empty((sum(present), n), dtype="<f8")
+    buf.view("<i8")[0] = block.counter
+    buf[1] = block.time_s
+    row = 2
+    for arr, has in ((block.accel, has_a), (block.gyro, has_g)):
+        if has:
+            buf[row:row + 3] = np.asarray(arr, dtype=float).T
+            row += 3
+    view = memoryview(buf.tobytes())
+    count = struct.pack("<I", n)
+    size = 8 * n
+    row = 0
+    for has in present:
+        if not has or n == 0:
+            parts.append(b"\x00\x00\x00\x00")
+            off += 4
+            row += has
+            continue
+        parts.append(count)
+        off += 4
+        pad = (-off) % 8
+        if pad:
+            parts.append(b"\x00" * pad)
+            off += pad
+        parts.append(view[row * size:(row + 1) * size])
+        off += size
+        row += 1
+    parts.append(b"\x01" if has_a else b"\x00")
+    parts.append(b"\x01" if has_g else b"\x00")
+    return b"".join(parts)
 
 
 def decode_samples(payload: bytes) -> SampleBlock:
