@@ -444,3 +444,30 @@ def test_record_info_cli(tmp_path, capsys, shared_data):
     assert cap.err.startswith("isobench: error:") and cap.err.count("\n") == 1 and "Traceback" not in cap.err
     assert cli_main(["record", "info", str(tmp_path / "missing.mcap")]) == 2
     assert "missing.mcap" in capsys.readouterr().err
+
+
+def test_sample_block_encoding_is_plain_cdr():
+    """The fast SampleBlock encoder writes exactly what a field-by-field CDR writer writes."""
+    from bench.recording.cdr import CdrWriter
+    from bench.recording.schemas import decode_samples, encode_samples
+
+    rng = np.random.default_rng(5)
+    for name in ("a", "ab", "abc", "abcd", "payload_1", "x" * 13):
+        for n in (0, 1, 7, 64):
+            for has_a, has_g in ((True, False), (False, True), (True, True)):
+                block = SampleBlock(name, np.arange(n, dtype=np.int64) + 9, rng.random(n),
+                                    rng.random((n, 3)) if has_a else None, rng.random((n, 3)) if has_g else None, 2)
+                w = CdrWriter()
+                w.string(name)
+                w.uint32(2)
+                w.sequence(block.counter, "<i8")
+                w.sequence(block.time_s, "<f8")
+                for arr in (block.accel, block.gyro):
+                    for axis in range(3):
+                        w.sequence(np.zeros(0) if arr is None else arr[:, axis], "<f8")
+                w.boolean(has_a)
+                w.boolean(has_g)
+                assert encode_samples(block) == w.bytes(), (name, n, has_a, has_g)
+                back = decode_samples(encode_samples(block))
+                assert np.array_equal(back.counter, block.counter) and back.lost_before == 2
+                assert (back.gyro is None) == (not has_g)
