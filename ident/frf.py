@@ -30,6 +30,7 @@ from scipy.signal import get_window, hilbert
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
+from ident.kinematics import G0 as G0_TILT
 from ident.kinematics import PlatformKinematics, shift_matrix
 from ident.linalg import ComplexArray, FloatArray
 from ident.signals import SensorSamples, split_platforms
@@ -458,12 +459,25 @@ class CrossSpectra:
         Conversion of both twists to the model's reference point.
     inputs
         Base DOFs to use as inputs (default all six).
+    gyro_tilt
+        On a platform with gyros, integrate their rate in time (trapezoid, then a first-order
+        high-pass at ``tilt_highpass_hz``) and subtract the tilt term g0 Rᵀ (e_z × θ) from its
+        accelerometers before the FFT; the per-line kinematics then carries only the tilt the
+        high-pass let through (factor 1 − H(ω)).  Without this the tilt is modelled per line, which is
+        exact for periodic signals but leaks between lines for random ones at low frequency.
+    tilt_highpass_hz
+        Corner of that high-pass (Hz); default a tenth of the band's lower edge (at most 0.1 Hz).
+    reject_gaps
+        Drop segments that contain bridged gaps (frame loss) instead of using the linear
+        interpolation across them.  Exact, but with several lossy sensors few segments survive.
     """
 
     def __init__(self, base_kinematics: PlatformKinematics, payload_kinematics: PlatformKinematics,
                  sample_rate_hz: float, nperseg: int, *, overlap: float = 0.5, window: str = "hann",
                  band_hz: tuple[float, float] | None = None, height: float, reference_point: FloatArray | None = None,
-                 inputs: Sequence[str] = DOF_NAMES) -> None:
+                 inputs: Sequence[str] = DOF_NAMES, gyro_tilt: bool = True,
+                 tilt_highpass_hz: float | None = None, reject_gaps: bool = False) -> None:
+        self.reject_gaps = reject_gaps
         if not 0 <= overlap < 1 or nperseg < 8:
             raise InputError("Welch: need nperseg ≥ 8 and 0 ≤ overlap < 1")
         self.fs = float(sample_rate_hz)
@@ -482,8 +496,12 @@ class CrossSpectra:
         t_b, t_p = _reference_transforms(height, reference_point)
         self.inputs = tuple(inputs)
         sel = [DOF_NAMES.index(d) for d in self.inputs]
-        self._sb = np.einsum("ij,fjc->fic", t_b, base_kinematics.solver(omega))[:, sel]
-        self._sp = np.einsum("ij,fjc->fic", t_p, payload_kinematics.solver(omega))
+        fc = tilt_highpass_hz if tilt_highpass_hz is not None else min(0.1 * max(lo, 1e-3), 0.1)
+        self._tilt = [_TiltRemoval(k, self.fs, fc) if gyro_tilt and any(s.gyro for s in k.sensors) else None
+                      for k in (base_kinematics, payload_kinematics)]
+        gf = [None if t is None else t.residual_factor(omega) for t in self._tilt]
+        self._sb = np.einsum("ij,fjc->fic", t_b, base_kinematics.solver(omega, gf[0]))[:, sel]
+        self._sp = np.einsum("ij,fjc->fic", t_p, payload_kinematics.solver(omega, gf[1]))
         self._nb = base_kinematics.n_channels
         self._np = payload_kinematics.n_channels
         nf, ni = self.lines.size, len(self.inputs)
@@ -491,18 +509,38 @@ class CrossSpectra:
         self.syx = np.zeros((nf, 6, ni), complex)
         self.syy = np.zeros((nf, 6, 6), complex)
         self.n_averages = 0
+        self.n_rejected = 0
         self._tail = np.empty((0, self._nb + self._np))
+        self._tail_ok = np.empty(0, dtype=bool)
 
-    def add(self, base_block: FloatArray, payload_block: FloatArray) -> None:
-        """Append (n, n_base_channels) and (n, n_payload_channels) samples on the uniform grid."""
+    def add(self, base_block: FloatArray, payload_block: FloatArray, valid: np.ndarray | None = None) -> None:
+        """Append (n, n_base_channels) and (n, n_payload_channels) samples on the uniform grid.
+
+        ``valid`` (n,) marks samples that are real (not bridged gaps); with ``reject_gaps`` segments
+        holding any invalid sample are rejected (counted in :attr:`n_rejected`).
+        """
         if base_block.shape[1] != self._nb or payload_block.shape[1] != self._np:
             raise InputError("Welch: block channel count does not match the sensor layout")
+        if self._tilt[0] is not None:
+            base_block = self._tilt[0].apply(base_block)
+        if self._tilt[1] is not None:
+            payload_block = self._tilt[1].apply(payload_block)
+        ok = (np.ones(base_block.shape[0], dtype=bool) if valid is None or not self.reject_gaps
+              else np.asarray(valid, dtype=bool))
         data = np.concatenate([self._tail, np.hstack([base_block, payload_block])])
+        mask = np.concatenate([self._tail_ok, ok])
         n_seg = (data.shape[0] - self.nperseg) // self.step + 1 if data.shape[0] >= self.nperseg else 0
         if n_seg > 0:
-            idx = np.arange(n_seg)[:, None] * self.step + np.arange(self.nperseg)[None, :]
-            self._accumulate(data[idx])
+            starts = np.arange(n_seg) * self.step
+            bad = np.concatenate([[0], np.cumsum(~mask)])
+            clean = (bad[starts + self.nperseg] - bad[starts]) == 0
+            self.n_rejected += int(np.count_nonzero(~clean))
+            starts = starts[clean]
+            for k in range(0, starts.size, 64):  # bounded working set
+                idx = starts[k:k + 64, None] + np.arange(self.nperseg)[None, :]
+                self._accumulate(data[idx])
         self._tail = data[n_seg * self.step:]
+        self._tail_ok = mask[n_seg * self.step:]
 
     def _accumulate(self, segs: FloatArray) -> None:
         segs = segs - segs.mean(axis=1, keepdims=True)
@@ -519,7 +557,8 @@ class CrossSpectra:
     def result(self) -> RandomFRF:
         """H1, H2, Hv, coherence and H1 MIMO from what was accumulated."""
         if self.n_averages == 0:
-            raise InputError("Welch: record shorter than one segment")
+            raise InputError("Welch: no complete segment (record too short, or every segment holds a gap;"
+                             " try a smaller nperseg)")
         sxx_d = np.real(np.einsum("fii->fi", self.sxx))  # (f, in)
         syy_d = np.real(np.einsum("fii->fi", self.syy))  # (f, out)
         syx = self.syx
@@ -537,11 +576,62 @@ class CrossSpectra:
                          np.asarray(mcoh, float), self.n_averages)
 
 
-def uniform_chunks(samples: Sequence[SensorSamples], sample_rate_hz: float, chunk: int = 65536,
-                   t_range: tuple[float, float] | None = None) -> Iterator[FloatArray]:
-    """Channels of all ``samples`` resampled (linear interpolation, gaps bridged) on a uniform grid.
+class _TiltRemoval:
+    """Gyro-derived tilt θ(t) of one platform, streamed, and its removal from the accelerometers."""
 
-    Yields (≤ chunk, total_channels) blocks in time order; memory is bounded by one chunk.
+    def __init__(self, kin: PlatformKinematics, fs: float, corner_hz: float) -> None:
+        from scipy.signal import butter, sosfilt_zi
+
+        self.fs = fs
+        self.dt = 1.0 / fs
+        self.accel_cols: list[tuple[int, FloatArray]] = []
+        self.gyro_cols: list[tuple[int, FloatArray]] = []
+        col = 0
+        ez_cross = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 0.0]])  # S(e_z)
+        for s in kin.sensors:
+            if s.accel:
+                self.accel_cols.append((col, G0_TILT * s.orientation.T @ ez_cross))
+                col += 3
+            if s.gyro:
+                self.gyro_cols.append((col, s.orientation))
+                col += 3
+        self.sos = butter(1, corner_hz, btype="highpass", fs=fs, output="sos")
+        self.zi = np.repeat(sosfilt_zi(self.sos)[:, :, None], 3, axis=2) * 0.0
+        self.theta = np.zeros(3)
+        self.last_rate: FloatArray | None = None
+
+    def residual_factor(self, omega: FloatArray) -> ComplexArray:
+        """1 − H_hp(ω)·(trapezoid integrator)·iω: the share of the tilt left in the readings."""
+        from scipy.signal import sosfreqz
+
+        _, hp = sosfreqz(self.sos, worN=omega / self.fs)
+        z = np.exp(1j * omega * self.dt)
+        trap = self.dt / 2 * (1 + 1 / z) / (1 - 1 / z)
+        return np.asarray(1 - hp * trap * 1j * omega, complex)
+
+    def apply(self, block: FloatArray) -> FloatArray:
+        from scipy.signal import sosfilt
+
+        rate = np.mean([block[:, c:c + 3] @ r.T for c, r in self.gyro_cols], axis=0)  # platform axes
+        prev = rate[:1] if self.last_rate is None else self.last_rate[None]
+        inc = 0.5 * (rate + np.vstack([prev, rate[:-1]])) * self.dt
+        theta = self.theta + np.cumsum(inc, axis=0)
+        self.theta = theta[-1].copy()
+        self.last_rate = rate[-1].copy()
+        hp, self.zi = sosfilt(self.sos, theta, axis=0, zi=self.zi)
+        out = block.copy()
+        for c, m in self.accel_cols:
+            out[:, c:c + 3] -= hp @ m.T
+        return out
+
+
+def uniform_chunks(samples: Sequence[SensorSamples], sample_rate_hz: float, chunk: int = 65536,
+                   t_range: tuple[float, float] | None = None) -> Iterator[tuple[FloatArray, np.ndarray]]:
+    """Channels of all ``samples`` resampled (linear interpolation) on a uniform grid, with validity.
+
+    Yields ``(block, valid)``: (≤ chunk, total_channels) blocks in time order and a (≤ chunk,) bool
+    mask, False where some sensor's bracketing samples are more than 1.5 of its median sample period
+    apart (a gap from frame loss, bridged by the interpolation).  Memory is bounded by one chunk.
     """
     t0 = max(float(s.time_s[0]) for s in samples)
     t1 = min(float(s.time_s[-1]) for s in samples)
@@ -551,21 +641,26 @@ def uniform_chunks(samples: Sequence[SensorSamples], sample_rate_hz: float, chun
     if n_total < 2:
         raise InputError("random run: the sensors' records do not overlap in time")
     chans = [s.channels() for s in samples]
+    periods = [float(np.median(np.diff(s.time_s[: min(s.time_s.size, 10001)]))) for s in samples]
     for start in range(0, n_total, chunk):
         grid = t0 + np.arange(start, min(start + chunk, n_total)) / sample_rate_hz
         cols: list[np.ndarray] = []
-        for s, c in zip(samples, chans, strict=True):
+        valid = np.ones(grid.size, dtype=bool)
+        for s, c, per in zip(samples, chans, periods, strict=True):
             i0 = max(int(np.searchsorted(s.time_s, grid[0])) - 1, 0)
             i1 = min(int(np.searchsorted(s.time_s, grid[-1])) + 2, s.time_s.size)
             ts = s.time_s[i0:i1]
             cols.extend(np.interp(grid, ts, c[i0:i1, k]) for k in range(c.shape[1]))
-        yield np.column_stack(cols)
+            j = np.clip(np.searchsorted(ts, grid), 1, ts.size - 1)
+            valid &= (ts[j] - ts[j - 1]) <= 1.5 * per
+        yield np.column_stack(cols), valid
 
 
 def random_frf(samples: Sequence[SensorSamples], height: float, *, sample_rate_hz: float | None = None,
                nperseg: int = 4096, overlap: float = 0.5, window: str = "hann",
                band_hz: tuple[float, float] | None = None, inputs: Sequence[str] = DOF_NAMES,
-               reference_point: FloatArray | None = None, chunk: int = 65536) -> RandomFRF:
+               reference_point: FloatArray | None = None, chunk: int = 65536, gyro_tilt: bool = True,
+               reject_gaps: bool = False) -> RandomFRF:
     """H1/H2/Hv/H1-MIMO from a random-excitation run, processed chunk by chunk.
 
     Parameters
@@ -590,8 +685,9 @@ def random_frf(samples: Sequence[SensorSamples], height: float, *, sample_rate_h
     acc = CrossSpectra(PlatformKinematics([s.sensor for s in base_s]),
                        PlatformKinematics([s.sensor for s in pay_s]), sample_rate_hz, nperseg,
                        overlap=overlap, window=window, band_hz=band_hz, height=height,
-                       reference_point=reference_point, inputs=inputs)
+                       reference_point=reference_point, inputs=inputs, gyro_tilt=gyro_tilt,
+                       reject_gaps=reject_gaps)
     nb = sum(s.sensor.n_channels for s in base_s)
-    for block in uniform_chunks(list(base_s) + list(pay_s), sample_rate_hz, chunk):
-        acc.add(block[:, :nb], block[:, nb:])
+    for block, valid in uniform_chunks(list(base_s) + list(pay_s), sample_rate_hz, chunk):
+        acc.add(block[:, :nb], block[:, nb:], valid)
     return acc.result()

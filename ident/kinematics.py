@@ -81,7 +81,8 @@ class Sensor:
         return 3 * (int(self.accel) + int(self.gyro))
 
 
-def observation_matrix(sensors: Sequence[Sensor], omega: FloatArray, weighted: bool = True) -> ComplexArray:
+def observation_matrix(sensors: Sequence[Sensor], omega: FloatArray, weighted: bool = True,
+                       gravity_factor: ComplexArray | None = None) -> ComplexArray:
     """Readings per acceleration twist at each angular frequency.
 
     Parameters
@@ -92,6 +93,9 @@ def observation_matrix(sensors: Sequence[Sensor], omega: FloatArray, weighted: b
         Angular frequencies (rad/s), non-zero.
     weighted
         Divide each row by the channel's noise standard deviation.
+    gravity_factor : (n_freq,) complex array, optional
+        Multiplies the tilt term (default 1): the part of the tilt still in the readings, e.g.
+        1 − H_hp(ω) after a gyro-derived tilt (through the high-pass H_hp) has been subtracted.
 
     Returns
     -------
@@ -101,14 +105,16 @@ def observation_matrix(sensors: Sequence[Sensor], omega: FloatArray, weighted: b
     if np.any(w == 0):
         raise InputError("kinematics: frequency 0 cannot be solved (gravity tilt term)")
     ez = np.array([0.0, 0.0, 1.0])
+    gf = np.ones(w.size, complex) if gravity_factor is None else np.asarray(gravity_factor, complex)
     blocks: list[np.ndarray] = []
     for s in sensors:
         rt = s.orientation.T
         if s.accel:
             rows = np.empty((w.size, 3, 6), dtype=complex)
             rows[:, :, :3] = rt
-            for i, wi in enumerate(w):
-                rows[i, :, 3:] = -rt @ skew(s.position_m + (G0 / wi**2) * ez)
+            lever = -rt @ skew(s.position_m)
+            tilt = -rt @ skew(G0 * ez)
+            rows[:, :, 3:] = lever[None] + tilt[None] * (gf / w**2)[:, None, None]
             blocks.append(rows / (s.accel_noise if weighted else 1.0))
         if s.gyro:
             rows = np.zeros((w.size, 3, 6), dtype=complex)
@@ -157,7 +163,7 @@ class PlatformKinematics:
         if unseen:
             raise InputError(f"kinematics: {self.platform} sensor layout cannot see DOF {', '.join(unseen)}")
 
-    def solver(self, omega: FloatArray) -> ComplexArray:
+    def solver(self, omega: FloatArray, gravity_factor: ComplexArray | None = None) -> ComplexArray:
         """Weighted least-squares solver matrices.
 
         Returns
@@ -171,7 +177,7 @@ class PlatformKinematics:
             When some DOF is unobservable at one of the frequencies (the DOF is named).
         """
         w = np.atleast_1d(np.asarray(omega, dtype=float))
-        obs = observation_matrix(self.sensors, w)
+        obs = observation_matrix(self.sensors, w, gravity_factor=gravity_factor)
         u, sv, vh = np.linalg.svd(obs, full_matrices=False)
         bad = sv[:, -1] <= 1e-9 * sv[:, 0] if sv.shape[1] == 6 else np.ones(w.size, dtype=bool)
         if np.any(bad):

@@ -707,6 +707,66 @@ def _second_order_poles(d0: FloatArray, d1: FloatArray) -> tuple[ComplexArray, C
     return lam[keep], vec[:n, keep]
 
 
+def _levenberg_marquardt(d0: FloatArray, d1: FloatArray, h: ComplexArray, s: ComplexArray, w: FloatArray,
+                         max_iter: int = 100) -> tuple[FloatArray, FloatArray, FloatArray, float, int]:
+    """Weighted LM on D0, D1 with the analytic Jacobian, normal equations formed in closed form.
+
+    r = w (Ĥ − H) with Ĥ = A⁻¹ N, A = s² I + N, N = D1 s + D0; dĤ/dD0[a,b] = A⁻¹[:, a] G[b, :]
+    and dĤ/dD1[a,b] = s A⁻¹[:, a] G[b, :] with G = I − Ĥ.  Re(JᴴJ) and Re(Jᴴr) are contracted by
+    einsum without forming J.  Returns D0, D1, the Gauss–Newton Hessian Re(JᴴJ) (72, 72), the cost
+    Σ|r|²/2 and the number of real residuals.
+    """
+    n = d0.shape[0]
+    w2 = w**2
+    s_pow = [np.ones_like(s), s, np.abs(s) ** 2]
+
+    def evaluate(a0: FloatArray, a1: FloatArray) -> tuple[ComplexArray, ComplexArray, float]:
+        num = a1[None] * s[:, None, None] + a0[None]
+        den = (s**2)[:, None, None] * np.eye(n)[None] + num
+        ainv = np.linalg.inv(den)
+        hh = ainv @ num
+        r = w * (hh - h)
+        return ainv, hh, float(np.sum(np.abs(r) ** 2) / 2)
+
+    def normal(ainv: ComplexArray, hh: ComplexArray) -> tuple[FloatArray, FloatArray]:
+        g = np.eye(n)[None] - hh
+        r = w * (hh - h)
+        jtj = np.empty((2 * n * n, 2 * n * n))
+        blocks = {}
+        for k, sp in enumerate(s_pow):
+            t = np.einsum("fij,fia,fic->facj", w2 * sp[:, None, None], np.conj(ainv), ainv)
+            blocks[k] = np.einsum("facj,fbj,fdj->abcd", t, np.conj(g), g).reshape(n * n, n * n)
+        # Block (D1, D0) carries conj(s): its real part uses conj of block with s.
+        jtj[: n * n, : n * n] = np.real(blocks[0])
+        jtj[: n * n, n * n:] = np.real(blocks[1])
+        jtj[n * n:, n * n:] = np.real(blocks[2])
+        jtj[n * n:, : n * n] = jtj[: n * n, n * n:].T
+        jr0 = np.einsum("fia,fbj,fij->ab", np.conj(ainv), np.conj(g), w * r)
+        jr1 = np.einsum("fia,fbj,fij->ab", np.conj(ainv) * np.conj(s)[:, None, None], np.conj(g), w * r)
+        return jtj, np.concatenate([np.real(jr0).ravel(), np.real(jr1).ravel()])
+
+    ainv, hh, cost = evaluate(d0, d1)
+    mu = 1e-3
+    jtj, grad = normal(ainv, hh)
+    for _ in range(max_iter):
+        damp = jtj + mu * np.diag(np.diag(jtj))
+        step = -np.linalg.solve(damp, grad)
+        n0, n1 = d0 + step[: n * n].reshape(n, n), d1 + step[n * n:].reshape(n, n)
+        ainv_n, hh_n, cost_n = evaluate(n0, n1)
+        if np.isfinite(cost_n) and cost_n < cost:
+            converged = (cost - cost_n) < 1e-12 * cost
+            d0, d1, ainv, hh, cost = n0, n1, ainv_n, hh_n, cost_n
+            jtj, grad = normal(ainv, hh)
+            mu = max(mu / 3, 1e-12)
+            if converged:
+                break
+        else:
+            mu *= 4
+            if mu > 1e12:
+                break
+    return d0, d1, jtj, cost, 2 * h.size
+
+
 def second_order_fit(frf: MeasuredFRF, weights: FloatArray | None = None) -> SecondOrderFit:
     """Fit D0, D1 to a full 6×6 transmissibility: linear start, then weighted nonlinear least squares.
 
@@ -730,22 +790,17 @@ def second_order_fit(frf: MeasuredFRF, weights: FloatArray | None = None) -> Sec
     x, *_ = np.linalg.lstsq(np.vstack([a.real, a.imag]), np.vstack([b.real, b.imag]), rcond=None)
     d0, d1 = x[:n].T, x[n:].T
     w = default_weights(frf) if weights is None else np.asarray(weights, float)
-
-    def fun(p: FloatArray) -> FloatArray:
-        r = w * (_second_order_h(p[:36].reshape(n, n), p[36:].reshape(n, n), s) - h)
-        return np.concatenate([r.real.ravel(), r.imag.ravel()])
-
-    sol = least_squares(fun, np.concatenate([d0.ravel(), d1.ravel()]), method="lm", x_scale="jac")
-    d0, d1 = sol.x[:36].reshape(n, n), sol.x[36:].reshape(n, n)
+    d0, d1, hess, cost, n_res = _levenberg_marquardt(d0, d1, h, s, w)
     lam, shapes = _second_order_poles(d0, d1)
     # Pole covariance: numerical derivative of the poles w.r.t. the parameters, propagated.
-    sigma2 = float(sol.fun @ sol.fun) / max(sol.fun.size - sol.x.size, 1)
+    x = np.concatenate([d0.ravel(), d1.ravel()])
+    sigma2 = 2 * cost / max(n_res - x.size, 1)
     try:
-        cov = np.linalg.pinv(sol.jac.T @ sol.jac) * sigma2
-        dl = np.empty((lam.size, sol.x.size), complex)
-        for j in range(sol.x.size):
-            step = 1e-6 * max(abs(sol.x[j]), 1.0)
-            xp = sol.x.copy()
+        cov = np.linalg.pinv(hess) * sigma2
+        dl = np.empty((lam.size, x.size), complex)
+        for j in range(x.size):
+            step = 1e-6 * max(abs(x[j]), 1.0)
+            xp = x.copy()
             xp[j] += step
             lp, _ = _second_order_poles(xp[:36].reshape(n, n), xp[36:].reshape(n, n))
             idx = [int(np.argmin(np.abs(lp - lk))) for lk in lam]

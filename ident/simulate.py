@@ -148,12 +148,15 @@ def stepped_sine(axis: str, frequencies_hz: Sequence[float], dwell_s: float, amp
 
 
 def random_motion(rms: Sequence[float], band_hz: tuple[float, float], duration_s: float,
-                  sample_rate_hz: float, seed: int = 0) -> BaseMotion:
-    """Uncorrelated band-limited random base motion in every DOF with non-zero ``rms`` (m, rad).
+                  sample_rate_hz: float, seed: int = 0, flat: str = "acceleration") -> BaseMotion:
+    """Uncorrelated band-limited random base motion in every DOF with non-zero ``rms``.
 
-    The displacement is white noise band-passed in the frequency domain (exact derivatives through
-    the spectrum), so p, ṗ, p̈ are consistent.
+    The spectrum is flat in acceleration (``flat="acceleration"``, as a shaker's random test; ``rms``
+    in m/s², rad/s²) or in displacement (``flat="displacement"``; ``rms`` in m, rad) inside the band
+    and zero outside; p, ṗ, p̈ are consistent (derivatives through the spectrum).
     """
+    if flat not in ("acceleration", "displacement"):
+        raise InputError(f"flat: expected acceleration or displacement, got {flat!r}")
     rms_arr = np.asarray(rms, dtype=float)
     if rms_arr.shape != (6,):
         raise InputError("random motion: rms needs 6 values (Tx … Rz)")
@@ -164,8 +167,12 @@ def random_motion(rms: Sequence[float], band_hz: tuple[float, float], duration_s
     band = (freqs >= band_hz[0]) & (freqs <= band_hz[1])
     spec = (rng.standard_normal((freqs.size, 6)) + 1j * rng.standard_normal((freqs.size, 6))) * band[:, None]
     w = 2 * np.pi * freqs[:, None]
-    p = np.fft.irfft(spec, n, axis=0)
-    scale = np.where(rms_arr > 0, rms_arr / np.maximum(p.std(axis=0), 1e-300), 0.0)
+    if flat == "acceleration":
+        spec = spec / np.where(band[:, None], -(w**2), 1.0)
+        ref = np.fft.irfft(-(w**2) * spec, n, axis=0)
+    else:
+        ref = np.fft.irfft(spec, n, axis=0)
+    scale = np.where(rms_arr > 0, rms_arr / np.maximum(ref.std(axis=0), 1e-300), 0.0)
     spec = spec * scale
     p = np.fft.irfft(spec, n, axis=0)
     p_dot = np.fft.irfft(1j * w * spec, n, axis=0)

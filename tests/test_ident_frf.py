@@ -1,0 +1,133 @@
+"""FRF estimators on simulated sensor signals through the exact model."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ident.errors import InputError
+from ident.formulation import system_matrices
+from ident.frf import (
+    CrossSpectra,
+    DrivePhase,
+    random_frf,
+    sine_run,
+    transmissibility_from_runs,
+    uniform_chunks,
+)
+from ident.kinematics import PlatformKinematics
+from ident.simulate import (
+    SensorImperfections,
+    default_sensors,
+    log_sweep,
+    random_motion,
+    simulate_sensors,
+    stepped_sine,
+)
+from ident.transmissibility import transmissibility_response
+
+IMPERFECT = SensorImperfections(accel_noise=0.02, gyro_noise=0.002, accel_lsb=0.0048, gyro_lsb=0.00027,
+                                frame_loss=0.01, frame_samples=8)
+
+
+@pytest.fixture(scope="module")
+def plant(paper_spec):  # type: ignore[no-untyped-def]
+    return system_matrices(paper_spec.isolator), float(paper_spec.isolator.layout.height)
+
+
+def test_stepped_sine_lockin_matches_model(plant) -> None:  # type: ignore[no-untyped-def]
+    sm, h = plant
+    freqs = [3.0, 6.6, 14.0, 25.0]
+    m = stepped_sine("Ty", freqs, dwell_s=4.0, amplitude=2.0, sample_rate_hz=2000.0, height=h,
+                     amplitude_kind="acceleration")
+    samples = simulate_sensors(sm, m, default_sensors(), h, IMPERFECT, decimate=4)
+    drive = DrivePhase(m.time_s[::40], m.drive_hz[::40])  # a 50 Hz status trace
+    run = sine_run(samples, drive, "Ty", h, stepped=True, settle_s=2.0)
+    np.testing.assert_allclose(run.frequencies_hz, freqs, rtol=1e-9)
+    model = transmissibility_response(sm, run.frequencies_hz).matrix[:, :, 1]
+    col = run.column().matrix[:, :, 0]
+    driven = np.abs(col[:, 1] - model[:, 1]) / np.abs(model[:, 1])
+    assert driven.max() < 5e-3
+    others = np.abs(col - model) / np.abs(model).max()
+    assert others.max() < 0.01
+
+
+def test_sweep_with_reference_channel_phase_matches_status_trace(plant) -> None:  # type: ignore[no-untyped-def]
+    sm, h = plant
+    m = log_sweep("Tz", 2.0, 30.0, 2.0, 3.0, 2000.0, h, amplitude_kind="acceleration")
+    samples = simulate_sensors(sm, m, default_sensors(), h, IMPERFECT, decimate=4)
+    status = DrivePhase(m.time_s[::40], m.drive_hz[::40])
+    ref = next(s for s in samples if s.sensor.name == "base-imu")
+    from_ref = DrivePhase.from_reference(ref.time_s, ref.accel[:, 2])  # type: ignore[index]
+    a = sine_run(samples, status, "Tz", h, band_hz=(3.0, 25.0)).column()
+    b = sine_run(samples, from_ref, "Tz", h, band_hz=(3.0, 25.0)).column()
+    model = transmissibility_response(sm, a.frequencies_hz).matrix[:, 2, 2]
+    # At 2 oct/min the response lags the sweep (sweep-rate effect, ≈ 2.5 % at the Tz peak).
+    assert np.max(np.abs(a.matrix[:, 2, 0] - model) / np.abs(model).max()) < 0.03
+    common = np.interp(a.frequencies_hz, b.frequencies_hz, np.abs(b.matrix[:, 2, 0]))
+    np.testing.assert_allclose(common, np.abs(a.matrix[:, 2, 0]), rtol=0.01)
+
+
+def test_random_single_axis_h1_h2_hv_and_coherence(plant) -> None:  # type: ignore[no-untyped-def]
+    sm, h = plant
+    m = random_motion([0, 0, 3.0, 0, 0, 0], (1.0, 60.0), 120.0, 1000.0, seed=4)
+    samples = simulate_sensors(sm, m, default_sensors(), h, IMPERFECT)
+    res = random_frf(samples, h, nperseg=1024, band_hz=(2.0, 40.0), inputs=["Tz"])
+    model = transmissibility_response(sm, res.frequencies_hz).matrix[:, 2, 2]
+    coh = res.coherence[:, 2, 0]
+    assert res.n_averages > 200
+    assert np.all(coh <= 1 + 1e-9) and np.median(coh) > 0.95
+    good = coh > 0.9
+    for est in (res.h1, res.h2, res.hv):
+        rel = np.abs(est[good, 2, 0] - model[good]) / np.abs(model[good])
+        assert np.median(rel) < 0.02
+    # H1 is biased low and H2 high by output / input noise; Hv lies between.
+    mag1, mag2, magv = (np.abs(x[good, 2, 0]) for x in (res.h1, res.h2, res.hv))
+    assert np.all(mag1 <= mag2 * (1 + 1e-12))
+    assert np.all((magv >= mag1 * (1 - 1e-9)) & (magv <= mag2 * (1 + 1e-9)))
+
+
+def test_random_multi_input_h1_mimo_recovers_full_matrix(plant) -> None:  # type: ignore[no-untyped-def]
+    sm, h = plant
+    m = random_motion([3.0, 3.0, 3.0, 30.0, 30.0, 30.0], (1.0, 60.0), 150.0, 1000.0, seed=5)
+    samples = simulate_sensors(sm, m, default_sensors(), h, IMPERFECT)
+    res = random_frf(samples, h, nperseg=2048, band_hz=(3.0, 30.0))
+    model = transmissibility_response(sm, res.frequencies_hz).matrix
+    err = np.abs(res.h1_mimo - model) / np.abs(model).max(axis=(0, 1))[None, None, :]
+    assert np.median(err) < 0.01
+    good = res.multiple_coherence > 0.99  # (line, output) pairs explained by the six inputs
+    assert good.mean() > 0.5
+    assert err[good].max() < 0.08  # Hann-window bias at the lightly damped peaks (Δf = 0.5 Hz)
+    assert np.median(res.multiple_coherence) > 0.98
+    frf = res.estimate("H1-MIMO")
+    assert frf.inputs == ("Tx", "Ty", "Tz", "Rx", "Ry", "Rz")
+
+
+def test_cross_spectra_do_not_depend_on_chunking(plant) -> None:  # type: ignore[no-untyped-def]
+    sm, h = plant
+    m = random_motion([1.0, 0, 1.0, 0, 10.0, 0], (1.0, 40.0), 30.0, 500.0, seed=6)
+    samples = simulate_sensors(sm, m, default_sensors(), h)
+    base = [s for s in samples if s.sensor.platform == "base"]
+    pay = [s for s in samples if s.sensor.platform == "payload"]
+    nb = sum(s.sensor.n_channels for s in base)
+    results = []
+    for chunk in (997, 4096, 10**6):
+        acc = CrossSpectra(PlatformKinematics([s.sensor for s in base]), PlatformKinematics([s.sensor for s in pay]),
+                           500.0, 512, height=h, band_hz=(1.0, 40.0), inputs=["Tx", "Tz", "Ry"])
+        for block, valid in uniform_chunks(base + pay, 500.0, chunk):
+            acc.add(block[:, :nb], block[:, nb:], valid)
+        results.append(acc.result())
+    for r in results[1:]:
+        assert r.n_averages == results[0].n_averages
+        np.testing.assert_allclose(r.h1_mimo, results[0].h1_mimo, rtol=1e-9, atol=1e-12)
+
+
+def test_runs_must_overlap_and_be_distinct(plant) -> None:  # type: ignore[no-untyped-def]
+    sm, h = plant
+    m = log_sweep("Tx", 2.0, 8.0, 12.0, 2.0, 1000.0, h, amplitude_kind="acceleration")
+    samples = simulate_sensors(sm, m, default_sensors(), h)
+    run = sine_run(samples, DrivePhase(m.time_s[::20], m.drive_hz[::20]), "Tx", h)
+    with pytest.raises(InputError, match="more than one run drives Tx"):
+        transmissibility_from_runs([run, run])
+    with pytest.raises(InputError, match="axis"):
+        sine_run(samples, DrivePhase(m.time_s[::20], m.drive_hz[::20]), "Qx", h)
