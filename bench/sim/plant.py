@@ -41,9 +41,10 @@ FloatArray = NDArray[np.float64]
 MODAL_CONDITION_LIMIT = 1e8
 #: Steps processed together inside :meth:`IsolatorPlant.advance` (keeps the working set in cache).
 SUB_BLOCK = 4096
-#: Blocks up to this many steps use a cached per-mode Toeplitz product instead of ``lfilter``
-#: (whose per-call overhead dominates short blocks).
-SMALL_BLOCK = 128
+#: Blocks up to SHORT_BLOCK steps are advanced in chunks of TOEPLITZ_CHUNK steps by a cached per-mode
+#: Toeplitz product instead of ``lfilter`` (whose per-call overhead dominates short blocks).
+TOEPLITZ_CHUNK = 32
+SHORT_BLOCK = 256
 
 Hold = Literal["hermite", "foh"]
 
@@ -248,11 +249,13 @@ class IsolatorPlant:
             self._w = w
             self._g0c, self._g1c = np.ascontiguousarray(g0.T), np.ascontiguousarray(g1.T)
             # powers λd^p, p = 0 … SMALL_BLOCK, and the lower-triangular Toeplitz T[i, k, j] = λd_i^(k−j)
-            pw = self._lam_d[None, :] ** np.arange(SMALL_BLOCK + 1)[:, None]
+            c = TOEPLITZ_CHUNK
+            pw = self._lam_d[None, :] ** np.arange(c + 1)[:, None]
             self._powers = pw
-            kk, jj = np.meshgrid(np.arange(SMALL_BLOCK), np.arange(SMALL_BLOCK), indexing="ij")
+            kk, jj = np.meshgrid(np.arange(c), np.arange(c), indexing="ij")
             lag = kk - jj
-            self._toeplitz = np.where(lag[None] >= 0, pw[np.clip(lag, 0, None)].transpose(2, 0, 1), 0.0)
+            self._toeplitz = np.ascontiguousarray(
+                np.where(lag[None] >= 0, pw[np.clip(lag, 0, None)].transpose(2, 0, 1), 0.0))
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -342,11 +345,18 @@ class IsolatorPlant:
     def _advance_modal(self, u: FloatArray) -> FloatArray:
         n = u.shape[0]
         u_prev = np.concatenate([self._u[None, :], u[:-1]])
-        if n <= SMALL_BLOCK:
-            # y_k = z_{k+1} = λ^{k+1} z_0 + Σ_{j ≤ k} λ^{k−j} d_j, all modes at once
-            drive = u_prev @ self._g0c + u @ self._g1c  # (n, modes) complex
-            conv = np.matmul(self._toeplitz[:, :n, :n], drive.T[:, :, None])[:, :, 0].T
-            z = self._powers[1:n + 1] * self._z[None, :] + conv
+        if n <= SHORT_BLOCK:
+            # per chunk: y_k = z_{k+1} = λ^{k+1} z_0 + Σ_{j ≤ k} λ^{k−j} d_j, all modes at once
+            drive_t = (u_prev @ self._g0c + u @ self._g1c).T  # (modes, n) complex
+            c = TOEPLITZ_CHUNK
+            z = np.empty((n, drive_t.shape[0]), dtype=complex)
+            z0 = self._z
+            for lo in range(0, n, c):
+                m = min(c, n - lo)
+                tp = self._toeplitz if m == c else self._toeplitz[:, :m, :m]
+                conv = np.matmul(tp, drive_t[:, lo:lo + m, None])[:, :, 0].T
+                z[lo:lo + m] = self._powers[1:m + 1] * z0[None, :] + conv
+                z0 = z[lo + m - 1]
             self._z = z[-1].copy()
             x = z.real @ self._v_re - z.imag @ self._v_im
             self._x = x[-1].copy()
