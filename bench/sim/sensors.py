@@ -249,9 +249,33 @@ class SimulatedSensor:
         self._forced_saturation = False
         self.saturated_samples = 0
         rot = spec.orientation
-        # rows acting on [ẍ (3), θ̈ (3), θ (3)]: ẍ + θ̈ × r − g0 θ × e_z, then Rᵀ (row form: @ R)
-        self._accel_map = np.vstack([rot, _cross_matrix(spec.position_m) @ rot, -G0 * _cross_matrix(E_Z) @ rot])
-        self._gravity = G0 * E_Z @ rot + spec.accel_bias
+        # One linear map from the interpolated platform quantities v = [ẍ θ̈ | θ | θ̇] (12) to the
+        # readings [accel (3)][gyro (3)]: accel = (ẍ + θ̈ × r − g0 θ × e_z + g0 e_z) in sensor axes
+        # (row form: @ R), gyro = θ̇ in sensor axes; then offsets, noise, saturation and LSB per column.
+        k = 3 * (int(spec.accel) + int(spec.gyro))
+        self._map = np.zeros((12, k))
+        self._offset = np.zeros(k)
+        self._sigma = np.zeros(k)
+        self._lsb = np.zeros(k)
+        self._full_scale = np.zeros(k)
+        j = 0
+        if spec.accel:
+            self._map[:9, 0:3] = np.vstack([rot, _cross_matrix(spec.position_m) @ rot,
+                                             -G0 * _cross_matrix(E_Z) @ rot])
+            self._offset[0:3] = G0 * E_Z @ rot + spec.accel_bias
+            self._sigma[0:3], self._lsb[0:3], self._full_scale[0:3] = (
+                self._sigma_a, spec.accel_lsb, spec.accel_full_scale)
+            j = 3
+        if spec.gyro:
+            self._map[9:12, j:j + 3] = rot
+            self._offset[j:j + 3] = spec.gyro_bias
+            self._sigma[j:j + 3], self._lsb[j:j + 3], self._full_scale[j:j + 3] = (
+                self._sigma_g, spec.gyro_lsb, spec.gyro_full_scale)
+        self._noisy = bool(np.any(self._sigma > 0))
+        self._all_quantised = bool(np.all(self._lsb > 0))
+        safe = np.where(self._lsb > 0, self._lsb, 1.0)
+        self._inv_lsb = 1.0 / safe
+        self._top = np.where(self._lsb > 0, np.floor(self._full_scale / safe) * safe, self._full_scale)
 
     @property
     def samples_taken(self) -> int:
@@ -305,34 +329,32 @@ class SimulatedSensor:
         """Readings from the interpolated platform quantities v (n, 12) = [ẍ θ̈ | θ | θ̇]."""
         spec = self.spec
         n = counter.size
-        accel = gyro = None
-        if spec.accel:
-            # f (sensor axes) = [ẍ, θ̈, θ] @ M + g0 e_z R + bias: the contract's formula as one product
-            f = v[:, :9] @ self._accel_map + self._gravity
-            if self._sigma_a > 0:
-                f += self._sigma_a * self._rng.standard_normal((n, 3))
-            accel = self._digitise(f, spec.accel_lsb, spec.accel_full_scale)
-        if spec.gyro:
-            w = v[:, 9:] @ spec.orientation + spec.gyro_bias
-            if self._sigma_g > 0:
-                w += self._sigma_g * self._rng.standard_normal((n, 3))
-            gyro = self._digitise(w, spec.gyro_lsb, spec.gyro_full_scale)
+        x = v @ self._map + self._offset
+        if self._noisy:
+            x += self._rng.standard_normal((n, x.shape[1])) * self._sigma
+        x = self._digitise(x)
+        accel = x[:, :3] if spec.accel else None
+        gyro = x[:, -3:] if spec.gyro else None
         return SampleBlock(sensor=spec.name, counter=counter, time_s=self.node_time_of(counter), accel=accel,
                            gyro=gyro, lost_before=0)
 
-    def _digitise(self, x: FloatArray, lsb: float, full_scale: float) -> FloatArray:
-        """Saturate at ± full scale (counted), then quantise to the LSB (within full scale)."""
+    def _digitise(self, x: FloatArray) -> FloatArray:
+        """Saturate each column at ± its full scale (samples counted), then quantise to its LSB."""
+        fs = self._full_scale
         if self._forced_saturation:
-            x = np.full_like(x, full_scale)
-        if x.size and (x.max() >= full_scale or x.min() <= -full_scale):
-            self.saturated_samples += int(np.count_nonzero(np.abs(x).max(axis=1) >= full_scale))
-            np.minimum(x, full_scale, out=x)
-            np.maximum(x, -full_scale, out=x)
-        if lsb > 0:
-            x = np.round(x * (1.0 / lsb)) * lsb
-            top = np.floor(full_scale / lsb) * lsb
-            np.minimum(x, top, out=x)
-            np.maximum(x, -top, out=x)
+            x = np.broadcast_to(fs, x.shape).copy()
+        over = np.abs(x) >= fs
+        if over.any():
+            self.saturated_samples += int(np.count_nonzero(over.any(axis=1)))
+            np.minimum(x, fs, out=x)
+            np.maximum(x, -fs, out=x)
+        if self._all_quantised:
+            x = np.round(x * self._inv_lsb) * self._lsb
+        elif np.any(self._lsb > 0):
+            q = self._lsb > 0
+            x[:, q] = np.round(x[:, q] * self._inv_lsb[q]) * self._lsb[q]
+        np.minimum(x, self._top, out=x)
+        np.maximum(x, -self._top, out=x)
         return x
 
     def _empty(self) -> SampleBlock:
