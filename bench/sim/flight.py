@@ -9,11 +9,13 @@ Physics (DESIGN.md §2, CONTRACTS.md sensor physics)
     A fault switches the model at its time; the state (z, ż) is continuous across the switch.
 
 Excitation band
-    The physics runs at ``internal_rate_hz`` (1 kHz by default) and the PSD is synthesised up to 45 % of
-    that rate (450 Hz, not the table's 2000 Hz): the IMUs' anti-alias filter (a polyphase FIR decimator,
-    :func:`scipy.signal.resample_poly`, the digital filter MEMS IMUs apply) removes everything above their
-    Nyquist frequency anyway, and the payload's answer above 450 Hz is more than 60 dB down, so the
-    truncated band changes neither IMU's samples measurably while keeping the simulation fast.
+    The physics runs at ``internal_rate_hz`` (600 Hz by default, three times the IMU rate) and the PSD is
+    synthesised up to 45 % of that rate (270 Hz, not the table's 2000 Hz): the IMUs' anti-alias filter (a
+    polyphase FIR decimator, :func:`scipy.signal.resample_poly`, the kind of digital filter MEMS IMUs
+    apply) removes everything above their 100 Hz Nyquist frequency anyway (its stop band is some 50 dB
+    down), so the truncated band changes neither IMU's samples noticeably while keeping the simulation
+    fast (a few ms of CPU per simulated second).  A higher internal rate widens
+    the band (``internal_rate_hz = 4400`` covers the whole table).
 
 IMUs
     Each IMU samples specific force and angular rate at its position and orientation, filters and
@@ -182,7 +184,7 @@ class FlightSimConfig:
     duration_s: float
     faults: tuple[FlightFault, ...] = ()
     seed: int = 0
-    internal_rate_hz: float = 1000.0
+    internal_rate_hz: float = 600.0
     base_imu: ImuModel = field(default_factory=ImuModel)
     payload_imu: ImuModel = field(default_factory=ImuModel)
     formulation: str = "rigid-body"
