@@ -128,12 +128,15 @@ def _frames_equal(a: can.Message, b: can.Message) -> bool:
 
 
 # --------------------------------------------------------------------------- round trips
-@pytest.mark.parametrize("compression", ["zstd", "lz4", "none"])
-def test_round_trip_bytesio(compression):
+@pytest.mark.parametrize(("compression", "sample_encoding"),
+                         [("zstd", "cdr"), ("lz4", "cdr"), ("none", "cdr"), ("zstd", "json")])
+def test_round_trip_bytesio(compression, sample_encoding):
     buf = io.BytesIO()
-    recorded = write_session(buf, compression=compression, chunk_size=8192)
+    recorded = write_session(buf, compression=compression, chunk_size=8192, sample_encoding=sample_encoding)
     rec = read_recording(io.BytesIO(buf.getvalue()))
     assert not rec.truncated and rec.lost_bytes == 0
+    enc = {c.topic: c.message_encoding for c in rec.summary.channels}
+    assert enc["/sensors/pay_1"] == sample_encoding
     assert rec.metadata["isobench.kind"] == "bench-session"
     assert rec.excitation["axis"] == "Tx" and rec.excitation["rate_oct_per_min"] == 2.0
     assert json.loads(rec.metadata["sim"]) == {"formulation": "rigid-body"}

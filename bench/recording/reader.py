@@ -33,12 +33,14 @@ from bench.recording.schemas import (
     FRAMES_TOPIC,
     KIND_KEY,
     METADATA_NAME,
+    SAMPLE_JSON_SCHEMA_NAME,
     SAMPLE_SCHEMA_NAME,
     SENSOR_PREFIX,
     STATUS_PREFIX,
     decode_frame_arrays,
     decode_frames,
     decode_samples,
+    decode_samples_json,
 )
 from drivers.samples import SampleBlock
 
@@ -605,6 +607,8 @@ def read_recording(source: str | os.PathLike[str] | IO[bytes]) -> Recording:
                 frames += [p for _, p in items]
             elif topic.startswith(SENSOR_PREFIX) and sch is not None and sch.name == SAMPLE_SCHEMA_NAME:
                 blocks[topic[len(SENSOR_PREFIX):]] = [decode_samples(p) for _, p in items]
+            elif topic.startswith(SENSOR_PREFIX) and sch is not None and sch.name == SAMPLE_JSON_SCHEMA_NAME:
+                blocks[topic[len(SENSOR_PREFIX):]] = [decode_samples_json(p) for _, p in items]
             elif topic.startswith(STATUS_PREFIX):
                 status[topic[len(STATUS_PREFIX):]] = [json.loads(p) for _, p in items]
             elif topic.startswith(COMMAND_PREFIX):

@@ -11,7 +11,12 @@ Topics
 
 The binary channels use ROS 2 message definitions (schema encoding ``ros2msg``, message encoding
 ``cdr``), which Foxglove decodes and plots, and which carry whole numpy arrays losslessly at memory
-speed (JSON text would cost ~0.4 µs per number, too slow for a saturated bus).
+speed (JSON text would cost ~0.4 µs per number, too slow for a saturated bus).  Sample blocks can also
+be written as JSON with a JSON schema (``SessionRecorder(..., sample_encoding="json")``), the same
+fields, floats in their shortest exact repr; the reader takes either.
+
+In Foxglove, a sensor's time series is the Plot panel with the x axis set to "path (accumulated)":
+x ``/sensors/<name>.time_s[:]``, y ``/sensors/<name>.accel_x[:]`` (and so on).
 """
 
 from __future__ import annotations
@@ -35,6 +40,7 @@ EVENTS_TOPIC = "/events"
 
 FRAME_SCHEMA_NAME = "isobench_msgs/msg/CanFrameBatch"
 SAMPLE_SCHEMA_NAME = "isobench_msgs/msg/SampleBlock"
+SAMPLE_JSON_SCHEMA_NAME = "isobench.SampleBlock"
 METADATA_NAME = "isobench"
 KIND_KEY = "isobench.kind"
 FORMAT_KEY = "isobench.format"
@@ -223,6 +229,45 @@ def encode_samples(block: SampleBlock) -> bytes:
     parts.append(b"\x01" if has_a else b"\x00")
     parts.append(b"\x01" if has_g else b"\x00")
     return b"".join(parts)
+
+
+SAMPLE_JSON_SCHEMA = json.dumps({
+    "$schema": "https://json-schema.org/draft/2020-12/schema", "title": SAMPLE_JSON_SCHEMA_NAME,
+    "type": "object",
+    "properties": {
+        "sensor": {"type": "string"}, "lost_before": {"type": "integer"},
+        **{k: {"type": "array", "items": {"type": "integer" if k == "counter" else "number"}}
+           for k in ("counter", "time_s", "accel_x", "accel_y", "accel_z", "gyro_x", "gyro_y", "gyro_z")},
+        "has_accel": {"type": "boolean"}, "has_gyro": {"type": "boolean"}},
+}).encode()
+
+
+def encode_samples_json(block: SampleBlock) -> bytes:
+    """One sample block as JSON (same fields as the CDR schema; floats exact via their repr)."""
+    d: dict[str, Any] = {"sensor": block.sensor, "lost_before": int(block.lost_before),
+                         "counter": block.counter.tolist(), "time_s": np.asarray(block.time_s, dtype=float).tolist()}
+    for prefix, arr in (("accel", block.accel), ("gyro", block.gyro)):
+        a = None if arr is None else np.asarray(arr, dtype=float)
+        for i, axis in enumerate("xyz"):
+            d[f"{prefix}_{axis}"] = [] if a is None else a[:, i].tolist()
+    d["has_accel"], d["has_gyro"] = block.accel is not None, block.gyro is not None
+    return json.dumps(d).encode()
+
+
+def decode_samples_json(payload: bytes) -> SampleBlock:
+    """Inverse of :func:`encode_samples_json`."""
+    d = json.loads(payload)
+    counter = np.asarray(d["counter"], dtype=np.int64)
+    time_s = np.asarray(d["time_s"], dtype=float)
+    n = counter.size
+    accel = np.column_stack([np.asarray(d[f"accel_{a}"], dtype=float) for a in "xyz"]).reshape(n, 3) \
+        if d["has_accel"] else None
+    gyro = np.column_stack([np.asarray(d[f"gyro_{a}"], dtype=float) for a in "xyz"]).reshape(n, 3) \
+        if d["has_gyro"] else None
+    if time_s.size != n:
+        raise ValueError("inconsistent SampleBlock arrays")
+    return SampleBlock(sensor=str(d["sensor"]), counter=counter, time_s=time_s, accel=accel, gyro=gyro,
+                       lost_before=int(d["lost_before"]))
 
 
 def decode_samples(payload: bytes) -> SampleBlock:

@@ -29,12 +29,15 @@ from bench.recording.schemas import (
     FRAMES_TOPIC,
     KIND_KEY,
     METADATA_NAME,
+    SAMPLE_JSON_SCHEMA,
+    SAMPLE_JSON_SCHEMA_NAME,
     SAMPLE_SCHEMA,
     SAMPLE_SCHEMA_NAME,
     SENSOR_PREFIX,
     STATUS_PREFIX,
     encode_frames,
     encode_samples,
+    encode_samples_json,
     json_schema,
     to_jsonable,
 )
@@ -127,6 +130,9 @@ class SessionRecorder:
     max_chunk_age_s : float or None
         Also close the open chunk when it is older than this (wall-clock seconds), so slow sessions
         still reach the disk regularly.  ``None`` keeps chunks open until full.
+    sample_encoding : {"cdr", "json"}
+        Sample blocks as ROS 2 CDR (``ros2msg`` schema; default, fast) or JSON (``jsonschema``; about
+        20× slower to write, for tools that only read JSON).  Both are lossless and plot in Foxglove.
 
     Notes
     -----
@@ -137,12 +143,16 @@ class SessionRecorder:
     def __init__(self, target: str | os.PathLike[str] | IO[bytes], metadata: Mapping[str, Any] | None = None,
                  attachments: Mapping[str, bytes | str] | None = None, *, chunk_size: int = DEFAULT_CHUNK_SIZE,
                  compression: Compression = "zstd", fsync: FsyncPolicy = "interval",
-                 fsync_interval_s: float = 1.0, max_chunk_age_s: float | None = 2.0) -> None:
+                 fsync_interval_s: float = 1.0, max_chunk_age_s: float | None = 2.0,
+                 sample_encoding: Literal["cdr", "json"] = "cdr") -> None:
         comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
         if compression not in comp:
             raise RecordingError(f"recording compression: expected zstd, lz4 or none, got {compression!r}")
         if fsync not in ("interval", "chunk", "never"):
             raise RecordingError(f"recording fsync: expected interval, chunk or never, got {fsync!r}")
+        if sample_encoding not in ("cdr", "json"):
+            raise RecordingError(f"recording sample_encoding: expected cdr or json, got {sample_encoding!r}")
+        self._sample_json = sample_encoding == "json"
         self._file: _DurableFile | None = None
         if isinstance(target, str | os.PathLike):
             self.path: Path | None = Path(target)
@@ -236,10 +246,15 @@ class SessionRecorder:
         self._check_open()
         if len(block) == 0 and block.lost_before == 0:
             return
-        cid = self._channel(SENSOR_PREFIX + block.sensor, SAMPLE_SCHEMA_NAME, "ros2msg",
-                            SAMPLE_SCHEMA.encode(), "cdr")
         t0 = float(block.time_s[0]) if len(block) else 0.0
-        self._add(cid, t0, encode_samples(block))
+        if self._sample_json:
+            cid = self._channel(SENSOR_PREFIX + block.sensor, SAMPLE_JSON_SCHEMA_NAME, "jsonschema",
+                                SAMPLE_JSON_SCHEMA, "json")
+            self._add(cid, t0, encode_samples_json(block))
+        else:
+            cid = self._channel(SENSOR_PREFIX + block.sensor, SAMPLE_SCHEMA_NAME, "ros2msg",
+                                SAMPLE_SCHEMA.encode(), "cdr")
+            self._add(cid, t0, encode_samples(block))
         self.samples_written += len(block)
 
     def write_status(self, device: str, time_s: float, fields: Mapping[str, Any]) -> None:
