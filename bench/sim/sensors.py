@@ -12,6 +12,9 @@ so its k-th sample is taken at bench time t_k = (offset + k / fs) / (1 + ppm·10
 its own clock, offset + k / fs.  The platform motion comes on the plant's time grid and is
 interpolated to those instants: cubic Hermite with the next derivative where it is given (θ with θ̇,
 θ̇ with θ̈, accelerations with the jerk), linear otherwise.
+
+Speed: the cost of a call is mostly fixed overhead (~50–100 µs), so feed blocks of 50 ms or more and
+sample the sensors of one platform together with :func:`sample_group` (identical results).
 """
 
 from __future__ import annotations
