@@ -10,13 +10,14 @@ discretisation is exact: x[k+1] = Φ x[k] + Γ0 u[k] + Γ1 u[k+1] with Φ = e^{A
 
 ``hold="hermite"`` (default)
     p is the cubic Hermite interpolant of the samples of p and ṗ, and the rate input is its exact
-    derivative; the response to a sampled sine then equals H(ω) to O((ω dt)⁴) (2·10⁻⁶ at 80 Hz with
-    dt = 0.25 ms).  Γ0, Γ1 from the integrals ∫ e^{A(dt−s)} (s/dt)^m ds, m = 0…3, by one block
+    derivative; the response to a sampled sine then equals H(ω) to O((ω dt)⁴) (3.5·10⁻⁷ relative at
+    80 Hz with dt = 0.25 ms).  Γ0, Γ1 from the integrals ∫ e^{A(dt−s)} (s/dt)^m ds, m = 0…3, by one block
     matrix exponential (Van Loan).
 ``hold="foh"``
     p and ṗ each piecewise linear (first-order hold, scipy's ``cont2discrete(..., method="foh")``);
     a sampled sine is then seen through sinc²(ω dt / 2) (0.13 % low at 80 Hz with dt = 0.25 ms).
-  The recursion runs in modal coordinates z = V⁻¹ x, one
+
+The recursion runs in modal coordinates z = V⁻¹ x (one mode of each conjugate pair), one
 first-order complex filter per mode (``scipy.signal.lfilter``), so a block of any length costs a few
 vector operations; the state is kept between calls and the result does not depend on how the input
 is cut into blocks.  Blocks up to 256 steps use cached Toeplitz products per mode (no ``lfilter``
@@ -250,7 +251,7 @@ class IsolatorPlant:
             self._v_re, self._v_im = np.ascontiguousarray(v.real.T), np.ascontiguousarray(v.imag.T)
             self._w = w
             self._g0c, self._g1c = np.ascontiguousarray(g0.T), np.ascontiguousarray(g1.T)
-            # powers λd^p, p = 0 … SMALL_BLOCK, and the lower-triangular Toeplitz T[i, k, j] = λd_i^(k−j)
+            # powers λd^p, p = 0 … TOEPLITZ_CHUNK, and the lower-triangular Toeplitz T[i, k, j] = λd_i^(k−j)
             c = TOEPLITZ_CHUNK
             pw = self._lam_d[None, :] ** np.arange(c + 1)[:, None]
             self._powers = pw
