@@ -35,7 +35,7 @@ def _sweep_physics(sweep: SineSweep, plant: IsolatorPlant, sensors: list[Simulat
         tw, tr, ta = m.twist(), m.twist_rate(), m.twist_accel()
         r = plant.payload_about_centre(plant.advance(plant.base_input(tw), plant.base_input(tr),
                                                      plant.base_input(ta)))
-        base = base_platform_motion(t, tw, tr, ta)
+        base = base_platform_motion(t, tw, tr, ta, m.twist_jerk())
         for blk in sample_group(sensors[:2], base) + sample_group(sensors[2:], r):
             samples += len(blk)
     return samples

@@ -30,12 +30,13 @@ def _derivative(fn, t: float, field: str) -> float:
 
 
 def _check_derivatives(exc, instants, rel=1e-7):
-    peak_v = np.abs(exc.motion(np.linspace(0, exc.duration_s, 20001)).velocity).max()
-    peak_a = np.abs(exc.motion(np.linspace(0, exc.duration_s, 20001)).acceleration).max()
+    grid = exc.motion(np.linspace(0, exc.duration_s, 20001))
+    peak_v, peak_a, peak_j = (np.abs(x).max() for x in (grid.velocity, grid.acceleration, grid.jerk))
     for t in instants:
         m = exc.motion(np.array([t]))
         assert _derivative(exc.motion, t, "displacement") == pytest.approx(m.velocity[0], abs=rel * peak_v), t
         assert _derivative(exc.motion, t, "velocity") == pytest.approx(m.acceleration[0], abs=rel * peak_a), t
+        assert _derivative(exc.motion, t, "acceleration") == pytest.approx(m.jerk[0], abs=10 * rel * peak_j), t
 
 
 def test_parse_amplitude():
@@ -180,9 +181,10 @@ def test_random_matches_psd_and_integrates_exactly(paper_spec):
     assert np.median(ratio) == pytest.approx(1.0, abs=0.03)
     # periodic record: acceleration = (iω)² displacement, velocity = iω displacement, bin by bin
     w = 2j * np.pi * np.fft.rfftfreq(t.size, 1 / fs)
-    d, v, a = (np.fft.rfft(x) for x in (m.displacement, m.velocity, m.acceleration))
+    d, v, a, j = (np.fft.rfft(x) for x in (m.displacement, m.velocity, m.acceleration, m.jerk))
     assert np.abs(a - w**2 * d).max() < 1e-9 * np.abs(a).max()
     assert np.abs(v - w * d).max() < 1e-9 * np.abs(v).max()
+    assert np.abs(j - w * a).max() < 1e-9 * np.abs(j).max()
     assert np.all(np.isnan(m.frequency_hz)) and set(m.states) == {"random"}
     with pytest.raises(ExcitationError, match="grid"):
         rnd.motion(np.array([0.5 / fs]))

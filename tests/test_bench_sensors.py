@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from bench.errors import BenchError
-from bench.sim.excitation import SineSweep
+from bench.sim.excitation import SineSweep, SteppedSine
 from bench.sim.plant import IsolatorPlant
 from bench.sim.sensors import (
     PlatformMotion,
@@ -186,3 +186,42 @@ def test_sample_group_equals_individual_sampling():
             assert np.array_equal(x.time_s, y.time_s) and np.array_equal(x.accel, y.accel)
             assert (x.gyro is None and y.gyro is None) or np.array_equal(x.gyro, y.gyro)
     assert [s.samples_taken for s in group] == [s.samples_taken for s in alone]
+
+
+def test_stepped_sine_chain_measures_the_model(paper_spec):
+    """Excitation → plant → sensors on their own clocks: the measured base→payload ratio is the model's.
+
+    At the payload centre an x accelerometer reads ẍ − g0 θy, so its ratio to the base reading −ω² P
+    is H_TxTx + (g0/ω²) H_RyTx, taken from ident's transmissibility.
+    """
+    sm = system_matrices(paper_spec.isolator)
+    freqs = np.array([3.0, 6.6, 15.0, 40.0])
+    ss = SteppedSine.create("Tx", freqs, "0.2g", settle_s=2.5, dwell_s=1.0, transition_s=0.2, ramp_s=0.5)
+    plant = IsolatorPlant(sm, DT, height_m=paper_spec.isolator.layout.height)
+    kw = dict(accel_noise_density=0.0, accel_lsb=0.0, gyro=False, orientation=np.eye(3), position_m=np.zeros(3))
+    base = SimulatedSensor(_ideal(name="b", platform="base", clock_ppm=80.0, start_offset_s=2e-4, **kw))
+    pay = SimulatedSensor(_ideal(name="p", platform="payload", clock_ppm=-60.0, start_offset_s=7e-4, **kw))
+    n_total = int(ss.duration_s / DT)
+    blocks_b, blocks_p = [], []
+    for lo in range(0, n_total, 300):
+        t = (lo + 1 + np.arange(min(300, n_total - lo))) * DT
+        m = ss.motion(t)
+        tw, tr, ta = m.twist(), m.twist_rate(), m.twist_accel()
+        r = plant.payload_about_centre(plant.advance(plant.base_input(tw), plant.base_input(tr), plant.base_input(ta)))
+        blocks_b.append(base.sample(base_platform_motion(t, tw, tr, ta, m.twist_jerk())))
+        blocks_p.append(pay.sample(r))
+    h = transmissibility_response(sm, freqs)
+    for f, t0, t1 in ss.dwell_windows():
+        w = 2 * np.pi * f
+        est = []
+        for sensor, blocks in ((base, blocks_b), (pay, blocks_p)):
+            c = np.concatenate([b.counter for b in blocks])
+            a = np.concatenate([b.accel for b in blocks])[:, 0]
+            tb = sensor.bench_time_of(c)
+            sel = (tb >= t0) & (tb < t1)
+            basis = np.column_stack([np.sin(w * tb[sel]), np.cos(w * tb[sel]), np.ones(sel.sum())])
+            coef, *_ = np.linalg.lstsq(basis, a[sel], rcond=None)
+            est.append(coef[0] + 1j * coef[1])
+        k = int(np.argmin(np.abs(freqs - f)))
+        expected = h.element("Tx", "Tx")[k] + G0 / w**2 * h.element("Ry", "Tx")[k]
+        assert est[1] / est[0] == pytest.approx(expected, rel=2e-6), f

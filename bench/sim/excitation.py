@@ -143,6 +143,8 @@ class BaseMotion:
     state_code : (n,) uint8 array
         Index into :data:`STATES`.
     unit : str
+    jerk : (n,) array or None
+        Third derivative (m/s³ or rad/s³), exact like the others.
     """
 
     axis: str
@@ -155,6 +157,7 @@ class BaseMotion:
     phase_rad: FloatArray
     state_code: NDArray[np.uint8]
     unit: str
+    jerk: FloatArray | None = None
 
     def _twist(self, values: FloatArray, stage_centre_m: ArrayLike | None) -> FloatArray:
         out = np.zeros((values.size, 6))
@@ -177,6 +180,11 @@ class BaseMotion:
         """Base twist acceleration about B, (n, 6)."""
         return self._twist(self.acceleration, stage_centre_m)
 
+    def twist_jerk(self, stage_centre_m: ArrayLike | None = None) -> FloatArray:
+        """Base twist jerk (third derivative) about B, (n, 6); lets sensors interpolate to 4th order."""
+        jerk = np.zeros_like(self.acceleration) if self.jerk is None else self.jerk
+        return self._twist(jerk, stage_centre_m)
+
     @property
     def states(self) -> list[str]:
         """State names per instant."""
@@ -184,14 +192,25 @@ class BaseMotion:
 
 
 # ============================================================================ envelope
-def _raised_cosine(x: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """s(x) = (1 − cos πx)/2 on [0, 1] (0 before, 1 after) and its first two derivatives in x."""
+Deriv = tuple[FloatArray, FloatArray, FloatArray, FloatArray]  # a value and its first three derivatives
+
+
+def _raised_cosine(x: FloatArray) -> Deriv:
+    """s(x) = (1 − cos πx)/2 on [0, 1] (0 before, 1 after) and its first three derivatives in x."""
     xc = np.clip(x, 0.0, 1.0)
     inside = (x > 0) & (x < 1)
     s = 0.5 * (1 - np.cos(np.pi * xc))
-    ds = np.where(inside, 0.5 * np.pi * np.sin(np.pi * xc), 0.0)
-    dds = np.where(inside, 0.5 * np.pi**2 * np.cos(np.pi * xc), 0.0)
-    return s, ds, dds
+    sin, cos = np.sin(np.pi * xc), np.cos(np.pi * xc)
+    ds = np.where(inside, 0.5 * np.pi * sin, 0.0)
+    dds = np.where(inside, 0.5 * np.pi**2 * cos, 0.0)
+    ddds = np.where(inside, -0.5 * np.pi**3 * sin, 0.0)
+    return s, ds, dds, ddds
+
+
+def _product(a: Deriv, b: Deriv) -> Deriv:
+    """(a·b) and its derivatives (Leibniz)."""
+    return (a[0] * b[0], a[1] * b[0] + a[0] * b[1], a[2] * b[0] + 2 * a[1] * b[1] + a[0] * b[2],
+            a[3] * b[0] + 3 * a[2] * b[1] + 3 * a[1] * b[2] + a[0] * b[3])
 
 
 @dataclass(frozen=True)
@@ -211,31 +230,34 @@ class _Envelope:
     abort_level: float = 0.0
 
     @staticmethod
-    def _down(t: FloatArray, start: float, length: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def _down(t: FloatArray, start: float, length: float) -> Deriv:
+        z = np.zeros_like(t)
         if length <= 0:
-            one = np.where(t < start, 1.0, 0.0)
-            return one, np.zeros_like(t), np.zeros_like(t)
-        s, ds, dds = _raised_cosine((t - start) / length)
-        return 1 - s, -ds / length, -dds / length**2
+            return np.where(t < start, 1.0, 0.0), z, z, z
+        s, ds, dds, ddds = _raised_cosine((t - start) / length)
+        return 1 - s, -ds / length, -dds / length**2, -ddds / length**3
 
-    def evaluate(self, t: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def evaluate(self, t: FloatArray) -> Deriv:
+        """E and its first three time derivatives at ``t``."""
         if t.size and t[0] >= self.ramp_up_s and t[-1] < min(self.ramp_down_start_s, self.abort_s) \
                 and np.all(np.diff(t) >= 0):
-            return np.ones_like(t), np.zeros_like(t), np.zeros_like(t)  # flat part (the usual block)
+            z = np.zeros_like(t)
+            return np.ones_like(t), z, z, z  # flat part (the usual block)
         if self.ramp_up_s > 0:
-            s, ds, dds = _raised_cosine(t / self.ramp_up_s)
-            e, de, dde = s, ds / self.ramp_up_s, dds / self.ramp_up_s**2
+            r = self.ramp_up_s
+            s, ds, dds, ddds = _raised_cosine(t / r)
+            up: Deriv = (s, ds / r, dds / r**2, ddds / r**3)
         else:
-            e, de, dde = np.where(t >= 0, 1.0, 0.0), np.zeros_like(t), np.zeros_like(t)
-        g, dg, ddg = self._down(t, self.ramp_down_start_s, self.ramp_down_s)
-        env, denv, ddenv = e * g, de * g + e * dg, dde * g + 2 * de * dg + e * ddg
+            z = np.zeros_like(t)
+            up = (np.where(t >= 0, 1.0, 0.0), z, z, z)
+        env = _product(up, self._down(t, self.ramp_down_start_s, self.ramp_down_s))
         if math.isfinite(self.abort_s):
-            a, da, dda = self._down(t, self.abort_s, self.abort_ramp_s)
+            ab = self._down(t, self.abort_s, self.abort_ramp_s)
             after = t >= self.abort_s
-            env = np.where(after, self.abort_level * a, env)
-            denv = np.where(after, self.abort_level * da, denv)
-            ddenv = np.where(after, self.abort_level * dda, ddenv)
-        return env, denv, ddenv
+            lv = self.abort_level
+            env = (np.where(after, lv * ab[0], env[0]), np.where(after, lv * ab[1], env[1]),
+                   np.where(after, lv * ab[2], env[2]), np.where(after, lv * ab[3], env[3]))
+        return env
 
     def aborted(self, t_abort_s: float, ramp_s: float) -> _Envelope:
         """This envelope up to ``t_abort_s``, then a ramp from its level there down to zero."""
@@ -261,40 +283,40 @@ class _Segment:
     phase0: float
     state: str
 
-    def evaluate(self, tau: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-        """f, ḟ, f̈ (Hz, Hz/s, Hz/s²) and φ (rad) at local times τ = t − t0."""
+    def evaluate(self, tau: FloatArray) -> tuple[Deriv, FloatArray]:
+        """(f, ḟ, f̈, f⃛) (Hz, Hz/s, …) and φ (rad) at local times τ = t − t0."""
         two_pi = 2 * np.pi
+        z = np.zeros_like(tau)
         if self.kind == "hold":
-            f = np.full_like(tau, self.f_a)
-            return f, np.zeros_like(tau), np.zeros_like(tau), self.phase0 + two_pi * self.f_a * tau
+            return (np.full_like(tau, self.f_a), z, z, z), self.phase0 + two_pi * self.f_a * tau
         if self.kind == "log":
             k = self.rate  # 1/s, signed
             f = self.f_a * np.exp(k * tau)
             phase = self.phase0 + two_pi * self.f_a * np.expm1(k * tau) / k
-            return f, k * f, k * k * f, phase
+            return (f, k * f, k * k * f, k**3 * f), phase
         if self.kind == "linear":
             r = self.rate
             f = self.f_a + r * tau
-            return f, np.full_like(tau, r), np.zeros_like(tau), self.phase0 + two_pi * (self.f_a * tau
-                                                                                        + 0.5 * r * tau**2)
+            return (f, np.full_like(tau, r), z, z), self.phase0 + two_pi * (self.f_a * tau + 0.5 * r * tau**2)
         if self.kind == "transition":
             T = self.duration
             x = tau / T
-            s, ds, dds = _raised_cosine(x)
+            s, ds, dds, ddds = _raised_cosine(x)
             df = self.f_b - self.f_a
             f = self.f_a + df * s
             # ∫ s dτ = T (x/2 − sin(πx)/(2π)) on [0, 1]
             integral = T * (0.5 * x - np.sin(np.pi * x) / (2 * np.pi))
-            return f, df * ds / T, df * dds / T**2, self.phase0 + two_pi * (self.f_a * tau + df * integral)
+            return ((f, df * ds / T, df * dds / T**2, df * ddds / T**3),
+                    self.phase0 + two_pi * (self.f_a * tau + df * integral))
         raise AssertionError(self.kind)
 
     @property
     def end_phase(self) -> float:
-        return float(self.evaluate(np.array([self.duration]))[3][0])
+        return float(self.evaluate(np.array([self.duration]))[1][0])
 
     @property
     def end_frequency(self) -> float:
-        return float(self.evaluate(np.array([self.duration]))[0][0])
+        return float(self.evaluate(np.array([self.duration]))[0][0][0])
 
 
 def _check_axis_unit(axis: str, unit: str) -> None:
@@ -355,21 +377,18 @@ class _SineProgramme(Excitation):
     def motion(self, time_s: ArrayLike) -> BaseMotion:
         """Base motion at ``time_s`` (s, any instants; zero before 0 and after :attr:`duration_s`)."""
         t = np.atleast_1d(np.asarray(time_s, dtype=float))
-        f = np.zeros_like(t)
-        fd = np.zeros_like(t)
-        fdd = np.zeros_like(t)
-        ph = np.zeros_like(t)
         code = np.zeros(t.size, dtype=np.uint8)
         idx = self._segment_index(t)
         if t.size and int(idx[0]) == int(idx[-1]):  # the usual case: one block inside one segment
             seg = self.segments[int(idx[0])]
-            f, fd, fdd, ph = seg.evaluate(t - seg.t0)
+            (f, fd, fdd, fddd), ph = seg.evaluate(t - seg.t0)
             code[:] = _STATE[seg.state]
         else:
+            f, fd, fdd, fddd, ph = (np.zeros_like(t) for _ in range(5))
             for i in np.unique(idx):
                 seg = self.segments[int(i)]
                 sel = idx == i
-                f[sel], fd[sel], fdd[sel], ph[sel] = seg.evaluate(t[sel] - seg.t0)
+                (f[sel], fd[sel], fdd[sel], fddd[sel]), ph[sel] = seg.evaluate(t[sel] - seg.t0)
                 code[sel] = _STATE[seg.state]
         # displacement amplitude G(f) = c f^m, m = slope (−2 for g); chain rule through f(t)
         ref, slope = self.profile.value_and_slope(f)
@@ -381,29 +400,29 @@ class _SineProgramme(Excitation):
             g, m = ref * 1e-3, slope
         else:
             g, m = np.deg2rad(ref), slope
-        dg_df = m * g / f
-        ddg_df = m * (m - 1) * g / f**2
-        gd = dg_df * fd
-        gdd = ddg_df * fd**2 + dg_df * fdd
-        e, ed, edd = self.envelope.evaluate(t)
+        g1 = m * g / f  # dG/df, d²G/df², d³G/df³ of G = c f^m
+        g2 = (m - 1) * g1 / f
+        g3 = (m - 2) * g2 / f
+        gt: Deriv = (g, g1 * fd, g2 * fd**2 + g1 * fdd, g3 * fd**3 + 3 * g2 * fd * fdd + g1 * fddd)
+        env = self.envelope.evaluate(t)
         active = (t >= 0) & (t < self.total_s)
-        e, ed, edd = np.where(active, e, 0.0), np.where(active, ed, 0.0), np.where(active, edd, 0.0)
-        a = e * g
-        ad = ed * g + e * gd
-        add = edd * g + 2 * ed * gd + e * gdd
-        w = 2 * np.pi * f
-        wd = 2 * np.pi * fd
+        e = np.where(active, env[0], 0.0)
+        env_on: Deriv = (e, np.where(active, env[1], 0.0), np.where(active, env[2], 0.0),
+                         np.where(active, env[3], 0.0))
+        a, ad, add, addd = _product(env_on, gt)
+        w, wd, wdd = 2 * np.pi * f, 2 * np.pi * fd, 2 * np.pi * fdd
         s, c = np.sin(ph), np.cos(ph)
         disp = a * s
         vel = ad * s + a * w * c
         acc = (add - a * w**2) * s + (2 * ad * w + a * wd) * c
+        jerk = (addd - 3 * ad * w**2 - 3 * a * w * wd) * s + (3 * add * w - a * w**3 + 3 * ad * wd + a * wdd) * c
         if self.aborted_at_s is not None:
             code[t >= self.aborted_at_s] = _STATE["abort"]
         code[t >= self.total_s] = _STATE["done"]
         code[t < 0] = _STATE["idle"]
         return BaseMotion(axis=self.axis, time_s=t, displacement=disp, velocity=vel, acceleration=acc,
                           frequency_hz=np.where(active, f, 0.0), amplitude=e * ref, phase_rad=ph,
-                          state_code=code, unit=unit)
+                          state_code=code, unit=unit, jerk=jerk)
 
     def ramp_down(self, t_abort_s: float, duration_s: float = 0.5) -> _SineProgramme:
         """Controlled ramp-down from ``t_abort_s``: amplitude to zero over ``duration_s`` (raised cosine).
@@ -604,6 +623,7 @@ class RandomExcitation(Excitation):
     _acc: FloatArray = field(default_factory=lambda: np.zeros(1), repr=False)
     _vel: FloatArray = field(default_factory=lambda: np.zeros(1), repr=False)
     _disp: FloatArray = field(default_factory=lambda: np.zeros(1), repr=False)
+    _jerk: FloatArray = field(default_factory=lambda: np.zeros(1), repr=False)
     envelope: _Envelope = field(default_factory=lambda: _Envelope(0.0, math.inf, 0.0))
     aborted_at_s: float | None = None
 
@@ -639,8 +659,9 @@ class RandomExcitation(Excitation):
         acc = np.fft.irfft(spec, n=n)
         vel = np.fft.irfft(spec / jw, n=n)
         disp = np.fft.irfft(spec / jw**2, n=n)
+        jerk = np.fft.irfft(spec * jw, n=n)
         return cls(axis=axis, psd=psd, dt=float(dt), scale=float(scale), ramp_s=float(ramp_s), seed=int(seed),
-                   total_s=n * dt, _acc=acc, _vel=vel, _disp=disp,
+                   total_s=n * dt, _acc=acc, _vel=vel, _disp=disp, _jerk=jerk,
                    envelope=_Envelope(ramp_s, n * dt - ramp_s, ramp_s))
 
     @property
@@ -666,9 +687,10 @@ class RandomExcitation(Excitation):
             raise ExcitationError(f"random excitation: instants must lie on its grid dt = {self.dt} s")
         active = (t >= 0) & (t < self.total_s)
         ki = np.where(active, k, 0).astype(np.intp) % self._acc.size
-        x, v, a = self._disp[ki], self._vel[ki], self._acc[ki]
-        e, ed, edd = self.envelope.evaluate(t)
-        e, ed, edd = np.where(active, e, 0.0), np.where(active, ed, 0.0), np.where(active, edd, 0.0)
+        x, v, a, j = self._disp[ki], self._vel[ki], self._acc[ki], self._jerk[ki]
+        env = self.envelope.evaluate(t)
+        e, ed, edd, eddd = (np.where(active, env[0], 0.0), np.where(active, env[1], 0.0),
+                            np.where(active, env[2], 0.0), np.where(active, env[3], 0.0))
         code = np.full(t.size, _STATE["random"], dtype=np.uint8)
         code[t < self.envelope.ramp_up_s] = _STATE["ramp-up"]
         code[t >= self.envelope.ramp_down_start_s] = _STATE["ramp-down"]
@@ -679,7 +701,8 @@ class RandomExcitation(Excitation):
         nan = np.full_like(t, np.nan)
         return BaseMotion(axis=self.axis, time_s=t, displacement=e * x, velocity=ed * x + e * v,
                           acceleration=edd * x + 2 * ed * v + e * a, frequency_hz=nan,
-                          amplitude=e * self.rms_g, phase_rad=nan, state_code=code, unit="g")
+                          amplitude=e * self.rms_g, phase_rad=nan, state_code=code, unit="g",
+                          jerk=eddd * x + 3 * edd * v + 3 * ed * a + e * j)
 
     def ramp_down(self, t_abort_s: float, duration_s: float = 0.5) -> RandomExcitation:
         """Controlled ramp-down from ``t_abort_s`` over ``duration_s``; unchanged before."""
