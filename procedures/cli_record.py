@@ -134,7 +134,7 @@ def run_info(args: argparse.Namespace) -> int:
     """Handler of ``record info``."""
     path: Path = args.path
     if not path.is_file():
-        raise RecordingError(f"{path}: no such file")
+        raise RecordingError(f"{path}: no such file" if not path.exists() else f"{path}: not a file")
     summary = summarize_mcap(path)
     recording = read_recording(path) if summary.is_isobench else None
     d = summary_dict(summary, recording)

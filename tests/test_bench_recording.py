@@ -16,6 +16,8 @@ from pathlib import Path
 import can
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from bench.errors import BenchError, RecordingError
@@ -474,3 +476,28 @@ def test_sample_block_encoding_is_plain_cdr():
                 back = decode_samples(encode_samples(block))
                 assert np.array_equal(back.counter, block.counter) and back.lost_before == 2
                 assert (back.gyro is None) == (not has_g)
+
+
+_frame = st.builds(
+    lambda ts, ext, ident, fd, brs, esi, rx, rtr, err, data, ch: can.Message(
+        timestamp=ts, is_extended_id=ext, arbitration_id=ident if ext else ident & 0x7FF, is_fd=fd,
+        bitrate_switch=brs and fd, error_state_indicator=esi and fd, is_rx=rx, is_remote_frame=rtr and not fd,
+        is_error_frame=err, dlc=len(data) if not (rtr and not fd) else min(len(data), 8),
+        data=b"" if (rtr and not fd) else data, channel=ch, check=False),
+    st.floats(min_value=0, max_value=1e6, allow_nan=False), st.booleans(), st.integers(0, 0x1FFFFFFF),
+    st.booleans(), st.booleans(), st.booleans(), st.booleans(), st.booleans(), st.booleans(),
+    st.binary(max_size=64), st.sampled_from([None, "vcan0", "can1", 3]))
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(_frame, min_size=1, max_size=40))
+def test_frame_batches_round_trip_any_frames(frames):
+    from bench.recording.schemas import decode_frames, encode_frames
+
+    back = decode_frames(encode_frames(frames))
+    assert len(back) == len(frames)
+    for a, b in zip(frames, back, strict=True):
+        want_channel = None if a.channel is None else str(a.channel)  # channels are stored as text
+        assert b.channel == want_channel
+        b.channel = a.channel
+        assert _frames_equal(a, b)
