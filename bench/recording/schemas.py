@@ -115,7 +115,11 @@ def to_jsonable(value: Any) -> Any:
 
 # ---------------------------------------------------------------------------------------- frames
 def encode_frames(messages: Sequence[can.Message]) -> bytes:
-    """Pack frames into one ``CanFrameBatch`` CDR message (lossless for every python-can field used)."""
+    """Pack frames into one ``CanFrameBatch`` CDR message.
+
+    Lossless for timestamp, arbitration id, every flag (extended, remote, error, FD, BRS, ESI, rx),
+    dlc and data; the bus channel is kept as text (an integer channel 3 comes back as ``"3"``).
+    """
     n = len(messages)
     head = np.array([(m.timestamp, m.arbitration_id,
                       m.is_extended_id | m.is_remote_frame << 1 | m.is_error_frame << 2 | m.is_fd << 3
