@@ -58,15 +58,21 @@ def test_first_order_hold_is_sinc_squared_low(paper_spec):
     assert np.abs(est - h).max() / np.abs(h).max() < 5e-3
 
 
-def test_broken_leg_plant_follows_its_own_model(paper_spec):
-    sm = system_matrices(paper_spec.isolator.with_broken_leg(6))
+@pytest.mark.parametrize("case", ["broken-6", "degraded-3", "misaligned-2"])
+def test_faulted_plant_follows_its_own_model(paper_spec, case):
+    iso = paper_spec.isolator
+    iso = {"broken-6": lambda: iso.with_broken_leg(6), "degraded-3": lambda: iso.with_degraded_leg(3, 0.6),
+           "misaligned-2": lambda: iso.with_base_misalignment(2, np.deg2rad(3.0))}[case]()
+    sm = system_matrices(iso)
     modes = modal_analysis(sm)
     f_hz = modes.by_dof("Tx").damped_hz
     h = transmissibility_response(sm, np.array([f_hz])).matrix[0]
-    est = _steady_state_column(IsolatorPlant(sm, DT), 0, f_hz)
-    assert np.abs(est - h[:, 0]).max() / np.abs(h[:, 0]).max() < 1e-5
-    # leg 6 broken couples Tx into other DOFs: the plant shows it too
-    assert np.abs(est[1:]).max() > 1e-3 * np.abs(est[0])
+    for dof in (0, 4):
+        est = _steady_state_column(IsolatorPlant(sm, DT), dof, f_hz)
+        assert np.abs(est - h[:, dof]).max() / np.abs(h[:, dof]).max() < 1e-5, (case, dof)
+    if case == "broken-6":  # leg 6 broken couples Tx into other DOFs: the plant shows it too
+        est = _steady_state_column(IsolatorPlant(sm, DT), 0, f_hz)
+        assert np.abs(est[1:]).max() > 1e-3 * np.abs(est[0])
 
 
 def test_zero_input_stays_at_rest(paper_spec):
