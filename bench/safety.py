@@ -263,12 +263,19 @@ class SafetySupervisor:
                 self.trip(now, a.device, f"{a.device} alarm {a.code} (value {a.value:g}, limit {a.limit:g})")
         if self.armed_at is not None:
             limit = self.config.timing.heartbeat_loss_periods
+            first_deadline = float("inf")
             for name, client in self.watched.items():
                 last = client.last_heartbeat_s
                 ref = self.armed_at if last is None or last < self.armed_at else last
                 age = now - ref
-                if age > limit * client.heartbeat_period_s:
+                allowed = limit * client.heartbeat_period_s
+                if age > allowed:
                     self.trip(now, name, f"{name} heartbeat lost ({age * 1e3:.0f} ms without one)")
+                else:
+                    first_deadline = min(first_deadline, ref + allowed)
+            wake = getattr(self.network.clock, "request_wakeup", None)
+            if wake is not None and first_deadline < float("inf"):
+                wake(first_deadline + 1e-4, "safety")   # a simulated clock must not jump past a deadline
         self._check_abort_limits(now)
 
     def _check_abort_limits(self, now: float) -> None:

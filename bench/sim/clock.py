@@ -34,6 +34,7 @@ class VirtualClock:
         self.max_step_s = float(max_step_s)
         self._t = 0.0
         self._tickers: list[Ticker] = []
+        self._wakeups: dict[str, float] = {}
 
     def add_ticker(self, ticker: Ticker) -> None:
         """Call ``ticker(t)`` every time the clock advances to ``t``."""
@@ -41,6 +42,20 @@ class VirtualClock:
 
     def now(self) -> float:
         return self._t
+
+    def request_wakeup(self, t: float, key: str = "") -> None:
+        """Make sure waits stop at bench time ``t`` rather than jump past it (a watchdog's deadline).
+
+        One request per ``key``: a new request replaces the previous one of the same key.
+        """
+        self._wakeups[key] = t
+
+    def _next_stop(self, end: float) -> float:
+        nxt = min(end, self._t + self.max_step_s)
+        for t in self._wakeups.values():
+            if self._t < t < nxt:
+                nxt = t
+        return nxt
 
     def advance_to(self, t: float) -> None:
         """Set the time to ``t`` (never backwards) and let every ticker catch up."""
@@ -52,16 +67,16 @@ class VirtualClock:
 
     def sleep(self, duration_s: float) -> None:
         end = self._t + max(0.0, duration_s)
-        while self._t < end - 1e-12:
-            self.advance_to(min(end, self._t + self.max_step_s))
+        while self._t < end:
+            self.advance_to(self._next_stop(end))
 
     def recv(self, bus: can.BusABC, timeout_s: float) -> can.Message | None:
         msg = bus.recv(0.0)
         if msg is not None:
             return msg
         end = self._t + max(0.0, timeout_s)
-        while self._t < end - 1e-12:
-            self.advance_to(min(end, self._t + self.max_step_s))
+        while self._t < end:
+            self.advance_to(self._next_stop(end))
             msg = bus.recv(0.0)
             if msg is not None:
                 return msg

@@ -38,6 +38,7 @@ from bench.sim.excitation import (
     step_frequencies,
 )
 from bench.sim.plant import IsolatorPlant
+from bench.sim.sensors import SensorSpec, SimulatedSensor, base_platform_motion
 from drivers.can.protocol import Codec
 from drivers.can.stream_codec import StreamCodec
 from ident.errors import InputError
@@ -45,22 +46,12 @@ from ident.formulation import system_matrices
 from ident.isolator import Isolator
 from ident.psd import AccelerationPSD
 
-FloatArray = NDArray[np.float64]
+FloatArray = NDArray[np.floating[Any]]
 
 #: excitation state → DBC state
 _STATE = {"idle": "READY", "ramp-up": "RAMP_UP", "sweep": "RUNNING", "settle": "RUNNING", "dwell": "RUNNING",
           "random": "RUNNING", "ramp-down": "RAMP_DOWN", "abort": "RAMP_DOWN", "done": "DONE"}
-_EZ = np.array([0.0, 0.0, 1.0])
 
-
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    """Row-wise a × b for (n, 3) arrays (b may be (3,)); np.cross's axis handling costs more than the product."""
-    a0, a1, a2 = a[:, 0], a[:, 1], a[:, 2]
-    if b.ndim == 1:
-        b0, b1, b2 = b
-    else:
-        b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
-    return np.column_stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
 #: Reaction time of a simulated device to a command (s).
 COMMAND_LATENCY_S = 2e-4
 #: A device stops its drive when the host heartbeat is missing this long (s).
@@ -185,7 +176,6 @@ class _Drive(_Device):
         self.abort_limits: tuple[float, float] | None = None
         self.status_period_s = 1.0 / bench.config.timing.status_rate_hz
         self._next_status = 0.0
-        self._grid: tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None = None
         self.ramp_down_requested_s: float | None = None
         self.last_status: dict[str, Any] = {}
 
@@ -329,31 +319,13 @@ class _Drive(_Device):
         return "UNKNOWN_COMMAND", 0.0
 
     # ------------------------------------------------------------------ motion
-    def base_motion(self, times: FloatArray, on_grid: bool) -> tuple[FloatArray, FloatArray, FloatArray] | None:
-        """Base twist, rate, acceleration about B at ``times`` (None when at rest)."""
+    def base_motion(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray] | None:
+        """Base twist, rate, acceleration about B at plant-grid ``times`` (None when at rest)."""
         if self.exc is None or times.size == 0 or times[0] - self.t_start >= self.exc.duration_s:
             return None
-        if isinstance(self.exc, RandomExcitation) and not on_grid:
-            grid = self._grid
-            if grid is None:
-                return None
-            gt, gx, gv, ga = grid
-            return (np.column_stack([np.interp(times, gt, gx[:, j]) for j in range(6)]),
-                    np.column_stack([np.interp(times, gt, gv[:, j]) for j in range(6)]),
-                    np.column_stack([np.interp(times, gt, ga[:, j]) for j in range(6)]))
         m = self.exc.motion(times - self.t_start)
         c = self.bench.stage_centre
-        out = m.twist(c), m.twist_rate(c), m.twist_accel(c)
-        if on_grid:
-            self._grid_motion = m
-        return out
-
-    def remember_grid(self, times: FloatArray, x: FloatArray, v: FloatArray, a: FloatArray) -> None:
-        if self._grid is not None and self._grid[0].size:
-            g = self._grid
-            times = np.concatenate([g[0][-1:], times])
-            x, v, a = np.vstack([g[1][-1:], x]), np.vstack([g[2][-1:], v]), np.vstack([g[3][-1:], a])
-        self._grid = (times, x, v, a)
+        return m.twist(c), m.twist_rate(c), m.twist_accel(c)
 
     # ------------------------------------------------------------------ periodic
     def status_signals(self, t: float, m: Any, i: int) -> dict[str, Any]:
@@ -361,11 +333,12 @@ class _Drive(_Device):
 
     def periodic(self, t0: float, t1: float, grid_t: FloatArray) -> None:
         self.heartbeats(t0, t1)
-        p = self.status_period_s
         times = []
         while self._next_status <= t1 + 1e-12:
             times.append(self._next_status)
-            self._next_status += p
+            # full status rate while driving, a tenth of it at rest
+            driving = self.exc is not None and self._next_status - self.t_start < self.exc.duration_s + 0.5
+            self._next_status += self.status_period_s if driving else 10 * self.status_period_s
         if not times:
             return
         ts = np.array(times)
@@ -523,16 +496,16 @@ class SimStage(_Drive):
 
 # ============================================================================ sensor nodes
 class SimSensorNode(_Device):
-    """A simulated accelerometer (and gyro) node sampling its platform on its own clock.
+    """A simulated accelerometer (and gyro) node: a :class:`~bench.sim.sensors.SimulatedSensor` on the bus.
 
-    The node clock runs at ``1 + clock_ppm·10⁻⁶`` times bench time from the bench's start; sample k
-    is taken at node time k / fs.  Samples are buffered until a streaming frame is full; the bench
-    encodes the frames of all nodes together (:func:`_encode_frames`).
+    The sensor samples its platform on its own clock all the time; while streaming, the node numbers
+    its samples from the last ``RESET_COUNTER`` and sends them in streaming frames stamped with its
+    own clock.  The bench encodes the frames of all nodes together (:meth:`SimulatedBench._encode_frames`).
     """
 
     command_frame = "SENSOR_CMD"
 
-    def __init__(self, bench: SimulatedBench, cfg: SensorConfig) -> None:
+    def __init__(self, bench: SimulatedBench, cfg: SensorConfig, seed: int) -> None:
         super().__init__(bench, cfg.name)
         self.cfg = cfg
         n = cfg.node
@@ -540,16 +513,30 @@ class SimSensorNode(_Device):
         self.status_frame, self.alarm_frame = f"SENSOR_STATUS_{n}", f"SENSOR_ALARM_{n}"
         self.stream = StreamCodec.for_node(n, cfg.gyro, bench.codec.db)
         self.spf = self.stream.samples_per_frame
-        self.rate_factor = 1.0 + cfg.clock_ppm * 1e-6   # node time = rate_factor · bench time
         self.fs = cfg.sample_rate_hz
         self.period_us = 1e6 / self.fs
-        self.next_k = 0                                 # next node-clock sample index (τ = k / fs)
+        half_band = math.sqrt(self.fs / 2.0)
+        acc_fs = min(cfg.accel_range_g * G0, self.stream.accel_range)
+        gyr_fs = min(math.radians(cfg.gyro_range_deg_s), self.stream.gyro_range or math.inf)
+        self.sensor = SimulatedSensor(SensorSpec(
+            name=cfg.name, platform="payload" if cfg.platform == "payload" else "base",
+            position_m=np.asarray(cfg.position_m, dtype=np.float64),
+            orientation=np.asarray(cfg.orientation, dtype=np.float64),
+            sample_rate_hz=self.fs, accel=True, gyro=cfg.gyro,
+            accel_noise_density=cfg.accel_noise_m_s2 / half_band, gyro_noise_density=cfg.gyro_noise_rad_s / half_band,
+            accel_bias=np.asarray(cfg.accel_bias_m_s2, dtype=np.float64),
+            gyro_bias=np.asarray(cfg.gyro_bias_rad_s, dtype=np.float64),
+            accel_lsb=self.stream.accel_scale, gyro_lsb=self.stream.gyro_scale or 0.0,
+            accel_full_scale=acc_fs, gyro_full_scale=gyr_fs, clock_ppm=cfg.clock_ppm, seed=seed))
+        self.accel_range = acc_fs
+        self.gyro_range = gyr_fs
         self.streaming = False
-        self.counter = 0
-        self.accel_range = cfg.accel_range_g * G0
-        self.gyro_range = math.radians(cfg.gyro_range_deg_s)
+        self.stream_from_s = math.inf   # bench time from which samples are streamed
+        self.reset_k = 0                # sample index that carries counter 0
+        self._reset_pending = False
         self._c: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
-        self._k: NDArray[np.int64] = np.zeros(0, dtype=np.int64)
+        self._tau: FloatArray = np.zeros(0)
+        self._tb: FloatArray = np.zeros(0)
         self._a: FloatArray = np.zeros((0, 3))
         self._g: FloatArray = np.zeros((0, 3))
         self.frames_sent = 0
@@ -572,45 +559,53 @@ class SimSensorNode(_Device):
         if command == "PING":
             return "NONE", 0.0
         if command == "RESET_COUNTER":
-            self.counter = 0
+            self._reset_pending = True   # the next sample streamed carries counter 0
             self._clear()
             return "NONE", 0.0
         if command == "START_STREAM":
-            # the first sample is the next one of the node clock after the command
-            self.next_k = max(self.next_k, int(math.floor(t * self.rate_factor * self.fs)) + 1)
+            if not self.streaming:
+                self.stream_from_s = t
             self.streaming = True
             return "NONE", 0.0
         if command == "STOP_STREAM":
             if self.streaming and self._c.size:
                 self.bench.flush_partial(self)
             self.streaming = False
+            self.stream_from_s = math.inf
             return "NONE", 0.0
         return "UNKNOWN_COMMAND", 0.0
 
     def _clear(self) -> None:
         self._c = np.zeros(0, dtype=np.int64)
-        self._k = np.zeros(0, dtype=np.int64)
+        self._tau = np.zeros(0)
+        self._tb = np.zeros(0)
         self._a = np.zeros((0, 3))
         self._g = np.zeros((0, 3))
 
-    def sample_times(self, t_max: float) -> tuple[NDArray[np.int64], FloatArray]:
-        """Node sample indices and their bench times up to ``t_max`` (advances the node clock)."""
-        k_end = int(math.floor(t_max * self.rate_factor * self.fs + 1e-9))
-        if k_end < self.next_k:
-            return np.zeros(0, dtype=np.int64), np.zeros(0)
-        k = np.arange(self.next_k, k_end + 1, dtype=np.int64)
-        self.next_k = k_end + 1
-        return k, k / (self.fs * self.rate_factor)
-
-    def add_samples(self, k: NDArray[np.int64], acc: FloatArray, gyr: FloatArray | None) -> None:
-        """Buffer new samples (already noisy and clipped to the sensor's range)."""
-        n = k.size
-        self._c = np.concatenate([self._c, self.counter + np.arange(n, dtype=np.int64)])
-        self.counter += n
-        self._k = np.concatenate([self._k, k])
-        self._a = np.vstack([self._a, acc])
-        if gyr is not None:
-            self._g = np.vstack([self._g, gyr])
+    def sample(self, motion: Any) -> None:
+        """Let the sensor sample ``motion`` (platform motion on the plant grid); keep what is streamed."""
+        block = self.sensor.sample(motion)
+        if not self.streaming or len(block) == 0:
+            return
+        tb = self.sensor.bench_time_of(block.counter)
+        keep = tb > self.stream_from_s
+        if self._reset_pending and keep.any():
+            self.reset_k = int(block.counter[np.argmax(keep)])
+            self._reset_pending = False
+        keep &= block.counter >= self.reset_k
+        if not keep.all():
+            if not keep.any():
+                return
+            sel = np.flatnonzero(keep)
+        else:
+            sel = slice(None)  # type: ignore[assignment]
+        assert block.accel is not None
+        self._c = np.concatenate([self._c, block.counter[sel] - self.reset_k])
+        self._tau = np.concatenate([self._tau, block.time_s[sel]])
+        self._tb = np.concatenate([self._tb, tb[sel]])
+        self._a = np.vstack([self._a, block.accel[sel]])
+        if block.gyro is not None:
+            self._g = np.vstack([self._g, block.gyro[sel]])
 
     def take(self, partial: bool = False) -> tuple[Any, ...] | None:
         """Remove the buffered full frames (or everything, as one short frame, when ``partial``).
@@ -631,10 +626,10 @@ class SimSensorNode(_Device):
             gy = np.zeros((nf, s, 3))
             gy[:, :per] = self._g[:n].reshape(nf, per, 3)
         first = np.arange(nf) * per
-        tau_us = np.rint(self._k[first] * self.period_us).astype(np.int64)
-        t_send = self._k[first + per - 1] / (self.fs * self.rate_factor) + 5e-5   # just after its last sample
+        tau_us = np.rint(self._tau[first] * 1e6).astype(np.int64)
+        t_send = self._tb[first + per - 1] + 5e-5   # sent just after its last sample
         out = (self._c[first], tau_us, acc, gy, np.full(nf, per), t_send)
-        self._c, self._k, self._a = self._c[n:], self._k[n:], self._a[n:]
+        self._c, self._tau, self._tb, self._a = self._c[n:], self._tau[n:], self._tb[n:], self._a[n:]
         if self.cfg.gyro:
             self._g = self._g[n:]
         return out
@@ -646,7 +641,7 @@ class SimSensorNode(_Device):
         if f and t_frames[-1] - self._last_sat_alarm > 1.0:
             self._last_sat_alarm = float(t_frames[-1])
             self.send(float(t_frames[-1]), self.alarm_frame, {
-                "Timestamp": int(t_frames[-1] * self.rate_factor * 1e6) & 0xFFFFFFFF, "Code": "SENSOR_SATURATION",
+                "Timestamp": int(t_frames[-1] * 1e6) & 0xFFFFFFFF, "Code": "SENSOR_SATURATION",
                 "Severity": "WARNING", "Axis": "X", "Active": 1, "Value": self.accel_range / G0,
                 "Limit": self.accel_range / G0})
 
@@ -655,43 +650,12 @@ class SimSensorNode(_Device):
         while self._next_status <= t1 + 1e-12:
             tk = self._next_status
             self._next_status += self.status_period_s
-            self.send(tk, self.status_frame, {"Timestamp": int(round(tk * self.rate_factor * 1e6)) & 0xFFFFFFFF,
+            self.send(tk, self.status_frame, {"Timestamp": int(round(float(self.sensor.node_time_of(0) + tk)
+                                                                     * 1e6)) & 0xFFFFFFFF,
                                               "State": "STREAMING" if self.streaming else "IDLE",
                                               "Flags": self.flags_latched, "Temperature": 25,
                                               "SampleRate": self.fs, "FramesSent": self.frames_sent & 0xFFFFFFFF})
             self.flags_latched = 0
-
-
-class _SensorArray:
-    """Per-sample geometry and error parameters of a group of nodes, for vectorised readings."""
-
-    def __init__(self, nodes: Sequence[SimSensorNode]) -> None:
-        self.nodes = list(nodes)
-        cf = [n.cfg for n in self.nodes]
-        self.r = np.array([c.position_m for c in cf])                       # (m, 3)
-        self.R = np.array([c.orientation for c in cf])                      # (m, 3, 3)
-        self.acc_bias = np.array([c.accel_bias_m_s2 for c in cf])
-        self.gyr_bias = np.array([c.gyro_bias_rad_s for c in cf])
-        self.acc_noise = np.array([c.accel_noise_m_s2 for c in cf])
-        self.gyr_noise = np.array([c.gyro_noise_rad_s for c in cf])
-        self.gyro = np.array([c.gyro for c in cf])
-
-    def readings(self, idx: NDArray[np.intp], acc6: FloatArray, theta: FloatArray, rate3: FloatArray,
-                 rng: np.random.Generator) -> tuple[FloatArray, FloatArray]:
-        """Accelerometer and gyro readings (n, 3) of samples taken by nodes ``idx`` (n,) of this group.
-
-        ``acc6`` (n, 6): [ẍ, θ̈] of the platform centre; ``theta`` (n, 3); ``rate3`` (n, 3) θ̇ — all at the
-        sample instants.  f = Rᵀ (ẍ + θ̈ × r + g0 e_z − g0 (θ × e_z)), ω = Rᵀ θ̇ (CONTRACTS.md).
-        """
-        r = self.r[idx]
-        tilt = np.column_stack([theta[:, 1], -theta[:, 0], np.zeros(theta.shape[0])])   # θ × e_z
-        f_plat = acc6[:, :3] + _cross(acc6[:, 3:], r) + G0 * _EZ - G0 * tilt
-        R = self.R[idx]
-        acc = np.einsum("ni,nij->nj", f_plat, R) + self.acc_bias[idx]
-        acc += rng.standard_normal(acc.shape) * self.acc_noise[idx, None]
-        gyr = np.einsum("ni,nij->nj", rate3, R) + self.gyr_bias[idx]
-        gyr += rng.standard_normal(gyr.shape) * self.gyr_noise[idx, None]
-        return acc, gyr
 
 
 # ============================================================================ the bench
@@ -710,15 +674,6 @@ class SimTruth:
         return {"formulation": self.formulation, "leg_stiffness": self.leg_stiffness,
                 "leg_damping": self.leg_damping, "faults": self.faults, "seed": self.seed,
                 "plant_rate_hz": self.plant_rate_hz}
-
-
-def _hermite(t: FloatArray, t0: FloatArray, h: float, y0: FloatArray, y1: FloatArray, d0: FloatArray,
-             d1: FloatArray) -> FloatArray:
-    """Cubic Hermite interpolation on intervals starting at ``t0`` of length ``h`` (rows: samples)."""
-    s = ((t - t0) / h)[:, None]
-    s2, s3 = s * s, s * s * s
-    return ((2 * s3 - 3 * s2 + 1) * y0 + (s3 - 2 * s2 + s) * h * d0 + (-2 * s3 + 3 * s2) * y1
-            + (s3 - s2) * h * d1)
 
 
 class SimulatedBench:
@@ -759,9 +714,7 @@ class SimulatedBench:
         self.shaker = SimShaker(self) if config.shaker is not None else None
         self.stage = SimStage(self) if config.stage is not None else None
         self.drives: list[_Drive] = [d for d in (self.shaker, self.stage) if d is not None]
-        self.nodes = [SimSensorNode(self, s) for s in config.sensors]
-        self._groups = {p: _SensorArray([n for n in self.nodes if n.cfg.platform == p]) for p in ("base", "payload")}
-        self._node_index = {id(n): i for g in self._groups.values() for i, n in enumerate(g.nodes)}
+        self.nodes = [SimSensorNode(self, s, int(rng.integers(2**31))) for s in config.sensors]
         self.devices: dict[str, _Device] = {d.name: d for d in (*self.drives, *self.nodes)}
         self.t = 0.0
         self.events: list[tuple[float, str]] = []
@@ -784,12 +737,11 @@ class SimulatedBench:
                 node = next((n for n in self.nodes if n.name == f.sensor), None)
                 if node is None:
                     raise InputError(f"fault {f.spec!r}: no sensor called {f.sensor!r}")
-                node.accel_range /= 10.0
+                node.sensor.force_saturation(True)
         self._routes: dict[int, list[_Device]] = {}
         for d in self.devices.values():
             self._routes.setdefault(self.codec.frame_id(d.command_frame), []).append(d)
         self._host_hb_id = self.codec.frame_id("HOST_HEARTBEAT")
-        self._grid_prev: tuple[float, FloatArray, FloatArray, FloatArray, FloatArray] | None = None
         self.frames_dropped = self.frames_duplicated = self.frames_delayed = self.frames_corrupted = 0
         self.closed = False
 
@@ -890,67 +842,19 @@ class SimulatedBench:
         xb = np.zeros((n, 6))
         vb = np.zeros((n, 6))
         ab = np.zeros((n, 6))
-        moving = False
         for d in self.drives:
-            mot = d.base_motion(grid_t, on_grid=True)
+            mot = d.base_motion(grid_t)
             if mot is not None:
                 xb += mot[0]
                 vb += mot[1]
                 ab += mot[2]
-                moving = True
-                d.remember_grid(grid_t, *mot)
                 d.check_limits(float(grid_t[-1]), grid_t, mot[0], mot[2])
         resp = plant.advance(plant.base_input(xb), plant.base_input(vb), plant.base_input(ab))
         pay = plant.payload_about_centre(resp)
         assert pay.jerk is not None
-        prev = self._grid_prev
-        if prev is None:
-            z = np.zeros((1, 6))
-            prev = (0.0, z, z, z, z)
-        self._grid_prev = (float(grid_t[-1]), pay.twist[-1:], pay.rate[-1:], pay.accel[-1:], pay.jerk[-1:])
-        t_max = float(grid_t[-1])
-        for platform, group in self._groups.items():
-            ks, ts, idx = [], [], []
-            for i, node in enumerate(group.nodes):
-                k, tk = node.sample_times(t_max)
-                if tk.size and node.streaming:
-                    ks.append(k)
-                    ts.append(tk)
-                    idx.append(np.full(tk.size, i, dtype=np.intp))
-            if not ts:
-                continue
-            tt = np.concatenate(ts)
-            ii = np.concatenate(idx)
-            if platform == "payload":
-                gt = np.concatenate([[grid_t[0] - dt], grid_t])
-                q = np.vstack([prev[1], pay.twist])
-                qd = np.vstack([prev[2], pay.rate])
-                qdd = np.vstack([prev[3], pay.accel])
-                qddd = np.vstack([prev[4], pay.jerk])
-                j = np.clip(np.searchsorted(gt, tt, side="right") - 1, 0, gt.size - 2)
-                a6 = _hermite(tt, gt[j], dt, qdd[j], qdd[j + 1], qddd[j], qddd[j + 1])
-                th = _hermite(tt, gt[j], dt, q[j, 3:], q[j + 1, 3:], qd[j, 3:], qd[j + 1, 3:])
-                om = _hermite(tt, gt[j], dt, qd[j, 3:], qd[j + 1, 3:], qdd[j, 3:], qdd[j + 1, 3:])
-            else:
-                a6 = np.zeros((tt.size, 6))
-                th = np.zeros((tt.size, 3))
-                om = np.zeros((tt.size, 3))
-                if moving:
-                    for d in self.drives:
-                        mot = d.base_motion(tt, on_grid=False)
-                        if mot is not None:
-                            a6 += mot[2]
-                            th += mot[0][:, 3:]
-                            om += mot[1][:, 3:]
-            acc, gyr = group.readings(ii, a6, th, om, self.rng)
-            off = 0
-            for k, node_i in zip(ks, (x[0] for x in idx), strict=True):
-                node = group.nodes[int(node_i)]
-                sl = slice(off, off + k.size)
-                off += k.size
-                a = np.clip(acc[sl], -node.accel_range, node.accel_range)
-                g = np.clip(gyr[sl], -node.gyro_range, node.gyro_range) if node.cfg.gyro else None
-                node.add_samples(k, a, g)
+        base = base_platform_motion(grid_t, xb, vb, ab)
+        for node in self.nodes:
+            node.sample(pay if node.cfg.platform == "payload" else base)
         self._encode_frames(self.nodes, partial=False)
 
     def flush_partial(self, node: SimSensorNode) -> None:

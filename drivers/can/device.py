@@ -165,20 +165,26 @@ class DeviceClient:
 
     def _on_status(self, m: can.Message, now: float) -> None:
         fields = self.status_fields(self.codec.decode(m).signals)
+        t = self.network.frame_time(m)
         self.status = fields
-        self.status_time_s = now
+        self.status_time_s = t
         for fn in self._status_listeners:
-            fn(self.device, now, fields)
+            fn(self.device, t, fields)
 
     def _on_heartbeat(self, m: can.Message, now: float) -> None:
         s = self.codec.decode(m).signals
         self.heartbeat_state = str(s["State"])
-        self.last_heartbeat_s = now
+        self.note_alive(self.network.frame_time(m))
+
+    def note_alive(self, time_s: float) -> None:
+        """A sign of life at bench time ``time_s`` (a heartbeat, or a streaming frame of a sensor node)."""
+        if self.last_heartbeat_s is None or time_s > self.last_heartbeat_s:
+            self.last_heartbeat_s = time_s
 
     def _on_alarm(self, m: can.Message, now: float) -> None:
         s = self.codec.decode(m).signals
-        alarm = Alarm(self.device, now, str(s["Code"]), str(s["Severity"]), str(s["Axis"]), bool(s["Active"]),
-                      float(s["Value"]), float(s["Limit"]))
+        alarm = Alarm(self.device, self.network.frame_time(m), str(s["Code"]), str(s["Severity"]), str(s["Axis"]),
+                      bool(s["Active"]), float(s["Value"]), float(s["Limit"]))
         self.alarms.append(alarm)
         for fn in self._alarm_listeners:
             fn(alarm)

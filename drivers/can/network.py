@@ -66,6 +66,8 @@ class CanNetwork:
         self.last_handler_error: str | None = None
         self.frames_received = 0
         self.frames_sent = 0
+        #: Smallest (receipt bench time − frame timestamp) seen: maps frame timestamps to bench time.
+        self._ts_offset = float("inf")
 
     # ------------------------------------------------------------------ registration
     def subscribe(self, frame_ids: Iterable[int], handler: Handler) -> int:
@@ -155,8 +157,22 @@ class CanNetwork:
                 self._in_hooks = False
         return len(batch)
 
+    def frame_time(self, message: can.Message) -> float:
+        """Bench time (s) at which ``message`` was on the bus, from its timestamp.
+
+        Interfaces stamp frames on their own clock (a virtual bus of the simulator with bench time, a
+        real interface with the host's epoch or its hardware clock); the offset to bench time is
+        learnt as the smallest receipt delay seen, and the result is never later than now.
+        """
+        t = message.timestamp + self._ts_offset
+        now = self.clock.now()
+        return now if not t <= now else t
+
     def _dispatch(self, batch: list[can.Message], now: float) -> None:
         self.frames_received += len(batch)
+        lag = now - batch[-1].timestamp
+        if lag < self._ts_offset:
+            self._ts_offset = lag
         for tap in self._taps:
             tap(batch)
         groups: dict[int, tuple[Handler, list[can.Message]]] = {}

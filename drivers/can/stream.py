@@ -286,6 +286,12 @@ class SensorStream:
 
     # ------------------------------------------------------------------ receive path
     def _on_frames(self, frames: list[can.Message], now: float) -> None:
+        # a streaming node's frames are its heartbeat
+        last: dict[int, can.Message] = {m.arbitration_id: m for m in frames}
+        for fid, m in last.items():
+            ns = self._by_id.get(fid)
+            if ns is not None:
+                self.nodes[ns.sensor.name].note_alive(self.network.frame_time(m))
         self._deliver(self._ingest(frames))
 
     def _ingest(self, frames: Iterable[can.Message]) -> list[SampleBlock]:
