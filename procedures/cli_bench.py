@@ -1,0 +1,112 @@
+"""``isobench bench sweep``: run one excitation on the bench (or its simulation) and record it.
+
+::
+
+    isobench bench sweep --axis Tx --from 1 --to 100 --rate 2 --amplitude 0.5g [--bench FILE] [--sim]
+                         [--fault SPEC]... [--stepped | --random DURATION] [--seed N] -o RUN.mcap
+
+Exit codes: 0 the excitation ran to its end, 2 bad input (one line), 3 aborted by the bench's safety
+supervisor (the reason is printed and recorded).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from bench.config import load_bench_config
+from bench.faults import parse_faults
+from bench.session import BenchSession, ExcitationRequest, SessionError
+from drivers.can.protocol import parse_amplitude
+from ident.isolator_file import load_isolator
+
+DEFAULT_BENCH = Path(__file__).resolve().parent / "benches" / "sim.toml"
+AXES = ("Tx", "Ty", "Tz", "Rx", "Ry", "Rz")
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v > 0 or v != v or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be positive, got {text!r}")
+    return v
+
+
+def _non_negative(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not v >= 0 or v == float("inf"):
+        raise argparse.ArgumentTypeError(f"must be ≥ 0, got {text!r}")
+    return v
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``bench`` and its sub-commands."""
+    bench = sub.add_parser("bench", help="run excitations on the bench (or its simulation) and record them")
+    bsub = bench.add_subparsers(dest="bench_command", required=True)
+    sw = bsub.add_parser("sweep", help="sine sweep (or stepped sine / random) on one axis, recorded into one MCAP")
+    sw.add_argument("--axis", required=True, choices=AXES, help="Tx, Ty, Tz (shaker) or Rx, Ry, Rz (rotary stage)")
+    sw.add_argument("--from", dest="from_hz", type=_positive, required=True, metavar="HZ", help="start frequency")
+    sw.add_argument("--to", dest="to_hz", type=_positive, required=True, metavar="HZ", help="end frequency")
+    sw.add_argument("--rate", type=_positive, default=2.0, metavar="OCT_PER_MIN",
+                    help="sweep rate in octaves per minute (default 2)")
+    sw.add_argument("--amplitude", required=True, metavar="VALUE",
+                    help="peak drive amplitude with its unit: 0.5g, 2mm (shaker), 1deg (stage); rms g for --random")
+    sw.add_argument("--linear", action="store_true",
+                    help="frequency linear in time (same duration as the log sweep of --rate)")
+    mode = sw.add_mutually_exclusive_group()
+    mode.add_argument("--stepped", action="store_true", help="stepped sine instead of a sweep")
+    mode.add_argument("--random", type=_positive, metavar="DURATION_S",
+                      help="random vibration of the isolator file's PSD (scaled by --amplitude in g) for DURATION_S")
+    sw.add_argument("--steps-per-octave", type=_positive, default=6.0, help="stepped sine (default 6)")
+    sw.add_argument("--dwell", type=_positive, default=1.0, metavar="S", help="stepped sine dwell (default 1 s)")
+    sw.add_argument("--settle", type=_non_negative, default=0.5, metavar="S",
+                    help="stepped sine settle (default 0.5 s)")
+    sw.add_argument("--ramp", type=_non_negative, default=0.5, metavar="S", help="drive ramp up/down (default 0.5 s)")
+    sw.add_argument("--bench", type=Path, default=None, metavar="FILE",
+                    help=f"bench configuration TOML (default {DEFAULT_BENCH.name}, the simulated bench)")
+    sw.add_argument("--isolator", type=Path, default=None, metavar="FILE",
+                    help="isolator TOML (default: the bench file's sim.isolator, else the paper's)")
+    sw.add_argument("--sim", action="store_true",
+                    help="run against simulated devices (implied when the bench bus is 'virtual')")
+    sw.add_argument("--realtime", action="store_true", help="simulate in real time (rehearsal) instead of fast")
+    sw.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                    help="inject a fault into the simulation, e.g. broken-leg:6, degraded-leg:3:0.6, "
+                         "drop-frames:0.01, no-heartbeat:shaker@5 (repeatable)")
+    sw.add_argument("--seed", type=int, default=0, help="simulation seed (default 0)")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar")
+    sw.add_argument("-o", "--output", type=Path, required=True, metavar="RUN.mcap", help="recording to write")
+    sw.set_defaults(func=run_sweep)
+
+
+def run_sweep(args: argparse.Namespace) -> int:
+    """Handler of ``isobench bench sweep``."""
+    amplitude = parse_amplitude(args.amplitude)
+    faults = parse_faults(args.fault)
+    config = load_bench_config(args.bench or DEFAULT_BENCH)
+    simulate = bool(args.sim) or config.bus.interface == "virtual"
+    if args.output.exists() and args.output.is_dir():
+        raise SessionError(f"{args.output}: is a directory, expected the recording's file name")
+    kind = "random" if args.random is not None else "stepped" if args.stepped else "sweep"
+    request = ExcitationRequest(axis=args.axis, kind=kind, from_hz=args.from_hz, to_hz=args.to_hz,
+                                rate_oct_per_min=args.rate, amplitude=amplitude,
+                                spacing="linear" if args.linear else "log", steps_per_octave=args.steps_per_octave,
+                                dwell_s=args.dwell, settle_s=args.settle,
+                                duration_s=args.random if args.random is not None else 10.0, ramp_s=args.ramp)
+    isolator = load_isolator(args.isolator) if args.isolator is not None else None
+    session = BenchSession(config, simulate=simulate, isolator=isolator, faults=faults, seed=args.seed,
+                           realtime=args.realtime, progress=None if not args.quiet else False)
+    result = session.run(request, args.output)
+    lost = sum(result.lost_samples.values())
+    samples = sum(result.samples.values())
+    print(f"recorded {args.output}: {result.bench_duration_s:.1f} s of bench time in {result.wall_duration_s:.1f} s "
+          f"({result.speedup:.0f}x real time), {result.frames} CAN frames, {samples} samples from "
+          f"{len(result.samples)} sensors, {lost} lost")
+    if result.aborted:
+        print(f"isobench: aborted: {result.reason}", file=sys.stderr)
+    return result.exit_code
