@@ -406,10 +406,15 @@ class _SineProgramme(Excitation):
         gt: Deriv = (g, g1 * fd, g2 * fd**2 + g1 * fdd, g3 * fd**3 + 3 * g2 * fd * fdd + g1 * fddd)
         env = self.envelope.evaluate(t)
         active = (t >= 0) & (t < self.total_s)
-        e = np.where(active, env[0], 0.0)
-        env_on: Deriv = (e, np.where(active, env[1], 0.0), np.where(active, env[2], 0.0),
-                         np.where(active, env[3], 0.0))
-        a, ad, add, addd = _product(env_on, gt)
+        flat = not env[1].any() and bool(np.all(env[0] == 1.0))
+        if flat and active.all():  # the usual block: full level, no ramp
+            e = env[0]
+            a, ad, add, addd = gt
+        else:
+            e = np.where(active, env[0], 0.0)
+            env_on: Deriv = (e, np.where(active, env[1], 0.0), np.where(active, env[2], 0.0),
+                             np.where(active, env[3], 0.0))
+            a, ad, add, addd = _product(env_on, gt)
         w, wd, wdd = 2 * np.pi * f, 2 * np.pi * fd, 2 * np.pi * fdd
         s, c = np.sin(ph), np.cos(ph)
         disp = a * s

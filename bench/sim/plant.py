@@ -176,10 +176,17 @@ class PlantResponse:
 
     def about_point(self, offset_m: ArrayLike) -> PlantResponse:
         """The same response about another payload point (``offset_m`` = new − reference, frame P)."""
-        return PlantResponse(
-            time_s=self.time_s, twist=shift_twist(self.twist, offset_m),
-            rate=shift_twist(self.rate, offset_m), accel=shift_twist(self.accel, offset_m),
-            jerk=None if self.jerk is None else shift_twist(self.jerk, offset_m))
+        if not np.any(np.asarray(offset_m, dtype=float)):
+            return self
+        s = cross_matrix(offset_m)
+
+        def move(x: FloatArray) -> FloatArray:
+            out = x.copy()
+            out[:, :3] += x[:, 3:] @ s
+            return out
+
+        return PlantResponse(time_s=self.time_s, twist=move(self.twist), rate=move(self.rate),
+                             accel=move(self.accel), jerk=None if self.jerk is None else move(self.jerk))
 
 
 class IsolatorPlant:
@@ -218,6 +225,7 @@ class IsolatorPlant:
         self.matrices = matrices
         self.dt = float(dt)
         self.height_m = height_m
+        self._base_shift: FloatArray | None = None
         m = matrices.mass
         self._minv_k = np.linalg.solve(m, matrices.stiffness)
         self._minv_c = np.linalg.solve(m, matrices.damping)
@@ -295,7 +303,12 @@ class IsolatorPlant:
         """Base twist (or rate / acceleration) about B (..., 6) → about the model's reference point."""
         if self.height_m is None:
             raise ValueError("IsolatorPlant.base_input needs height_m")
-        return base_twist_about_reference(base_twist_b, self.height_m, self.matrices.reference_point)
+        if self._base_shift is None:
+            self._base_shift = cross_matrix(np.array([0.0, 0.0, self.height_m]) + self.matrices.reference_point)
+        tw = np.asarray(base_twist_b, dtype=float)
+        out = tw.copy()
+        out[..., :3] += tw[..., 3:] @ self._base_shift
+        return out
 
     def payload_about_centre(self, response: PlantResponse) -> PlantResponse:
         """Response about the payload platform centre (frame P origin) instead of the reference point."""
