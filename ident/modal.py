@@ -421,23 +421,31 @@ def _groups_for_lsfd(lams: ComplexArray, merge: float) -> list[list[int]]:
     return groups
 
 
-def _shapes_from_residue(res: ComplexArray, m: int) -> tuple[ComplexArray, ComplexArray]:
-    """m shapes (n_out, m) and input-side vectors (n_in, m) of a residue matrix.
+def _shapes_from_participation(res: ComplexArray, parts: Sequence[ComplexArray]) -> list[ComplexArray]:
+    """Shapes of the poles of one LSFD group from its residue matrix and their participation vectors.
 
-    For m > 1 the DOF-aligned basis of the column space is used: each unit DOF vector is projected
-    onto the span of the leading m left singular vectors, and the m best-represented DOFs' projections
-    are the shapes.
+    For a rank-one residue R = ψ lᵀ, ψ ∝ R l̄: projecting on the participation vector keeps only the
+    inputs that excite the mode (a missed or out-of-band mode that leaks into other residues then
+    hardly shows).  For m > 1 coincident poles the DOF-aligned basis of span{R l̄_i} is used, paired
+    with the poles by overlap.
     """
-    u, _, vh = np.linalg.svd(res)
-    if m == 1:
-        return u[:, :1], np.conj(vh[:1]).T
-    span = u[:, :m]
-    proj = span @ np.conj(span).T  # projector onto the span
-    norms = np.real(np.diag(proj))
-    chosen = sorted(np.argsort(-norms)[:m].tolist())
-    shapes = proj[:, chosen]
-    coeff = np.linalg.lstsq(shapes, res, rcond=None)[0]  # res ≈ shapes @ coeff
-    return shapes, np.conj(coeff).T
+    cand = []
+    for v in parts:
+        a, b = res @ np.conj(v), res @ v
+        cand.append(a if np.linalg.norm(a) >= np.linalg.norm(b) else b)
+    if len(parts) == 1:
+        return [_normalise(cand[0])]
+    span, _ = np.linalg.qr(np.column_stack(cand))
+    proj = span @ np.conj(span).T
+    chosen = sorted(np.argsort(-np.real(np.diag(proj)))[: len(parts)].tolist())
+    basis = [proj[:, j] for j in chosen]
+    cost = np.array([[abs(np.vdot(c, b)) / (np.linalg.norm(c) * np.linalg.norm(b) + 1e-300) for b in basis]
+                     for c in cand])
+    rows, cols = linear_sum_assignment(-cost)
+    out: list[ComplexArray] = [np.zeros(0, complex)] * len(parts)
+    for r, c in zip(rows, cols, strict=True):
+        out[r] = _normalise(basis[c])
+    return out
 
 
 def _normalise(shape: ComplexArray) -> ComplexArray:
@@ -458,28 +466,7 @@ def _assign_labels(shapes: list[ComplexArray], outputs: Sequence[str],
     return labels
 
 
-def _modes_from_poles(frf: MeasuredFRF, clusters: Sequence[PoleCluster], lams: ComplexArray,
-                      parts: Sequence[ComplexArray], merge: float) -> tuple[LsfdFit, list[ComplexArray]]:
-    """LSFD on the given poles (one per cluster member) → fit and one shape per pole."""
-    groups = _groups_for_lsfd(lams, merge)
-    distinct = np.array([np.mean(lams[g]) for g in groups])
-    fit = lsfd(frf, distinct)
-    shapes: list[ComplexArray] = [np.zeros(0, complex)] * lams.size
-    for gi, g in enumerate(groups):
-        sh, inv = _shapes_from_residue(fit.residues[gi], len(g))
-        if len(g) == 1:
-            shapes[g[0]] = _normalise(sh[:, 0])
-            continue
-        # Pair each pole of the group with a shape through its participation vector.
-        cost = np.array([[abs(np.vdot(parts[i], inv[:, j])) / (np.linalg.norm(inv[:, j]) + 1e-300)
-                          for j in range(len(g))] for i in g])
-        rows, cols = linear_sum_assignment(-cost)
-        for r, c in zip(rows, cols, strict=True):
-            shapes[g[r]] = _normalise(sh[:, c])
-    return fit, shapes
-
-
-def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = None, max_order: int = 24,
+def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = None, max_order: int = 20,
                    min_order: int = 2, min_fraction: float = 0.5, label_weights: FloatArray | None = None,
                    merge: float = 0.1, freq_tol: float = 0.01, damping_tol: float = 0.05,
                    mac_tol: float = 0.95, refine: bool = True) -> ModalEstimate:
@@ -505,7 +492,8 @@ def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = No
         Refine the selected poles by weighted nonlinear least squares (:func:`refine_poles`).
     """
     data = frf.band(*band_hz) if band_hz is not None else frf
-    row_w = 1.0 / np.maximum(np.linalg.norm(data.matrix, axis=2), 1e-300)
+    norms = np.linalg.norm(data.matrix, axis=2)
+    row_w = 1.0 / np.maximum(norms, 1e-3 * float(norms.max()))
     diagram = stabilization_diagram(data, max_order, min_order, freq_tol, damping_tol, mac_tol, row_w)
     clusters = select_physical_poles(diagram, min_fraction)
     if not clusters:
@@ -543,14 +531,7 @@ def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = No
     kept = [i for g in groups for i in g]
     shapes_all: list[ComplexArray] = []
     for gi, g in enumerate(groups):
-        sh, inv = _shapes_from_residue(fit.residues[gi], len(g))
-        if len(g) == 1:
-            shapes_all.append(_normalise(sh[:, 0]))
-            continue
-        cost = np.array([[abs(np.vdot(parts[i], inv[:, j])) / (np.linalg.norm(inv[:, j]) + 1e-300)
-                          for j in range(len(g))] for i in g])
-        rows, cols = linear_sum_assignment(-cost)
-        shapes_all += [_normalise(sh[:, c]) for _, c in sorted(zip(rows, cols, strict=True))]
+        shapes_all += _shapes_from_participation(fit.residues[gi], [parts[i] for i in g])
     labels = _assign_labels(shapes_all, data.outputs, label_weights)
     cluster_of = np.concatenate([[ci] * c.multiplicity for ci, c in enumerate(clusters)])
     modes = []
@@ -773,7 +754,6 @@ def second_order_fit(frf: MeasuredFRF, weights: FloatArray | None = None) -> Sec
     The linear start solves −ω² H = (iω D1 + D0)(I − H) in least squares; the refinement
     minimises Σ |w (H − Ĥ)|² over the 72 entries (w from :func:`default_weights`).
     """
-    from scipy.optimize import least_squares
 
     if frf.matrix.shape[1:] != (6, 6) or frf.outputs != DOF_NAMES or frf.inputs != DOF_NAMES:
         raise InputError("modal: the structured fit needs the full 6×6 transmissibility")

@@ -1,10 +1,12 @@
 """Model updating: each leg's stiffness and damping fitted to a measured transmissibility matrix.
 
 Parameters are log-ratios to the nominal leg values, x = [ln(k_i/k_i⁰) …, ln(c_i/c_i⁰) …], bounded to
-[ln 10⁻³, ln 3].  Residuals (scipy.optimize.least_squares, trust-region reflective) are, for every
-measured element and line, the log-magnitude difference ln|Ĥ/H| and the phase difference arg(Ĥ/H),
-each weighted by w = |H|/(|H| + ε_j) with ε_j = 1 % of the largest |H| in input column j, so that
-elements that are zero by symmetry (pure noise) do not drive the fit.
+[ln 10⁻³, ln 3].  Residuals (bounded Levenberg–Marquardt with the analytic Jacobian; the problem is
+small and dense, and scipy.optimize.least_squares' trust-region SVDs cost 30× more here) are, for every
+measured element and line, the log-magnitude and phase differences ln|Ĥ'/H'| and arg(Ĥ'/H') of the
+regularised Ĥ' = Ĥ + ε_j e^{i arg H}, H' = H + ε_j e^{i arg H}, ε_j = 1 % of the largest |H| in input
+column j: exact log-magnitude/phase residuals for the significant elements, absolute errors over ε_j
+for elements that are zero by symmetry (pure noise), which therefore do not drive the fit.
 
 Verdict per leg (thresholds fixed here and reported with the result):
 
@@ -19,18 +21,18 @@ mirror-image legs when only a subset of the matrix is measured.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
 from ident.formulation import DEFAULT_FORMULATION, system_matrices
 from ident.frf import MeasuredFRF
 from ident.isolator import Isolator
+from ident.kinematics import shift_matrix
 from ident.linalg import FloatArray
-from ident.transmissibility import transmissibility_direct
 
 BROKEN_BELOW = 0.10
 DEGRADED_BELOW = 0.90
@@ -134,12 +136,79 @@ def leg_state(ratio: float) -> str:
     return "broken" if ratio < BROKEN_BELOW else "degraded" if ratio < DEGRADED_BELOW else "nominal"
 
 
-def _model_h(isolator: Isolator, k: FloatArray, c: FloatArray, formulation: str, freqs: FloatArray,
-             out_idx: list[int], in_idx: list[int]) -> np.ndarray:
+def _model_and_jacobian(isolator: Isolator, k: FloatArray, c: FloatArray, formulation: str, freqs: FloatArray,
+                        out_idx: list[int], in_idx: list[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Model H (f, out, in) and its derivatives with respect to each leg's k_i and c_i.
+
+    With A = −ω²M + iωC + K and N = iωC + K, H = A⁻¹N and a leg enters both through the rank-one
+    j_i j_iᵀ (j_i its Jacobian row): ∂H/∂k_i = (A⁻¹ j_i)(j_iᵀ (I − H)), ∂H/∂c_i = iω ∂H/∂k_i.
+    Both twists are about the payload centre (the paper formulation's CoM model is moved there).
+    Returns H, dH/dk (f, out, in, n) and dH/dc (same).
+    """
     iso = isolator.with_leg_properties(np.maximum(k, 1e-9), c)
     sm = system_matrices(iso, formulation)
-    h = transmissibility_direct(sm, freqs)
-    return h[:, out_idx][:, :, in_idx]
+    w = 2 * np.pi * np.asarray(freqs, float)[:, None, None]
+    num = 1j * w * sm.damping + sm.stiffness
+    a = -(w**2) * sm.mass + num
+    h = np.linalg.solve(a, num)
+    jac = sm.jacobian  # (n, 6)
+    u = np.linalg.solve(a, np.broadcast_to(jac.T, (w.shape[0],) + jac.T.shape))  # (f, 6, n)
+    v = np.einsum("nk,fkj->fnj", jac, np.eye(6)[None] - h)  # (f, n, 6)
+    ref = sm.reference_point
+    if np.any(ref):  # model written about the CoM (paper): move both twists to the payload centre
+        to_p, to_ref = shift_matrix(ref, np.zeros(3)), shift_matrix(np.zeros(3), ref)
+        h = to_p[None] @ h @ to_ref[None]
+        u = to_p[None] @ u
+        v = v @ to_ref[None]
+    dk = np.einsum("fin,fnj->fijn", u[:, out_idx], v[:, :, in_idx])
+    dc = 1j * w[..., None] * dk
+    return h[:, out_idx][:, :, in_idx], dk, dc
+
+
+@dataclass(frozen=True)
+class _Solution:
+    x: FloatArray
+    fun: FloatArray
+    jac: FloatArray
+    iterations: int
+
+
+def _bounded_lm(fun: Callable[[FloatArray], FloatArray], jac: Callable[[FloatArray], FloatArray],
+                x0: FloatArray, lo: float, hi: float, max_iter: int = 200) -> _Solution:
+    """Levenberg–Marquardt with the parameters clipped to [lo, hi] (projected steps).
+
+    A small dense problem (one parameter per leg and property), so the normal equations are formed
+    directly; stops when the cost falls by less than 1e-12 relatively or the step is below 1e-9.
+    """
+    x = np.clip(np.asarray(x0, float), lo, hi)
+    r = fun(x)
+    cost = float(r @ r)
+    j = jac(x)
+    mu = 1e-3
+    it = 0
+    for it in range(1, max_iter + 1):  # noqa: B007
+        jtj = j.T @ j
+        g = j.T @ r
+        # Active set: parameters held at a bound by the gradient stay there.
+        free = ~(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
+        step = np.zeros_like(x)
+        sub = jtj[np.ix_(free, free)]
+        step[free] = -np.linalg.solve(sub + mu * np.diag(np.diag(sub) + 1e-12), g[free])
+        x_new = np.clip(x + step, lo, hi)
+        r_new = fun(x_new)
+        cost_new = float(r_new @ r_new)
+        if cost_new < cost:
+            done = cost - cost_new < 1e-12 * cost or np.max(np.abs(x_new - x)) < 1e-9
+            x, r, cost = x_new, r_new, cost_new
+            j = jac(x)
+            mu = max(mu / 3, 1e-9)
+            if done:
+                break
+        else:
+            mu *= 4
+            if mu > 1e10:
+                break
+    return _Solution(x, r, j, it)
 
 
 def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT_FORMULATION,
@@ -149,9 +218,8 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
     Parameters
     ----------
     frf
-        Measured transmissibility (any subset of outputs/inputs), about the payload centre for the
-        rigid-body formulation (the model is evaluated about its own reference point; for
-        ``paper`` the model is written about the CoM and the measured FRF must be too).
+        Measured transmissibility (any subset of outputs/inputs), base and payload twists about the
+        payload centre P0 (the paper formulation's model, written about the CoM, is moved there).
     isolator
         Nominal isolator (its leg values are the reference of the ratios; its mass properties and
         geometry are taken as known).
@@ -174,8 +242,10 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
     h = data.matrix
     mag = np.abs(h)
     eps = 0.01 * mag.max(axis=(0, 1), keepdims=True)
-    w = mag / (mag + eps)
-    w = w / np.sqrt(w.size)
+    unit = np.where(mag > 0, h / np.where(mag > 0, mag, 1.0), 1.0)
+    floor = eps * unit  # ε_j with the measured phase
+    h_reg = h + floor
+    norm = 1.0 / np.sqrt(h.size)
     nominal = Isolator(isolator.layout, k0, c0, isolator.mass, None, isolator.name)
 
     def params(x: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -185,16 +255,23 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
 
     def fun(x: FloatArray) -> FloatArray:
         k, c = params(x)
-        model = _model_h(nominal, k, c, formulation, freqs, out_idx, in_idx)
-        ratio = model / np.where(mag > 0, h, 1.0)
-        r1 = w * np.log(np.maximum(np.abs(ratio), 1e-300))
-        r2 = w * np.angle(ratio)
-        return np.concatenate([r1.ravel(), r2.ravel()])
+        model, _, _ = _model_and_jacobian(nominal, k, c, formulation, freqs, out_idx, in_idx)
+        r = np.log((model + floor) / h_reg) * norm  # ln|·| + i arg(·)
+        return np.concatenate([r.real.ravel(), r.imag.ravel()])
+
+    def jacobian(x: FloatArray) -> FloatArray:
+        k, c = params(x)
+        model, dk, dc = _model_and_jacobian(nominal, k, c, formulation, freqs, out_idx, in_idx)
+        rel = [dk * k[None, None, None, :]]  # d/d ln k
+        if fit_damping:
+            rel.append(dc * c[None, None, None, :])
+        d = np.concatenate(rel, axis=3) * (norm / (model + floor))[..., None]
+        d = d.reshape(-1, d.shape[3])
+        return np.vstack([d.real, d.imag])
 
     n_par = 2 * n if fit_damping else n
     x0 = np.zeros(n_par)
-    sol = least_squares(fun, x0, bounds=(np.full(n_par, LOG_BOUNDS[0]), np.full(n_par, LOG_BOUNDS[1])),
-                        method="trf", x_scale=1.0, diff_step=1e-6)
+    sol = _bounded_lm(fun, jacobian, x0, *LOG_BOUNDS)
     k, c = params(sol.x)
     jac = sol.jac
     sv = np.linalg.svd(jac, compute_uv=False)
@@ -217,6 +294,6 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
             stiffness_ratio_std=float(ratio * sd[i]), damping_ratio_std=float(c_ratio * sd[n + i]) if fit_damping
             else 0.0, state=state, degradation_percent=0.0 if state == "nominal" else (1 - ratio) * 100))
     updated = Isolator(nominal.layout, k, c, nominal.mass, None, nominal.name)
-    rms = float(np.sqrt(np.mean((sol.fun * np.sqrt(w.size)) ** 2)))
+    rms = float(np.sqrt(np.mean((sol.fun / norm) ** 2)))
     return UpdateResult(tuple(legs), updated, formulation, ident, rms,
                         {"broken_below": BROKEN_BELOW, "degraded_below": DEGRADED_BELOW})

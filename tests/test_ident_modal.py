@@ -1,0 +1,95 @@
+"""Modal estimation on analytic transmissibilities with 1 % noise (both formulations)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ident.dof import DOF_NAMES
+from ident.formulation import system_matrices
+from ident.frf import MeasuredFRF
+from ident.modal import estimate_modes, lsfd, peak_picking, plscf
+from ident.modes import modal_analysis
+from ident.stabilization import mac_matrix
+from ident.transmissibility import transmissibility_response
+
+
+def _noisy(h: np.ndarray, level: float, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return h * (1 + level * (rng.standard_normal(h.shape) + 1j * rng.standard_normal(h.shape)) / np.sqrt(2))
+
+
+@pytest.mark.parametrize(("formulation", "seed"), [("rigid-body", 1), ("rigid-body", 2), ("paper", 3)])
+def test_poles_from_noisy_analytic_frf(paper_spec, formulation: str, seed: int) -> None:  # type: ignore[no-untyped-def]
+    """Every mode found, none spurious; pole frequency within 0.1 %, damping within 2 %."""
+    sm = system_matrices(paper_spec.isolator, formulation)
+    truth = modal_analysis(sm)
+    f = np.linspace(0.5, 100.0, 1000)
+    frf = MeasuredFRF(f, _noisy(transmissibility_response(sm, f).matrix, 0.01, seed))
+    est = estimate_modes(frf, max_order=16)
+    assert sorted(m.dof for m in est.modes) == sorted(DOF_NAMES)  # all six, no spurious mode
+    for m in est.modes:
+        t = truth.by_dof(m.dof)
+        assert abs(m.undamped_hz / t.undamped_hz - 1) < 1e-3, m.dof
+        assert abs(m.damping_ratio / t.damping_ratio - 1) < 0.02, m.dof
+        if t.damping_ratio < 0.5:  # f_d = f_n √(1 − ζ²) amplifies ζ errors by ζ²/(1 − ζ²) ≈ 2.6 for Rz
+            assert abs(m.damped_hz / t.damped_hz - 1) < 1e-3, m.dof
+        assert m.std_undamped_hz > 0 and m.std_damping > 0
+        # The uncertainty is realistic: the error is within 5 standard deviations.
+        assert abs(m.undamped_hz - t.undamped_hz) < 5 * m.std_undamped_hz + 1e-4 * t.undamped_hz
+    mac = mac_matrix(np.column_stack([m.shape for m in est.modes]),
+                     np.column_stack([truth.by_dof(m.dof).shape for m in est.modes]))
+    assert np.all(np.diag(mac) > 0.99)
+
+
+def test_repeated_pair_found_by_poly_reference(paper_spec) -> None:  # type: ignore[no-untyped-def]
+    """Rigid-body Tx/Ty coincide (6.614 Hz): pLSCF alone gives two stable poles there."""
+    sm = system_matrices(paper_spec.isolator, "rigid-body")
+    f = np.linspace(0.5, 60.0, 600)
+    frf = MeasuredFRF(f, _noisy(transmissibility_response(sm, f).matrix, 0.01, 5))
+    est = estimate_modes(frf, refine=False)
+    pair = [m for m in est.modes if m.dof in ("Tx", "Ty")]
+    assert len(pair) == 2 and all(m.multiplicity == 2 for m in pair)
+    for m in pair:
+        assert abs(m.damped_hz / 6.6141 - 1) < 0.005
+    shapes = np.abs(np.column_stack([m.shape for m in pair]))  # (6 DOF, 2 modes)
+    assert {int(np.argmax(shapes[:, 0])), int(np.argmax(shapes[:, 1]))} == {0, 1}  # one along Tx, one Ty
+    assert np.all(np.delete(shapes, [0, 1], axis=0) < 0.05)
+
+
+def test_single_column_lightly_damped_modes_with_plscf_lsfd(paper_spec) -> None:  # type: ignore[no-untyped-def]
+    """One reference (Tz column) and the pole-residue refinement path."""
+    sm = system_matrices(paper_spec.isolator, "rigid-body")
+    f = np.linspace(0.5, 40.0, 600)
+    h = transmissibility_response(sm, f).matrix[:, :, 2:3]
+    frf = MeasuredFRF(f, _noisy(h, 0.01, 7), inputs=("Tz",))
+    est = estimate_modes(frf, max_order=16)
+    tz = [m for m in est.modes if m.dof == "Tz"]
+    assert len(tz) == 1
+    assert abs(tz[0].damped_hz / modal_analysis(sm).by_dof("Tz").damped_hz - 1) < 1e-3
+    syn = est.synthesized()
+    assert np.median(np.abs(syn - frf.matrix) / np.abs(frf.matrix).max()) < 0.01
+
+
+def test_plscf_exact_data_converges_to_true_poles(paper_spec) -> None:  # type: ignore[no-untyped-def]
+    sm = system_matrices(paper_spec.isolator, "paper")
+    f = np.linspace(0.5, 60.0, 500)
+    frf = MeasuredFRF(f, transmissibility_response(sm, f).matrix)
+    poles = plscf(frf, [8])[0].eigenvalues
+    truth = np.array([m.eigenvalue for m in modal_analysis(sm).modes])
+    for lam in truth[:5]:  # the lightly damped ones; Rz (ζ = 0.85) needs higher orders
+        assert np.min(np.abs(poles - lam) / abs(lam)) < 1e-3
+    fit = lsfd(frf, truth)  # exact poles: the residue model reproduces H
+    assert np.abs(fit.synthesize(f) - frf.matrix).max() < 1e-6 * np.abs(frf.matrix).max()
+
+
+def test_peak_picking_cross_check(paper_spec) -> None:  # type: ignore[no-untyped-def]
+    sm = system_matrices(paper_spec.isolator, "rigid-body")
+    f = np.linspace(0.5, 40.0, 2000)
+    frf = MeasuredFRF(f, transmissibility_response(sm, f).matrix[:, 2:3, 2:3], outputs=("Tz",), inputs=("Tz",))
+    peaks = peak_picking(frf)
+    tz = modal_analysis(sm).by_dof("Tz")
+    assert len(peaks) == 1
+    # A transmissibility peak sits below f_d and the half-power width is that of |(k + icω)/(k − mω² + icω)|.
+    assert abs(peaks[0].frequency_hz / tz.damped_hz - 1) < 0.05
+    assert abs(peaks[0].damping_ratio / tz.damping_ratio - 1) < 0.3

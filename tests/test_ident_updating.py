@@ -1,0 +1,84 @@
+"""Per-leg model updating and the formulation comparison on analytic FRFs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ident.comparison import compare_formulations, model_transmissibility_at_payload_centre
+from ident.frf import MeasuredFRF
+from ident.modal import estimate_modes
+from ident.updating import update_legs
+
+
+def _noisy(h: np.ndarray, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return h * (1 + 0.01 * (rng.standard_normal(h.shape) + 1j * rng.standard_normal(h.shape)) / np.sqrt(2))
+
+
+F = np.linspace(0.5, 40.0, 300)
+
+
+@pytest.mark.parametrize("leg", [3, 6])
+def test_degraded_leg_found_and_only_it_flagged(paper_spec, leg: int) -> None:  # type: ignore[no-untyped-def]
+    iso = paper_spec.isolator.with_degraded_leg(leg, 0.6)
+    frf = MeasuredFRF(F, _noisy(model_transmissibility_at_payload_centre(iso, "rigid-body", F), leg))
+    res = update_legs(frf, paper_spec.isolator)
+    flagged = [v.leg for v in res.legs if v.state != "nominal"]
+    assert flagged == [leg]
+    v = res.legs[leg - 1]
+    assert v.state == "degraded" and abs(v.stiffness_ratio / 0.6 - 1) < 0.03
+    assert abs(v.degradation_percent - 40) < 2
+    for other in res.legs:
+        if other.leg != leg:
+            assert abs(other.stiffness_ratio - 1) < 0.03
+        assert abs(other.damping_ratio_to_nominal - 1) < 0.05
+    assert res.identifiability.condition < 1e3  # the full 6×6 matrix tells every leg apart
+
+
+def test_broken_leg_flagged(paper_spec) -> None:  # type: ignore[no-untyped-def]
+    iso = paper_spec.isolator.with_broken_leg(1)
+    h = model_transmissibility_at_payload_centre(iso, "rigid-body", F)
+    res = update_legs(MeasuredFRF(F, _noisy(h, 11)), paper_spec.isolator)
+    assert [v.state for v in res.legs] == ["broken"] + ["nominal"] * 7
+    assert res.legs[0].stiffness_ratio < 0.01
+
+
+def test_identifiability_report_mirror_image_legs(paper_spec) -> None:  # type: ignore[no-untyped-def]
+    """The full matrix tells every leg apart; the Tz column alone cannot (mirror images correlate)."""
+    h = _noisy(model_transmissibility_at_payload_centre(paper_spec.isolator, "rigid-body", F), 12)
+    full = update_legs(MeasuredFRF(F, h), paper_spec.isolator, fit_damping=False)
+    tz = update_legs(MeasuredFRF(F, h[:, :, 2:3], inputs=("Tz",)), paper_spec.isolator, fit_damping=False)
+    assert full.identifiability.condition < 100
+    assert tz.identifiability.condition > 1e3 * full.identifiability.condition
+    pairs = {(a, b) for a, b, _ in tz.identifiability.correlated_pairs}
+    assert ("k1", "k6") in pairs and ("k2", "k5") in pairs
+
+
+def test_paper_formulation_updating(paper_spec) -> None:  # type: ignore[no-untyped-def]
+    iso = paper_spec.isolator.with_degraded_leg(5, 0.6)
+    h = model_transmissibility_at_payload_centre(iso, "paper", F)
+    res = update_legs(MeasuredFRF(F, _noisy(h, 5)), paper_spec.isolator, "paper")
+    assert [v.leg for v in res.legs if v.state != "nominal"] == [5]
+    assert abs(res.legs[4].stiffness_ratio / 0.6 - 1) < 0.03
+    # The rigid-body model fits the same data worse.
+    other = update_legs(MeasuredFRF(F, _noisy(h, 5)), paper_spec.isolator, "rigid-body")
+    assert other.residual_rms > 3 * res.residual_rms
+
+
+@pytest.mark.parametrize("truth", ["rigid-body", "paper"])
+def test_comparison_picks_the_generating_formulation(paper_spec, truth: str) -> None:  # type: ignore[no-untyped-def]
+    f = np.linspace(0.5, 100.0, 600)
+    frf = MeasuredFRF(f, _noisy(model_transmissibility_at_payload_centre(paper_spec.isolator, truth, f), 2))
+    est = estimate_modes(frf, max_order=12)
+    cmp = compare_formulations(est, paper_spec.isolator)
+    assert cmp.better == truth and cmp.metric == "frf_residual_db" and cmp.factor > 10
+    own = cmp.results[truth]
+    assert own.freq_rms < 2e-3
+    other = cmp.results["paper" if truth == "rigid-body" else "rigid-body"]
+    assert other.freq_rms > 0.03  # the two formulations differ by up to 6 % (DESIGN.md §2)
+    rows = {r.dof: r for r in own.rows}
+    assert abs(rows["Tz"].relative_error) < 1e-3
+    assert np.all(np.max(own.mac, axis=1) > 0.99)
+    text = cmp.table()
+    assert "better: " + truth in text and "rel. error" in text
