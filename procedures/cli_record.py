@@ -90,6 +90,8 @@ def _print_text(d: dict[str, Any], max_events: int) -> None:
     p = print
     if d["isobench"]:
         p(f"{d['file']}: isobench recording ({d['kind']}), written by {d['library'] or 'unknown'}")
+    elif d["truncated"] and str(d["library"]).startswith("isobench"):
+        p(f"{d['file']}: isobench recording cut short before its metadata (written by {d['library']})")
     else:
         p(f"{d['file']}: not an isobench recording — MCAP from {d['library'] or 'an unknown writer'}"
           f"{' (profile ' + d['profile'] + ')' if d['profile'] else ''}; generic summary")

@@ -10,6 +10,7 @@ import struct
 import subprocess
 import sys
 import textwrap
+import threading
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -300,13 +301,21 @@ def test_every_truncation_reads_a_prefix(tmp_path):
     write_session(buf, n_blocks=30, chunk_size=4096)
     data = buf.getvalue()
     full = read_recording(io.BytesIO(data))
+    # end of the records before the first chunk (header, metadata, attachments): a cut there is unreadable
+    pos, first_chunk = 8, None
+    while first_chunk is None:
+        opcode, length = struct.unpack_from("<BQ", data, pos)
+        if opcode == 0x06:  # chunk
+            first_chunk = pos
+        pos += 9 + length
     previous = -1
-    for cut in list(range(8, len(data), max(1, len(data) // 97))) + [len(data) - 1]:
+    cuts = list(range(8, first_chunk + 200, 37)) + list(range(first_chunk, len(data), max(1, len(data) // 97)))
+    for cut in cuts + [len(data) - 1]:
         try:
             rec = read_recording(io.BytesIO(data[:cut]))
         except RecordingError as exc:
-            assert cut < 400, (cut, exc)  # only a cut inside the header / first records is unreadable
-            assert "\n" not in str(exc)
+            assert cut <= first_chunk, (cut, exc)  # only a cut before the first chunk is unreadable
+            assert "\n" not in str(exc) and ("truncated" in str(exc) or "header" in str(exc)), str(exc)
             continue
         assert rec.truncated and rec.lost_bytes >= 0
         n = rec.sensors["base_x"].counter.size
@@ -358,11 +367,14 @@ def test_sigkill_mid_write_leaves_a_readable_file(tmp_path):
     path = tmp_path / "killed.mcap"
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     proc = subprocess.Popen([sys.executable, "-c", CHILD, str(path)], stdout=subprocess.PIPE, env=env, text=True)
+    guard = threading.Timer(60.0, proc.kill)  # never hang the suite
+    guard.start()
     try:
         lines = [proc.stdout.readline() for _ in range(4)]  # type: ignore[union-attr]
     finally:
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
+        guard.cancel()
     assert proc.returncode == -signal.SIGKILL
     flushed, size_at_flush = (int(x) for x in lines[-1].split())
     rec = read_recording(path)

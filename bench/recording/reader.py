@@ -583,6 +583,10 @@ def read_recording(source: str | os.PathLike[str] | IO[bytes]) -> Recording:
     col, extent, name = _walk(source, keep_payloads=True)
     meta = col.metadata.get(METADATA_NAME, {})
     if KIND_KEY not in meta:
+        assert col.header is not None
+        if extent.truncated and col.header.library.startswith("isobench"):
+            raise RecordingError(f"{name}: isobench recording truncated before its metadata "
+                                 f"({extent.complete_end} of {extent.size} bytes readable)")
         raise RecordingError(f"{name}: not an isobench recording (no {KIND_KEY!r} metadata)")
     chans = col.channel_summaries()
     firsts = [c.first_s for c in chans if c.messages]
