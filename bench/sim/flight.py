@@ -40,6 +40,7 @@ from scipy.signal import resample_poly
 from bench.errors import BenchError
 from drivers.mavlink.writer import TlogWriter
 from ident.formulation import system_matrices
+from ident.health.blas import single_threaded_blas
 from ident.health.model import foh_discretise, modal_recursion, relative_model
 from ident.isolator import Isolator
 from ident.isolator_file import IsolatorSpec
@@ -320,6 +321,14 @@ def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     return np.cross(a, np.broadcast_to(b, a.shape))
 
 
+def _tilt(theta: FloatArray) -> FloatArray:
+    """θ × e_z = [θy, −θx, 0] per row."""
+    out = np.zeros_like(theta)
+    out[:, 0] = theta[:, 1]
+    out[:, 1] = -theta[:, 0]
+    return out
+
+
 def simulate_flight(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator | None = None,
                     ) -> SimulatedFlight:
     """Simulate one flight (see the module docstring for the physics).
@@ -338,6 +347,11 @@ def simulate_flight(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isola
     FlightSpecError
         Bad rates, fault legs or duration; a description without ``[random_vibration]``.
     """
+    with single_threaded_blas():
+        return _simulate(spec, config, isolator)
+
+
+def _simulate(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator | None) -> SimulatedFlight:
     iso = isolator or spec.isolator
     d_base, d_pay = _check(config, iso)
     if spec.random_vibration is None:
@@ -359,7 +373,9 @@ def simulate_flight(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isola
     acc_b = a_vib + a_man
     h = iso.layout.height
     ez = np.array([0.0, 0.0, 1.0])
-    p_dd = np.hstack([acc_b + _cross(alpha_b, h * ez), alpha_b])  # (n, 6)
+    p_dd_t = np.empty((6, n))  # base input p̈, (DOF, sample)
+    p_dd_t[:3] = (acc_b + _cross(alpha_b, h * ez)).T
+    p_dd_t[3:] = alpha_b.T
     # payload relative motion, model switched at each fault
     times = sorted({f.time_s for f in config.faults if f.time_s < config.duration_s})
     edges = [0] + [min(int(np.ceil(tf * fs)), n) for tf in times] + [n]
@@ -378,8 +394,8 @@ def simulate_flight(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isola
         sm.require_constrained()
         rm = relative_model(sm)
         dm = foh_discretise(rm.a, rm.b, dt)
-        u = p_dd[i0:i1 + 1].T if i1 < n else np.hstack([p_dd[i0:i1].T, p_dd[-1:].T])
-        drive = dm.b0 @ u[:, :-1] + dm.b1 @ u[:, 1:]
+        nxt = p_dd_t[:, i0 + 1:i1 + 1] if i1 < n else np.hstack([p_dd_t[:, i0 + 1:i1], p_dd_t[:, -1:]])
+        drive = dm.b0 @ p_dd_t[:, i0:i1] + dm.b1 @ nxt
         xs, x0 = modal_recursion(dm.phi, drive, x0)
         x[:, i0:i1] = xs
         q_dd[i0:i1] = (rm.accel_output @ xs).T
@@ -389,8 +405,12 @@ def simulate_flight(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isola
     g_ez = G0 * ez
     r_b = np.asarray(config.base_imu.position_m, float)
     r_p = np.asarray(config.payload_imu.position_m, float)
-    f_base = acc_b + _cross(alpha_b, r_b) + g_ez - G0 * _cross(theta_b, ez)
-    f_pay = q_dd[:, :3] + _cross(q_dd[:, 3:], r_p) + g_ez - G0 * _cross(q_r, ez)
+    f_base = acc_b + g_ez - G0 * _tilt(theta_b)
+    if np.any(r_b):
+        f_base += _cross(alpha_b, r_b)
+    f_pay = q_dd[:, :3] + g_ez - G0 * _tilt(q_r)
+    if np.any(r_p):
+        f_pay += _cross(q_dd[:, 3:], r_p)
     base = _imu(config.base_imu, d_base, t, f_base, omega_b, rng, config.boot_offset_s)
     payload = _imu(config.payload_imu, d_pay, t, f_pay, qd_r, rng, config.boot_offset_s)
     return SimulatedFlight(config=config, base=base, payload=payload, isolator=iso)

@@ -115,9 +115,15 @@ def scan_tlog(buf: bytes) -> FrameIndex:
     pos = 0
     from_bytes = int.from_bytes
     while pos + 8 + _MIN_FRAME <= n:
-        flen = _frame_length(buf, pos + 8)
+        m = buf[pos + 8]
+        if m == MAGIC_V2:
+            flen = 12 + buf[pos + 9] + (13 if buf[pos + 10] & 0x01 else 0)
+        elif m == MAGIC_V1:
+            flen = 8 + buf[pos + 9]
+        else:
+            flen = 0
         end = pos + 8 + flen
-        if flen and (end == n or (end + 10 <= n and buf[end + 8] in (MAGIC_V1, MAGIC_V2))):
+        if flen and (end == n or (end + 10 <= n and (buf[end + 8] == MAGIC_V2 or buf[end + 8] == MAGIC_V1))):
             ts = from_bytes(buf[pos:pos + 8], "big")
             if not 10**14 <= ts <= 10**17:  # a damaged stamp: keep the previous one (0 = none yet)
                 ts = stamps[-1] if stamps else 0
@@ -222,10 +228,21 @@ def crc_extra_table() -> NDArray[np.int64]:
     return table
 
 
-def _x25_step(crc: NDArray[np.uint32], byte: NDArray[np.uint32]) -> NDArray[np.uint32]:
-    tmp = (byte ^ (crc & 0xFF)) & 0xFF
-    tmp = (tmp ^ (tmp << 4)) & 0xFF
-    out: NDArray[np.uint32] = ((crc >> 8) ^ (tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+def _x25_table() -> NDArray[np.uint16]:
+    """CRC-16/MCRF4XX (MAVLink's x25) byte table: crc' = (crc >> 8) ^ T[(crc ^ byte) & 0xFF]."""
+    tab = np.zeros(256, dtype=np.uint16)
+    for b in range(256):
+        tmp = b
+        tmp = (tmp ^ (tmp << 4)) & 0xFF
+        tab[b] = ((tmp << 8) ^ (tmp << 3) ^ (tmp >> 4)) & 0xFFFF
+    return tab
+
+
+_X25 = _x25_table()
+
+
+def _x25_step(crc: NDArray[np.uint16], byte: NDArray[np.uint8] | NDArray[np.uint16]) -> NDArray[np.uint16]:
+    out: NDArray[np.uint16] = (crc >> 8) ^ _X25[(crc ^ byte) & 0xFF]
     return out
 
 
@@ -251,25 +268,27 @@ def check_crc(index: FrameIndex, select: NDArray[np.bool_] | None = None) -> tup
     raw = np.frombuffer(index.buffer, dtype=np.uint8)
     idx = np.flatnonzero(todo)
     covered = index.header_len[idx] - 1 + index.payload_len[idx]  # bytes after the magic, before the CRC
-    start = index.start[idx] + 1
-    extra = table[mid[idx]].astype(np.uint32)
-    crc = np.full(idx.size, 0xFFFF, dtype=np.uint32)
     order = np.argsort(covered, kind="stable")
     cov_sorted = covered[order]
-    # column j: frames whose covered length is j take their CRC extra, longer ones take byte j
+    start_s = index.start[idx][order] + 1
+    extra_s = table[mid[idx][order]].astype(np.uint16)
     longest = int(cov_sorted[-1])
-    crc_s = crc[order]
-    start_s = start[order]
-    extra_s = extra[order]
+    width = longest + 2
+    # every frame's bytes (and its stored CRC) as rows, columns contiguous: column j = byte j of each frame
+    padded = np.concatenate([raw, np.zeros(width, dtype=np.uint8)])
+    rows = np.lib.stride_tricks.sliding_window_view(padded, width)[start_s]
+    cols = np.ascontiguousarray(rows.T)
+    crc_s = np.full(idx.size, 0xFFFF, dtype=np.uint16)
+    # column j: frames whose covered length is j take their CRC extra, longer ones take byte j
     for j in range(longest + 1):
         lo = int(np.searchsorted(cov_sorted, j, "left"))
         hi = int(np.searchsorted(cov_sorted, j, "right"))
         if hi > lo:
             crc_s[lo:hi] = _x25_step(crc_s[lo:hi], extra_s[lo:hi])
         if hi < idx.size:
-            crc_s[hi:] = _x25_step(crc_s[hi:], raw[start_s[hi:] + j].astype(np.uint32))
-    stored_at = start_s + cov_sorted
-    stored = raw[stored_at].astype(np.uint32) | (raw[stored_at + 1].astype(np.uint32) << 8)
+            crc_s[hi:] = _x25_step(crc_s[hi:], cols[j, hi:])
+    r = np.arange(idx.size)
+    stored = rows[r, cov_sorted].astype(np.uint16) | (rows[r, cov_sorted + 1].astype(np.uint16) << 8)
     ok_sorted = stored == crc_s
     ok = np.empty(idx.size, dtype=bool)
     ok[order] = ok_sorted

@@ -103,13 +103,16 @@ def decode_payloads(index: FrameIndex, rows: NDArray[np.int64], layout: MessageL
     """Decode the payloads of frames ``rows`` of ``index`` into a structured array of ``layout.dtype``."""
     raw = np.frombuffer(index.buffer, dtype=np.uint8)
     n = rows.size
-    out = np.zeros((n, layout.length), dtype=np.uint8)
     if n == 0:
-        return out.view(layout.dtype).reshape(0)
+        return np.zeros((0, layout.length), dtype=np.uint8).view(layout.dtype).reshape(0)
     plen = np.minimum(index.payload_len[rows], layout.length)
     first = index.start[rows] + index.header_len[rows]
-    cols = np.arange(layout.length)
-    take = cols[None, :] < plen[:, None]
-    src = np.minimum(first[:, None] + cols[None, :], raw.size - 1)
-    out[take] = raw[src[take]]
-    return out.view(layout.dtype).reshape(n)
+    padded = np.concatenate([raw, np.zeros(layout.length, dtype=np.uint8)])
+    out = np.lib.stride_tricks.sliding_window_view(padded, layout.length)[first]  # a copy, one row per frame
+    short = plen < layout.length
+    if short.any():  # MAVLink 2 truncated trailing zero bytes: restore them
+        cols = np.arange(layout.length)
+        sub = out[short]
+        sub[cols[None, :] >= plen[short][:, None]] = 0
+        out[short] = sub
+    return np.ascontiguousarray(out).view(layout.dtype).reshape(n)

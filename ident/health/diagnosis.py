@@ -17,6 +17,7 @@ from ident.health.bank import (
     stacked_regressors,
     steady_filter,
 )
+from ident.health.blas import single_threaded_blas
 from ident.health.motion import MotionChannels
 from ident.health.posterior import SwitchingPrior, forward
 from ident.isolator import Isolator
@@ -140,9 +141,10 @@ class HypothesisBank:
         """(n, h) log-likelihood of every sample under every hypothesis."""
         out = np.empty((motion.time_s.size, len(self.filters)))
         u, y = motion.base_input, motion.payload_output
-        reg = stacked_regressors(u, y) if u.shape[0] >= 2 else None
-        for j, f in enumerate(self.filters):
-            out[:, j] = fast_log_likelihoods(f, u, y, reg, self.config.robust_dof)
+        with single_threaded_blas():
+            reg = stacked_regressors(u, y) if u.shape[0] >= 2 else None
+            for j, f in enumerate(self.filters):
+                out[:, j] = fast_log_likelihoods(f, u, y, reg, self.config.robust_dof)
         return out
 
 

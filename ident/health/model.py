@@ -116,7 +116,8 @@ def modal_recursion(transition: FloatArray, drive: np.ndarray, x0: FloatArray | 
     pair = lam[keep].imag > 1e-12 * np.abs(lam[keep])
     vk = vinv[keep]
     # modal drive with real matrix products (faster than complex ones on real data)
-    eta_drive = np.ascontiguousarray(vk.real @ drive) + 1j * (vk.imag @ drive)
+    drive = np.ascontiguousarray(drive)
+    eta_drive = vk.real @ drive + 1j * (vk.imag @ drive)
     eta0 = vk @ (np.zeros(n) if x0 is None else np.asarray(x0, float))
     etas = np.empty((keep.size, count + 1), dtype=complex)
     for row in range(keep.size):
@@ -126,5 +127,5 @@ def modal_recursion(transition: FloatArray, drive: np.ndarray, x0: FloatArray | 
         etas[row] = lfilter([1.0], [1.0, -lam[keep[row]]], etas[row])
     weight = np.where(pair, 2.0, 1.0)
     vw = vec[:, keep] * weight[None, :]
-    full = vw.real @ etas.real - vw.imag @ etas.imag
+    full = vw.real @ np.ascontiguousarray(etas.real) - vw.imag @ np.ascontiguousarray(etas.imag)
     return full[:, :count], full[:, count]

@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 
 from ident.dof import DOF_NAMES
 from ident.formulation import SystemMatrices, system_matrices
+from ident.health.blas import single_threaded_blas
 from ident.health.motion import MotionChannels
 from ident.isolator import Isolator
 from ident.linalg import FloatArray
@@ -137,7 +138,7 @@ def _smooth(values: FloatArray, drift: float) -> tuple[FloatArray, FloatArray]:
 def frequency_tracks(motion: MotionChannels, isolator: Isolator, formulation: str = "rigid-body",
                      window_s: float = 4.0, hop_s: float = 2.0, band_hz: tuple[float, float] = (3.0, 35.0),
                      segment_s: float = 1.0, drift: float = 0.02) -> FrequencyTracks:
-    """Identify K, C on windows of ``window_s`` every ``hop_s`` and track frequencies and leg stiffnesses.
+    """Identify k, c on windows of ``window_s`` every ``hop_s`` and track frequencies and leg stiffnesses.
 
     Parameters
     ----------
@@ -154,6 +155,12 @@ def frequency_tracks(motion: MotionChannels, isolator: Isolator, formulation: st
     drift
         Relative random-walk step of every track per window (smoother's process noise).
     """
+    with single_threaded_blas():
+        return _tracks(motion, isolator, formulation, window_s, hop_s, band_hz, segment_s, drift)
+
+
+def _tracks(motion: MotionChannels, isolator: Isolator, formulation: str, window_s: float, hop_s: float,
+            band_hz: tuple[float, float], segment_s: float, drift: float) -> FrequencyTracks:
     sm = system_matrices(isolator, formulation)
     nominal = modal_analysis(sm)
     rate = 1.0 / motion.dt
