@@ -7,7 +7,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from ident.errors import InputError
+from ident.errors import GeometricallyUnstable, InputError
 from ident.health.bank import (
     Hypothesis,
     NoiseModel,
@@ -128,14 +128,30 @@ class HealthResult:
 
 
 class HypothesisBank:
-    """The steady-state filters of every hypothesis for one isolator, sample interval and noise model."""
+    """The steady-state filters of every hypothesis for one isolator, sample interval and noise model.
+
+    Hypotheses that leave the isolator geometrically unstable (a broken leg of a six-leg layout: the
+    payload is no longer held, so no linear model describes it) are left out and listed in ``unstable``.
+    """
 
     def __init__(self, isolator: Isolator, config: HealthConfig, dt: float) -> None:
         self.config = config
         self.dt = dt
-        self.hypotheses = hypothesis_set(isolator.n_legs, config.degraded_fraction)
-        self.filters: tuple[SteadyFilter, ...] = tuple(
-            steady_filter(isolator, h, config.formulation, dt, config.noise) for h in self.hypotheses)
+        kept: list[Hypothesis] = []
+        filters: list[SteadyFilter] = []
+        unstable: list[Hypothesis] = []
+        for h in hypothesis_set(isolator.n_legs, config.degraded_fraction):
+            try:
+                filters.append(steady_filter(isolator, h, config.formulation, dt, config.noise))
+            except GeometricallyUnstable:
+                if h.state == "intact":
+                    raise
+                unstable.append(h)
+                continue
+            kept.append(h)
+        self.hypotheses: tuple[Hypothesis, ...] = tuple(kept)
+        self.filters: tuple[SteadyFilter, ...] = tuple(filters)
+        self.unstable: tuple[Hypothesis, ...] = tuple(unstable)
 
     def sample_loglik(self, motion: MotionChannels) -> FloatArray:
         """(n, h) log-likelihood of every sample under every hypothesis."""

@@ -3,8 +3,8 @@
 On each window every leg's stiffness k_i and damping c_i are identified by least squares from the equation
 of motion M q̈ + Jᵀ diag(c) J ż + Jᵀ diag(k) J z = 0 in the frequency domain (z = q − p the relative twist,
 Z = (Q̈ − P̈)/(iω)², over Hann-windowed segments and the bins of the analysis band), with the model's mass
-matrix and Jacobian; the modal frequencies of (M, Jᵀ diag(k) J, Jᵀ diag(c) J) follow.  A random-walk Kalman filter with a
-Rauch–Tung–Striebel pass (filterpy) smooths each track.
+matrix and Jacobian; the modal frequencies of (M, Jᵀ diag(k) J, Jᵀ diag(c) J) follow.  A random-walk
+Kalman filter with a Rauch–Tung–Striebel pass (filterpy) smooths each track.
 """
 
 from __future__ import annotations
