@@ -205,13 +205,19 @@ def sweep_blocks(drive: DrivePhase, bandwidth_hz: float = 1.0, min_cycles: float
     t_lo, t_hi = t_range or (float(drive.time_s[0]), float(drive.time_s[-1]))
     blocks = []
     t = t_lo
-    while True:
+    threshold = max(min_hz, 1e-3)
+    while t < t_hi:
         f = float(drive.frequency(np.array([t]))[0])
-        length = max(1.0 / bandwidth_hz, min_cycles / max(f, 1e-3))
+        if f < threshold:  # idle or ramping from rest: skip to where the drive runs
+            ahead = np.flatnonzero((drive.time_s > t) & (drive.frequency_hz >= threshold))
+            if ahead.size == 0:
+                break
+            t = float(drive.time_s[ahead[0]])
+            continue
+        length = max(1.0 / bandwidth_hz, min_cycles / f)
         if t + length > t_hi:
             break
-        if f >= max(min_hz, 1e-6):
-            blocks.append((t, t + length))
+        blocks.append((t, t + length))
         t += length * (1 - overlap)
     return blocks
 
@@ -324,6 +330,54 @@ def sine_run(samples: Sequence[SensorSamples], drive: DrivePhase, axis: str, hei
     good = np.all(np.isfinite(base), axis=1) & np.all(np.isfinite(pay), axis=1)
     return SineRunEstimate(freqs[good], base[good], pay[good], axis,
                            "stepped-sine" if stepped else "swept-sine")
+
+
+def sweep_fft_run(samples: Sequence[SensorSamples], axis: str, height: float, *,
+                  band_hz: tuple[float, float], sample_rate_hz: float | None = None,
+                  reference_point: FloatArray | None = None, max_lines: int = 2000) -> SineRunEstimate:
+    """Base and payload twist spectra of a whole swept-sine record (broadband ratio, no tracking).
+
+    A sweep that starts and ends at rest is a transient: the Fourier transform of the whole record,
+    taken without a window, gives payload/base spectra whose ratio is the FRF exactly, free of the
+    sweep-rate lag that a tracking filter sees near lightly damped modes.  The per-line kinematics
+    (tilt term included) is exact here for the same reason.  Needs the whole record in memory
+    (unlike :func:`sine_run`); lines are thinned to at most ``max_lines`` inside ``band_hz`` by
+    averaging neighbouring lines of the spectra.
+    """
+    if axis not in DOF_NAMES:
+        raise InputError(f"axis: expected one of {', '.join(DOF_NAMES)}, got {axis!r}")
+    base_s, pay_s = split_platforms(samples)
+    fs = sample_rate_hz or min((s.time_s.size - 1) / (s.time_s[-1] - s.time_s[0]) for s in samples)
+    blocks = [b for b, _ in uniform_chunks(list(base_s) + list(pay_s), fs, chunk=1 << 62)]
+    data = np.vstack(blocks)
+    data = data - data[:1]  # the record starts at rest: remove the static (gravity) reading
+    spec = np.fft.rfft(data, axis=0)
+    freqs = np.fft.rfftfreq(data.shape[0], 1.0 / fs)
+    sel = np.flatnonzero((freqs >= band_hz[0]) & (freqs <= band_hz[1]) & (freqs > 0))
+    if sel.size < 4:
+        raise InputError("sweep: fewer than 4 spectral lines in the band (record too short)")
+    group = max(int(np.ceil(sel.size / max_lines)), 1)
+    n_keep = sel.size // group
+    sel = sel[: n_keep * group]
+    nb = sum(s.sensor.n_channels for s in base_s)
+    kin_b = PlatformKinematics([s.sensor for s in base_s])
+    kin_p = PlatformKinematics([s.sensor for s in pay_s])
+    omega = 2 * np.pi * freqs[sel]
+    base = np.einsum("fic,fc->fi", kin_b.solver(omega), spec[sel, :nb])
+    pay = np.einsum("fic,fc->fi", kin_p.solver(omega), spec[sel, nb:])
+    t_b, t_p = _reference_transforms(height, reference_point)
+    base = base @ t_b.T
+    pay = pay @ t_p.T
+    if group > 1:  # average cross/auto products per group, keep ratios consistent
+        d = DOF_NAMES.index(axis)
+        ref = base[:, d]
+        w = np.conj(ref)
+        base = (base * w[:, None]).reshape(n_keep, group, 6).sum(1) / (np.abs(ref) ** 2).reshape(n_keep, group).sum(1)[:, None]
+        pay = (pay * w[:, None]).reshape(n_keep, group, 6).sum(1) / (np.abs(ref) ** 2).reshape(n_keep, group).sum(1)[:, None]
+        f_out = freqs[sel].reshape(n_keep, group).mean(1)
+    else:
+        f_out = freqs[sel]
+    return SineRunEstimate(f_out, base, pay, axis, "swept-sine-fft")
 
 
 def _interp_complex(x_new: FloatArray, x: FloatArray, y: ComplexArray) -> ComplexArray:

@@ -157,7 +157,7 @@ def _model_and_jacobian(isolator: Isolator, k: FloatArray, c: FloatArray, formul
     ref = sm.reference_point
     if np.any(ref):  # model written about the CoM (paper): move both twists to the payload centre
         to_p, to_ref = shift_matrix(ref, np.zeros(3)), shift_matrix(np.zeros(3), ref)
-        h = to_p[None] @ h @ to_ref[None]
+        h = np.asarray(to_p[None] @ h @ to_ref[None], complex)
         u = to_p[None] @ u
         v = v @ to_ref[None]
     dk = np.einsum("fin,fnj->fijn", u[:, out_idx], v[:, :, in_idx])

@@ -18,6 +18,8 @@ import numpy as np
 from bench.errors import RecordingError
 from bench.recording import read_recording
 from bench.recording.reader import Recording
+from drivers.can.stream_codec import StreamCodec
+from drivers.errors import DriverError
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
 from ident.frf import (
@@ -26,6 +28,7 @@ from ident.frf import (
     SineRunEstimate,
     random_frf,
     sine_run,
+    sweep_fft_run,
     transmissibility_from_runs,
 )
 from ident.isolator_file import IsolatorSpec, load_isolator, parse_isolator
@@ -84,8 +87,56 @@ def _spec_from_text(text: str, source: str) -> IsolatorSpec:
     return parse_isolator(data, f"{source} [isolator]")
 
 
-def run_inputs(path: str | Path) -> RunInputs:
+def node_clock_maps(rec: Recording) -> dict[str, tuple[float, float]]:
+    """Per sensor, bench time = a + b · node time, from the raw streaming frames.
+
+    Each streaming frame carries its node's clock at its first sample and arrives at a bench time
+    (the recorded frame timestamp) just after its last sample.  A straight-line fit of bench time
+    against the node time of the last sample gives the node clock's rate error and offset; the line is
+    lowered onto the earliest frame (the transport latency only ever delays a frame).  Sensors whose
+    frames cannot be found are left out (their node clock is then used as it is).
+    """
+    described = rec._json("sensors", [])
+    codecs: dict[int, tuple[str, StreamCodec]] = {}
+    for d in described if isinstance(described, list) else []:
+        try:
+            codec = StreamCodec.for_node(int(d["node"]), bool(d.get("gyro", False)))
+        except (KeyError, TypeError, ValueError, DriverError):
+            continue
+        codecs[codec.frame_id] = (str(d["name"]), codec)
+    if not codecs:
+        return {}
+    stamps: dict[int, list[float]] = {k: [] for k in codecs}
+    payloads: dict[int, list[bytes]] = {k: [] for k in codecs}
+    for msg in rec.raw_frames():
+        fid = int(msg.arbitration_id)
+        if fid in stamps:
+            stamps[fid].append(float(msg.timestamp))
+            payloads[fid].append(bytes(msg.data))
+    out: dict[str, tuple[float, float]] = {}
+    for fid, (name, codec) in codecs.items():
+        if len(stamps[fid]) < 2:
+            continue
+        fr = codec.decode(codec.as_array(payloads[fid]))
+        ok = fr.crc_ok
+        if np.count_nonzero(ok) < 2:
+            continue
+        first_us = np.unwrap(fr.timestamp_us[ok].astype(float), period=2.0**32)
+        t_node = (first_us + (fr.nsamples[ok] - 1) * fr.period_us[ok]) * 1e-6
+        t_bench = np.asarray(stamps[fid], float)[ok]
+        design = np.column_stack([np.ones_like(t_node), t_node])
+        (a, b), *_ = np.linalg.lstsq(design, t_bench, rcond=None)
+        a += float(np.min(t_bench - design @ np.array([a, b])))
+        out[name] = (float(a), float(b))
+    return out
+
+
+def run_inputs(path: str | Path, align_clocks: bool = True) -> RunInputs:
     """Read one recording into :class:`RunInputs`.
+
+    Sample times are moved from each node's clock to bench time (:func:`node_clock_maps`) unless
+    ``align_clocks`` is false: a few tens of ppm between two nodes are milliseconds after a minute,
+    a tenth of a radian at the isolator's modes.
 
     Raises
     ------
@@ -94,6 +145,7 @@ def run_inputs(path: str | Path) -> RunInputs:
     """
     rec = _recording(path)
     src = str(path)
+    clocks = node_clock_maps(rec) if align_clocks else {}
     samples: list[SensorSamples] = []
     for name, s in rec.sensors.items():
         if s.platform not in ("base", "payload"):
@@ -105,7 +157,8 @@ def run_inputs(path: str | Path) -> RunInputs:
         sensor = Sensor(name, s.platform, s.position_m, s.orientation,  # type: ignore[arg-type]
                         accel=s.accel is not None, gyro=s.gyro is not None)
         order = np.argsort(s.time_s, kind="stable")
-        samples.append(SensorSamples(sensor, s.time_s[order],
+        a, b = clocks.get(name, (0.0, 1.0))
+        samples.append(SensorSamples(sensor, a + b * s.time_s[order],
                                      None if s.accel is None else s.accel[order],
                                      None if s.gyro is None else s.gyro[order], s.lost))
     exc = rec.excitation
@@ -166,11 +219,13 @@ def recording_spec(paths: Sequence[str | Path], isolator: str | Path | None = No
 
 
 def frf_from_recordings(paths: Sequence[str | Path], *, band_hz: tuple[float, float] | None = None,
-                        bandwidth_hz: float = 1.0, estimator: str = "H1",
+                        bandwidth_hz: float = 1.0, estimator: str = "H1", sweep_method: str = "tracking",
                         height: float | None = None) -> tuple[MeasuredFRF, list[RunInputs]]:
     """FRF matrix from one or more recordings.
 
-    Sine runs (one per driven DOF) are tracked/locked-in and combined by
+    Sine runs (one per driven DOF) are tracked/locked-in (``sweep_method="tracking"``, tracking filter
+    ``bandwidth_hz``) or, for sweeps, transformed whole (``"fft"``, :func:`ident.frf.sweep_fft_run`:
+    exact, no sweep-rate lag) and combined by
     :func:`ident.frf.transmissibility_from_runs` (full 6×6 when all six axes are present).  A random
     run with axis ``multi`` gives H1-MIMO over all six base DOFs; single-axis random runs give one
     column each (``estimator`` H1, H2 or Hv), combined side by side.
@@ -188,8 +243,14 @@ def frf_from_recordings(paths: Sequence[str | Path], *, band_hz: tuple[float, fl
         if r.kind in ("sweep", "stepped"):
             assert r.drive is not None
             lo_hi = band_hz or _inner_band(r.band_hz)
-            sine.append(sine_run(r.samples, r.drive, r.axis, h, stepped=r.kind == "stepped",
-                                 bandwidth_hz=bandwidth_hz, band_hz=lo_hi))
+            if r.kind == "sweep" and sweep_method == "fft":
+                lo_hi = band_hz or r.band_hz  # the whole transient is transformed: ramps do no harm
+                if lo_hi is None:
+                    raise InputError(f"{r.source}: no sweep band in the excitation metadata; give --band")
+                sine.append(sweep_fft_run(r.samples, r.axis, h, band_hz=lo_hi))
+            else:
+                sine.append(sine_run(r.samples, r.drive, r.axis, h, stepped=r.kind == "stepped",
+                                     bandwidth_hz=bandwidth_hz, band_hz=lo_hi))
         else:
             inputs = DOF_NAMES if r.axis == "multi" else (r.axis,)
             rf = random_frf(r.samples, h, band_hz=band_hz or r.band_hz, inputs=inputs)
