@@ -372,8 +372,9 @@ def sweep_fft_run(samples: Sequence[SensorSamples], axis: str, height: float, *,
         d = DOF_NAMES.index(axis)
         ref = base[:, d]
         w = np.conj(ref)
-        base = (base * w[:, None]).reshape(n_keep, group, 6).sum(1) / (np.abs(ref) ** 2).reshape(n_keep, group).sum(1)[:, None]
-        pay = (pay * w[:, None]).reshape(n_keep, group, 6).sum(1) / (np.abs(ref) ** 2).reshape(n_keep, group).sum(1)[:, None]
+        power = (np.abs(ref) ** 2).reshape(n_keep, group).sum(1)[:, None]
+        base = (base * w[:, None]).reshape(n_keep, group, 6).sum(1) / power
+        pay = (pay * w[:, None]).reshape(n_keep, group, 6).sum(1) / power
         f_out = freqs[sel].reshape(n_keep, group).mean(1)
     else:
         f_out = freqs[sel]
