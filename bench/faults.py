@@ -8,8 +8,10 @@
 ``duplicate-frames:P``         … sent twice with probability P
 ``delay-frames:P:D``           … delayed by D (``5ms``, ``0.005s``, ``500us``) with probability P
 ``corrupt-frames:P``           … has one bit flipped with probability P (caught by its CRC)
-``silent:DEVICE[@T]``          DEVICE (``shaker``, ``stage``, a sensor name) sends nothing at all (from T s)
-``no-heartbeat:DEVICE[@T]``    DEVICE stops sending heartbeats (from T s) and goes on otherwise
+``silent:DEVICE[@T]``          DEVICE (``shaker``, ``stage``, a sensor name) sends nothing at all (from T
+                               s); it still obeys the commands it receives
+``no-heartbeat:DEVICE[@T]``    DEVICE stops sending heartbeats (from T s) and goes on otherwise (a
+                               sensor node's streaming frames are its heartbeat: they stop too)
 ``over-travel:T``              the drive raises an OVER_TRAVEL alarm at bench time T (s)
 ``saturate:SENSOR``            SENSOR's accelerometer saturates (its range drops to a tenth)
 =============================  ==========================================================

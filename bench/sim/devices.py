@@ -108,8 +108,7 @@ class _Device:
 
     # ------------------------------------------------------------------ commands
     def on_command(self, msg: can.Message, t: float) -> None:
-        if self.silent(t):
-            return
+        # a silent device has lost its transmitter: it still obeys what it receives but answers nothing
         try:
             s = self.codec.decode(msg).signals
         except Exception:
@@ -760,7 +759,8 @@ class SimulatedBench:
         self._out.append(msg)
 
     def emit_stream(self, node: SimSensorNode, msg: can.Message) -> None:
-        if node.silent(msg.timestamp):
+        # a streaming node's frames are its heartbeat: no-heartbeat stops them too
+        if node.silent(msg.timestamp) or msg.timestamp >= node.no_heartbeat_from:
             return
         for f in self.frame_faults:
             if self.rng.random() >= f.probability:
