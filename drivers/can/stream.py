@@ -359,3 +359,31 @@ class SensorStream:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def decode_stream_frames(frames: Iterable[can.Message], sensors: Sequence[SensorNode], reorder_frames: int = 4,
+                         database: object | None = None) -> list[SampleBlock]:
+    """Decode recorded streaming frames (e.g. a recording's raw frames) into blocks, without a bus.
+
+    Frames of other ids are ignored.  Same reassembly as :class:`SensorStream` (counter unwrapping,
+    reordering, loss detection); the blocks' samples do not depend on how the frames are batched.
+    """
+    from drivers.can.protocol import load_database
+
+    db = database or load_database()
+    streams: dict[int, _NodeStream] = {}
+    for s in sensors:
+        codec = StreamCodec.for_node(s.node, s.gyro, db)
+        streams[codec.frame_id] = _NodeStream(s, codec, reorder_frames)
+    by_id: dict[int, list[bytes | bytearray]] = {}
+    for m in frames:
+        if m.arbitration_id in streams:
+            by_id.setdefault(m.arbitration_id, []).append(m.data)
+    out: list[SampleBlock] = []
+    for fid, payloads in by_id.items():
+        ns = streams[fid]
+        for lo in range(0, len(payloads), 4096):
+            ns.ingest(payloads[lo:lo + 4096])
+            out.extend(ns.emit())
+        out.extend(ns.emit(final=True))
+    return out
