@@ -119,7 +119,7 @@ def test_alignment_and_kinematics_with_offset_rotated_imus(paper_spec: IsolatorS
                            (ref, ImuGeometry.centred(), ImuGeometry.centred())):
         al = align_imus(flight.base.stamp_s, flight.base.accel, flight.base.gyro, flight.payload.stamp_s,
                         flight.payload.accel, flight.payload.gyro)
-        assert al.rate_hz == pytest.approx(200.0, rel=1e-6)
+        assert al.rate_hz == pytest.approx(200.0 / (1 + 1e-6 * flight.config.clock_ppm), rel=1e-7)
         out.append(motion_channels(al, gb, gp, paper_spec.isolator.layout.height, sm.reference_point))
     a, b = out
     sl = slice(400, None)

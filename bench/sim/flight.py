@@ -20,9 +20,9 @@ Excitation band
 IMUs
     Each IMU samples specific force and angular rate at its position and orientation, filters and
     decimates to its rate, adds a constant bias, white noise (given as a noise density) and quantises to
-    its LSB.  Its time stamps carry the vehicle clock (boot offset) and a small jitter; the ground station's
-    receive stamps carry a latency with jitter (which reorders a few frames).  Messages are occasionally
-    lost (single losses and bursts) and duplicated.
+    its LSB.  Its time stamps carry the vehicle clock (boot offset, a rate error in ppm) and a small
+    jitter; the ground station's receive stamps carry a latency with jitter (which reorders a few
+    frames).  Messages are occasionally lost (single losses and bursts) and duplicated.
 """
 
 from __future__ import annotations
@@ -180,6 +180,8 @@ class FlightSimConfig:
         Receive stamp of the log's first message (s since 1970).
     boot_offset_s : float
         Vehicle clock at the log's start (s since the vehicle booted).
+    clock_ppm : float
+        Rate error of the vehicle clock that stamps the IMU samples against the ground station's (ppm).
     """
 
     duration_s: float
@@ -199,6 +201,7 @@ class FlightSimConfig:
     latency_jitter_s: float = 0.002
     start_unix_s: float = 1_767_225_600.0
     boot_offset_s: float = 123.456
+    clock_ppm: float = 25.0
 
 
 @dataclass(frozen=True)
@@ -294,7 +297,7 @@ def _manoeuvres(t: FloatArray, rms: float, rng: np.random.Generator, f_lo: float
 
 
 def _imu(spec: ImuModel, decim: int, t_int: FloatArray, force: FloatArray, rate: FloatArray,
-         rng: np.random.Generator, boot: float) -> ImuTrace:
+         rng: np.random.Generator, boot: float, clock_ppm: float) -> ImuTrace:
     """Anti-alias filter, decimate, bias, noise, quantise; stamps with jitter."""
     rot = np.asarray(spec.orientation, float)
     if np.array_equal(rot, np.eye(3)):
@@ -313,7 +316,7 @@ def _imu(spec: ImuModel, decim: int, t_int: FloatArray, force: FloatArray, rate:
     gyr = w_s[:n] + rng.normal(0, spec.gyro_bias_rad_s, 3) + rng.normal(0, sig_g, (n, 3))
     acc = np.round(acc / spec.accel_lsb_m_s2) * spec.accel_lsb_m_s2
     gyr = np.round(gyr / spec.gyro_lsb_rad_s) * spec.gyro_lsb_rad_s
-    stamp = boot + t + rng.normal(0, spec.stamp_jitter_s, n)
+    stamp = boot + t * (1.0 + 1e-6 * clock_ppm) + rng.normal(0, spec.stamp_jitter_s, n)
     return ImuTrace(time_s=t, stamp_s=stamp, accel=acc, gyro=gyr)
 
 
@@ -381,7 +384,7 @@ def _simulate(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator | 
     edges = [0] + [min(int(np.ceil(tf * fs)), n) for tf in times] + [n]
     x = np.zeros((12, n))
     q_dd = np.zeros((n, 6))
-    x0 = np.zeros(12)
+    x0: FloatArray = np.zeros(12)
     for seg, (i0, i1) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
         cond = iso
         t_seg = times[seg - 1] if seg > 0 else -1.0
@@ -411,8 +414,8 @@ def _simulate(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator | 
     f_pay = q_dd[:, :3] + g_ez - G0 * _tilt(q_r)
     if np.any(r_p):
         f_pay += _cross(q_dd[:, 3:], r_p)
-    base = _imu(config.base_imu, d_base, t, f_base, omega_b, rng, config.boot_offset_s)
-    payload = _imu(config.payload_imu, d_pay, t, f_pay, qd_r, rng, config.boot_offset_s)
+    base = _imu(config.base_imu, d_base, t, f_base, omega_b, rng, config.boot_offset_s, config.clock_ppm)
+    payload = _imu(config.payload_imu, d_pay, t, f_pay, qd_r, rng, config.boot_offset_s, config.clock_ppm)
     return SimulatedFlight(config=config, base=base, payload=payload, isolator=iso)
 
 
