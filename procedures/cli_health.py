@@ -17,8 +17,11 @@ EXIT_OK, EXIT_FAIL = 0, 1
 
 def register(subparsers: Any) -> None:
     """Add ``health`` and its sub-commands."""
-    health = subparsers.add_parser("health", help="in-flight leg health from MAVLink telemetry",
-                                   description=__doc__)
+    health = subparsers.add_parser(
+        "health", help="in-flight leg health from MAVLink telemetry",
+        description="In-flight leg health from MAVLink telemetry: replay, fleet, live and simulate. Exit codes: "
+                    "0 when every flight ends intact or holds no base/payload IMU stream (reported as a plain "
+                    "finding), 1 when a flight ends with a leg broken or degraded, 2 for bad input.")
     sub = health.add_subparsers(dest="health_command", required=True, parser_class=type(health))
 
     def common(p: argparse.ArgumentParser) -> None:

@@ -30,7 +30,7 @@ from drivers.mavlink import (
     UdpTelemetry,
     read_tlog,
 )
-from ident.errors import GeometricallyUnstable, InputError
+from ident.errors import InputError
 from ident.formulation import check_formulation, system_matrices
 from ident.health.bank import NoiseModel
 from ident.health.diagnosis import HealthConfig, HealthMonitor, HealthResult, HypothesisBank, diagnose
@@ -555,7 +555,7 @@ def cpu_count() -> int:
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
-__all__ = ["FlightAnalysis", "FlightConfig", "GeometricallyUnstable", "LiveSummary", "NO_STREAM", "TrackSettings",
+__all__ = ["FlightAnalysis", "FlightConfig", "LiveSummary", "NO_STREAM", "TrackSettings",
            "analyse_log", "bank_for", "default_flight_path", "live_monitor", "load_flight", "replay_file",
            "replay_many", "write_fleet_index", "write_flight_report", "diagnose_arrays"]
 

@@ -86,7 +86,6 @@ def test_flipped_bytes_counted_as_crc_failures_never_crash() -> None:
     data, frames = build_log(300)
     rng = np.random.default_rng(1)
     raw = bytearray(data)
-    rec = len(frames[0]) + 8
     hit = rng.choice(len(frames), 25, replace=False)
     starts = scan_tlog(data).start
     for i in hit:
@@ -95,7 +94,6 @@ def test_flipped_bytes_counted_as_crc_failures_never_crash() -> None:
     assert log.counts.crc_failures == 25
     total = len(log.streams["base"]) + len(log.streams["payload"])
     assert total == len(frames) - 25
-    assert rec > 0
 
 
 @pytest.mark.parametrize("seed", range(6))
