@@ -18,6 +18,8 @@ from numpy.typing import NDArray
 MAGIC_V1 = 0xFE
 MAGIC_V2 = 0xFD
 _MIN_FRAME = 8  # smallest MAVLink 1 frame (empty payload)
+MAX_FRAME = 12 + 255 + 13  # largest MAVLink 2 frame (signed)
+CRC_CHUNK = 262_144  # frames checked at once
 
 
 @dataclass(frozen=True)
@@ -246,6 +248,36 @@ def _x25_step(crc: NDArray[np.uint16], byte: NDArray[np.uint8] | NDArray[np.uint
     return out
 
 
+def _crc_ok(index: FrameIndex, idx: NDArray[np.int64], table: NDArray[np.int64],
+            padded: NDArray[np.uint8]) -> NDArray[np.bool_]:
+    """CRC check of frames ``idx`` (all with known ids); ``padded`` is the buffer plus MAX_FRAME zeros."""
+    mid = index.msgid
+    covered = index.header_len[idx] - 1 + index.payload_len[idx]  # bytes after the magic, before the CRC
+    order = np.argsort(covered, kind="stable")
+    cov_sorted = covered[order]
+    start_s = index.start[idx][order] + 1
+    extra_s = table[mid[idx][order]].astype(np.uint16)
+    longest = int(cov_sorted[-1])
+    width = longest + 2
+    # every frame's bytes (and its stored CRC) as rows, columns contiguous: column j = byte j of each frame
+    rows = np.lib.stride_tricks.sliding_window_view(padded, width)[start_s]
+    cols = np.ascontiguousarray(rows.T)
+    crc_s = np.full(idx.size, 0xFFFF, dtype=np.uint16)
+    # column j: frames whose covered length is j take their CRC extra, longer ones take byte j
+    for j in range(longest + 1):
+        lo = int(np.searchsorted(cov_sorted, j, "left"))
+        hi = int(np.searchsorted(cov_sorted, j, "right"))
+        if hi > lo:
+            crc_s[lo:hi] = _x25_step(crc_s[lo:hi], extra_s[lo:hi])
+        if hi < idx.size:
+            crc_s[hi:] = _x25_step(crc_s[hi:], cols[j, hi:])
+    r = np.arange(idx.size)
+    stored = rows[r, cov_sorted].astype(np.uint16) | (rows[r, cov_sorted + 1].astype(np.uint16) << 8)
+    ok = np.empty(idx.size, dtype=bool)
+    ok[order] = stored == crc_s
+    return ok
+
+
 def check_crc(index: FrameIndex, select: NDArray[np.bool_] | None = None) -> tuple[NDArray[np.bool_],
                                                                                    NDArray[np.bool_]]:
     """Verify the CRC of frames (all of them, or those where ``select`` is true).
@@ -266,31 +298,9 @@ def check_crc(index: FrameIndex, select: NDArray[np.bool_] | None = None) -> tup
     if not todo.any():
         return valid, known
     raw = np.frombuffer(index.buffer, dtype=np.uint8)
-    idx = np.flatnonzero(todo)
-    covered = index.header_len[idx] - 1 + index.payload_len[idx]  # bytes after the magic, before the CRC
-    order = np.argsort(covered, kind="stable")
-    cov_sorted = covered[order]
-    start_s = index.start[idx][order] + 1
-    extra_s = table[mid[idx][order]].astype(np.uint16)
-    longest = int(cov_sorted[-1])
-    width = longest + 2
-    # every frame's bytes (and its stored CRC) as rows, columns contiguous: column j = byte j of each frame
-    padded = np.concatenate([raw, np.zeros(width, dtype=np.uint8)])
-    rows = np.lib.stride_tricks.sliding_window_view(padded, width)[start_s]
-    cols = np.ascontiguousarray(rows.T)
-    crc_s = np.full(idx.size, 0xFFFF, dtype=np.uint16)
-    # column j: frames whose covered length is j take their CRC extra, longer ones take byte j
-    for j in range(longest + 1):
-        lo = int(np.searchsorted(cov_sorted, j, "left"))
-        hi = int(np.searchsorted(cov_sorted, j, "right"))
-        if hi > lo:
-            crc_s[lo:hi] = _x25_step(crc_s[lo:hi], extra_s[lo:hi])
-        if hi < idx.size:
-            crc_s[hi:] = _x25_step(crc_s[hi:], cols[j, hi:])
-    r = np.arange(idx.size)
-    stored = rows[r, cov_sorted].astype(np.uint16) | (rows[r, cov_sorted + 1].astype(np.uint16) << 8)
-    ok_sorted = stored == crc_s
-    ok = np.empty(idx.size, dtype=bool)
-    ok[order] = ok_sorted
-    valid[idx] = ok
+    padded = np.concatenate([raw, np.zeros(MAX_FRAME, dtype=np.uint8)])
+    rows_all = np.flatnonzero(todo)
+    for c0 in range(0, rows_all.size, CRC_CHUNK):  # bounded memory for long logs
+        idx = rows_all[c0:c0 + CRC_CHUNK]
+        valid[idx] = _crc_ok(index, idx, table, padded)
     return valid, known

@@ -14,6 +14,8 @@ from drivers.mavlink.framing import FrameIndex, check_crc, crc_extra_table, scan
 from drivers.mavlink.imu import ImuMessageSpec, decode_payloads
 from drivers.mavlink.streams import ImuStream, build_stream
 
+DECODE_CHUNK = 500_000  # IMU frames decoded at once
+
 
 @dataclass(frozen=True)
 class StreamSource:
@@ -143,13 +145,22 @@ def decode_index(index: FrameIndex, selection: TelemetrySelection, source: str) 
     streams: dict[str, ImuStream] = {}
     imu_rows = np.flatnonzero(own & (index.msgid == layout.msgid))
     if imu_rows.size:
-        rec = decode_payloads(index, imu_rows, layout)
         comp = index.compid[imu_rows]
-        ids = rec[spec.id_field].astype(np.int64) if spec.id_field else np.zeros(imu_rows.size, np.int64)
-        t = rec[spec.time_field].astype(np.float64) * spec.time_scale_s
         lt = (stamps[imu_rows] - t0).astype(np.float64) * 1e-6
-        acc = np.column_stack([rec[f].astype(np.float64) for f in spec.accel_fields]) * spec.accel_scale
-        gyr = np.column_stack([rec[f].astype(np.float64) for f in spec.gyro_fields]) * spec.gyro_scale
+        ids = np.zeros(imu_rows.size, np.int64)
+        t = np.empty(imu_rows.size)
+        acc = np.empty((imu_rows.size, 3))
+        gyr = np.empty((imu_rows.size, 3))
+        for c0 in range(0, imu_rows.size, DECODE_CHUNK):  # bounded memory for long logs
+            sl = slice(c0, c0 + DECODE_CHUNK)
+            rec = decode_payloads(index, imu_rows[sl], layout)
+            if spec.id_field:
+                ids[sl] = rec[spec.id_field]
+            t[sl] = rec[spec.time_field].astype(np.float64) * spec.time_scale_s
+            for i, f in enumerate(spec.accel_fields):
+                acc[sl, i] = rec[f].astype(np.float64) * spec.accel_scale
+            for i, f in enumerate(spec.gyro_fields):
+                gyr[sl, i] = rec[f].astype(np.float64) * spec.gyro_scale
         for role, src in selection.streams.items():
             m = (comp == src.component_id) & (ids == src.imu_id)
             if m.any():
