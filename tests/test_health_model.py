@@ -127,3 +127,17 @@ def test_alignment_and_kinematics_with_offset_rotated_imus(paper_spec: IsolatorS
     for x, y in ((a.base_input, b.base_input), (a.payload_output, b.payload_output)):
         err = np.abs(x[sl, :3] - y[sl, :3]).std(axis=0) / y[sl, :3].std(axis=0)
         assert np.all(err < 0.05)
+
+
+def test_long_flights_in_pieces_equal_one_piece(paper_spec: IsolatorSpec, monkeypatch: pytest.MonkeyPatch) -> None:
+    import ident.health.diagnosis as diag
+    from bench.sim.flight import FlightFault
+    from procedures.health import diagnose_arrays, load_flight
+
+    flight = load_flight()
+    sim = simulate_flight(paper_spec, FlightSimConfig(duration_s=90, seed=3, faults=(FlightFault(4, 0.5, 60.0),)))
+    whole, _ = diagnose_arrays(sim, flight)
+    monkeypatch.setattr(diag, "CHUNK_S", 20)
+    pieces, _ = diagnose_arrays(sim, flight)
+    np.testing.assert_allclose(pieces.block_loglik, whole.block_loglik, rtol=1e-9)
+    assert pieces.events == whole.events and whole.final.leg == 4

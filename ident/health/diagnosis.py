@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,6 +30,10 @@ def default_noise() -> NoiseModel:
     inflated to cover interpolation, anti-alias residue and discretisation error."""
     return NoiseModel(input_sigma=np.array([0.03, 0.03, 0.03, 0.15, 0.15, 0.15]),
                       output_sigma=np.array([0.03, 0.03, 0.03, 0.0015, 0.0015, 0.0015]))
+
+
+CHUNK_S = 1800  # a long flight's evidence is computed in pieces of this length (s)
+CHUNK_LEAD_S = 10.0  # each piece's filters start this much earlier (s)
 
 
 @dataclass(frozen=True)
@@ -228,8 +233,19 @@ def diagnose(motion: MotionChannels, isolator: Isolator, config: HealthConfig | 
         raise InputError(f"health: bank built for {1 / bank.dt:g} Hz, data at {1 / motion.dt:g} Hz")
     rate = 1.0 / motion.dt
     per_block = max(int(round(cfg.block_s * rate)), 1)
-    ll = bank.sample_loglik(motion)
     mask = evidence_mask(motion.valid, rate, cfg.settle_s, cfg.gap_settle_s)
+    n = motion.time_s.size
+    chunk = max(int(CHUNK_S * rate) // per_block, 1) * per_block
+    lead = int(round(CHUNK_LEAD_S * rate))
+    parts = []
+    for s0 in range(0, n, chunk):  # long flights in pieces (bounded memory); each piece's filters start
+        a0 = max(s0 - lead, 0)     # CHUNK_LEAD_S early so that they have settled where its evidence begins
+        sl = slice(a0, min(s0 + chunk, n))
+        piece = dataclasses.replace(motion, time_s=motion.time_s[sl], base_input=motion.base_input[sl],
+                                    payload_output=motion.payload_output[sl],
+                                    payload_accel=motion.payload_accel[sl], valid=motion.valid[sl])
+        parts.append(bank.sample_loglik(piece)[s0 - a0:])
+    ll = np.vstack(parts) if len(parts) > 1 else parts[0]
     blocks, used = block_sums(ll, mask, per_block)
     times = motion.time_s[per_block - 1:used:per_block] if used else np.zeros(0)
     post, _ = forward(blocks, cfg.prior)
