@@ -84,6 +84,8 @@ class SafetySupervisor:
         self.drives = dict(drives)
         self.watched = dict(watched)
         self.on_event = on_event
+        #: Latest time after a device's last heartbeat at which a lost heartbeat must have been acted on (s).
+        self.max_reaction_s = 0.27
         self.trips: list[Trip] = []
         self.refusals: list[str] = []
         self.armed_at: float | None = None
@@ -272,10 +274,12 @@ class SafetySupervisor:
                 if age > allowed:
                     self.trip(now, name, f"{name} heartbeat lost ({age * 1e3:.0f} ms without one)")
                 else:
-                    first_deadline = min(first_deadline, ref + allowed)
+                    first_deadline = min(first_deadline, ref + max(allowed, self.max_reaction_s))
             wake = getattr(self.network.clock, "request_wakeup", None)
             if wake is not None and first_deadline < float("inf"):
-                wake(first_deadline + 1e-4, "safety")   # a simulated clock must not jump past a deadline
+                # a simulated clock advancing in large steps must look again before the ramp-down is due:
+                # at the latest max_reaction_s after the last heartbeat (hence after the loss began)
+                wake(first_deadline, "safety")
         self._check_abort_limits(now)
 
     def _check_abort_limits(self, now: float) -> None:

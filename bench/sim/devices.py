@@ -17,7 +17,7 @@ from __future__ import annotations
 import heapq
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import can
@@ -30,6 +30,7 @@ from bench.faults import DeviceFault, Fault, FrameFault, SensorFault, TimedFault
 from bench.sim.excitation import (
     STATES,
     AmplitudeProfile,
+    BaseMotion,
     Excitation,
     ExcitationError,
     RandomExcitation,
@@ -57,6 +58,12 @@ COMMAND_LATENCY_S = 2e-4
 #: A device stops its drive when the host heartbeat is missing this long (s).
 HOST_WATCHDOG_S = 0.5
 ABORT_RAMP_S = 0.05
+
+
+def _take_motion(m: BaseMotion, idx: NDArray[np.intp]) -> BaseMotion:
+    """The instants ``idx`` of a base motion."""
+    values = {f.name: getattr(m, f.name) for f in fields(m)}
+    return BaseMotion(**{k: v[idx] if isinstance(v, np.ndarray) else v for k, v in values.items()})
 
 
 class _SenderBus(VirtualBus):
@@ -177,6 +184,7 @@ class _Drive(_Device):
         self._next_status = 0.0
         self.ramp_down_requested_s: float | None = None
         self.last_status: dict[str, Any] = {}
+        self._grid_motion: tuple[float, BaseMotion] | None = None
 
     # ------------------------------------------------------------------ state
     def exc_state(self, t: float) -> str:
@@ -323,6 +331,7 @@ class _Drive(_Device):
         if self.exc is None or times.size == 0 or times[0] - self.t_start >= self.exc.duration_s:
             return None
         m = self.exc.motion(times - self.t_start)
+        self._grid_motion = (float(times[0]), m)
         c = self.bench.stage_centre
         return m.twist(c), m.twist_rate(c), m.twist_accel(c)
 
@@ -341,7 +350,17 @@ class _Drive(_Device):
         if not times:
             return
         ts = np.array(times)
-        m = self.exc.motion(ts - self.t_start) if self.exc is not None else None
+        m = None
+        if self.exc is not None:
+            grid = self._grid_motion
+            if grid is not None:
+                # status instants lie on the plant grid: reuse the motion computed for the plant
+                idx = np.rint((ts - grid[0]) / self.bench.plant.dt).astype(np.intp)
+                if idx.min() >= 0 and idx.max() < grid[1].time_s.size and \
+                        np.allclose(grid[1].time_s[idx] + self.t_start, ts, atol=1e-9):
+                    m = _take_motion(grid[1], idx)
+            if m is None:
+                m = self.exc.motion(ts - self.t_start)
         for i, tk in enumerate(times):
             self.last_status = self.status_signals(tk, m, i)
             self.send(tk, self.status_frame, self.last_status)
