@@ -539,9 +539,12 @@ class CrossSpectra:
         self.nperseg = int(nperseg)
         self.step = max(int(round(self.nperseg * (1 - overlap))), 1)
         self.window = get_window(window, self.nperseg)
+        self._window32 = self.window.astype(np.float32)
         freqs = np.fft.rfftfreq(self.nperseg, 1.0 / self.fs)
         lo, hi = band_hz if band_hz is not None else (0.0, self.fs / 2)
-        self.lines = np.flatnonzero((freqs > max(lo, 0.0)) & (freqs <= hi))
+        # Lines 0 and 1 are dropped: the static (gravity) reading leaks into line 1 through the Hann
+        # window, so no per-segment mean removal is needed.
+        self.lines = np.flatnonzero((freqs > max(lo, 0.0)) & (freqs <= hi) & (np.arange(freqs.size) >= 2))
         if self.lines.size == 0:
             raise InputError("Welch: no frequency line inside the band")
         self.frequencies_hz = freqs[self.lines]
@@ -565,7 +568,7 @@ class CrossSpectra:
         self.syy = np.zeros((nf, 6, 6), complex)
         self.n_averages = 0
         self.n_rejected = 0
-        self._tail = np.empty((0, self._nb + self._np))
+        self._tail = np.empty((self._nb + self._np, 0), dtype=np.float32)
         self._tail_ok = np.empty(0, dtype=bool)
 
     def add(self, base_block: FloatArray, payload_block: FloatArray, valid: np.ndarray | None = None) -> None:
@@ -576,38 +579,45 @@ class CrossSpectra:
         """
         if base_block.shape[1] != self._nb or payload_block.shape[1] != self._np:
             raise InputError("Welch: block channel count does not match the sensor layout")
+        self.add_channel_major(np.vstack([base_block.T, payload_block.T]).astype(np.float32), valid)
+
+    def add_channel_major(self, block: FloatArray, valid: np.ndarray | None = None) -> None:
+        """Append a (n_base + n_payload channels, n) block (base channels first); modified in place."""
+        if block.shape[0] != self._nb + self._np:
+            raise InputError("Welch: block channel count does not match the sensor layout")
         if self._tilt[0] is not None:
-            base_block = self._tilt[0].apply(base_block)
+            self._tilt[0].apply(block[: self._nb])
         if self._tilt[1] is not None:
-            payload_block = self._tilt[1].apply(payload_block)
-        ok = (np.ones(base_block.shape[0], dtype=bool) if valid is None or not self.reject_gaps
+            self._tilt[1].apply(block[self._nb:])
+        ok = (np.ones(block.shape[1], dtype=bool) if valid is None or not self.reject_gaps
               else np.asarray(valid, dtype=bool))
-        data = np.concatenate([self._tail, np.hstack([base_block, payload_block])])
+        data = np.concatenate([self._tail, block], axis=1) if self._tail.size else block
         mask = np.concatenate([self._tail_ok, ok])
-        n_seg = (data.shape[0] - self.nperseg) // self.step + 1 if data.shape[0] >= self.nperseg else 0
+        n = data.shape[1]
+        n_seg = (n - self.nperseg) // self.step + 1 if n >= self.nperseg else 0
         if n_seg > 0:
             starts = np.arange(n_seg) * self.step
             bad = np.concatenate([[0], np.cumsum(~mask)])
             clean = (bad[starts + self.nperseg] - bad[starts]) == 0
             self.n_rejected += int(np.count_nonzero(~clean))
-            starts = starts[clean]
-            for k in range(0, starts.size, 64):  # bounded working set
-                idx = starts[k:k + 64, None] + np.arange(self.nperseg)[None, :]
-                self._accumulate(data[idx])
-        self._tail = data[n_seg * self.step:]
+            view = np.lib.stride_tricks.sliding_window_view(data, self.nperseg, axis=1)[:, ::self.step]
+            good = np.flatnonzero(clean)
+            for k in range(0, good.size, 16):  # cache-sized working set
+                self._accumulate(view[:, good[k:k + 16]])
+        self._tail = np.ascontiguousarray(data[:, n_seg * self.step:])
         self._tail_ok = mask[n_seg * self.step:]
 
     def _accumulate(self, segs: FloatArray) -> None:
-        segs = segs - segs.mean(axis=1, keepdims=True)
-        spec = np.fft.rfft(segs * self.window[None, :, None], axis=1)[:, self.lines]  # (s, f, c)
-        spec_t = np.ascontiguousarray(np.transpose(spec, (1, 2, 0)))  # (f, c, s)
+        """segs: (channels, segments, nperseg) view."""
+        spec = np.fft.rfft(segs * self._window32, axis=2)[:, :, self.lines]  # (c, s, f), single precision
+        spec_t = np.ascontiguousarray(np.transpose(spec, (2, 0, 1)))  # (f, c, s)
         x = np.matmul(self._sb, spec_t[:, : self._nb])  # (f, in, s)
         y = np.matmul(self._sp, spec_t[:, self._nb:])  # (f, 6, s)
         xh = np.conj(np.swapaxes(x, 1, 2))
         self.sxx += np.matmul(x, xh)
         self.syx += np.matmul(y, xh)
         self.syy += np.matmul(y, np.conj(np.swapaxes(y, 1, 2)))
-        self.n_averages += segs.shape[0]
+        self.n_averages += segs.shape[1]
 
     def result(self) -> RandomFRF:
         """H1, H2, Hv, coherence and H1 MIMO from what was accumulated."""
@@ -635,7 +645,7 @@ class _TiltRemoval:
     """Gyro-derived tilt θ(t) of one platform, streamed, and its removal from the accelerometers."""
 
     def __init__(self, kin: PlatformKinematics, fs: float, corner_hz: float) -> None:
-        from scipy.signal import butter, sosfilt_zi
+        from scipy.signal import butter
 
         self.fs = fs
         self.dt = 1.0 / fs
@@ -651,7 +661,7 @@ class _TiltRemoval:
                 self.gyro_cols.append((col, s.orientation))
                 col += 3
         self.sos = butter(1, corner_hz, btype="highpass", fs=fs, output="sos")
-        self.zi = np.repeat(sosfilt_zi(self.sos)[:, :, None], 3, axis=2) * 0.0
+        self.zi = np.zeros((self.sos.shape[0], 3, 2))  # sosfilt along axis 1 of (3, n): (sections, 3, 2)
         self.theta = np.zeros(3)
         self.last_rate: FloatArray | None = None
 
@@ -664,29 +674,36 @@ class _TiltRemoval:
         trap = self.dt / 2 * (1 + 1 / z) / (1 - 1 / z)
         return np.asarray(1 - hp * trap * 1j * omega, complex)
 
-    def apply(self, block: FloatArray) -> FloatArray:
+    def apply(self, block: FloatArray) -> None:
+        """Remove the gyro-derived tilt from a (platform channels, n) block, in place."""
         from scipy.signal import sosfilt
 
-        rate = np.mean([block[:, c:c + 3] @ r.T for c, r in self.gyro_cols], axis=0)  # platform axes
-        prev = rate[:1] if self.last_rate is None else self.last_rate[None]
-        inc = 0.5 * (rate + np.vstack([prev, rate[:-1]])) * self.dt
-        theta = self.theta + np.cumsum(inc, axis=0)
-        self.theta = theta[-1].copy()
-        self.last_rate = rate[-1].copy()
-        hp, self.zi = sosfilt(self.sos, theta, axis=0, zi=self.zi)
-        out = block.copy()
+        rate = sum(r @ block[c:c + 3] for c, r in self.gyro_cols) / len(self.gyro_cols)  # (3, n) platform axes
+        prev = rate[:, :1] if self.last_rate is None else self.last_rate[:, None]
+        inc = rate.copy()
+        inc[:, 1:] += rate[:, :-1]
+        inc[:, :1] += prev
+        inc *= 0.5 * self.dt
+        theta = np.cumsum(inc, axis=1)
+        theta += self.theta[:, None]
+        self.theta = theta[:, -1].copy()
+        self.last_rate = rate[:, -1].copy()
+        hp, self.zi = sosfilt(self.sos, theta, axis=1, zi=self.zi)
         for c, m in self.accel_cols:
-            out[:, c:c + 3] -= hp @ m.T
-        return out
+            block[c:c + 3] -= m @ hp
 
 
 def uniform_chunks(samples: Sequence[SensorSamples], sample_rate_hz: float, chunk: int = 65536,
-                   t_range: tuple[float, float] | None = None) -> Iterator[tuple[FloatArray, np.ndarray]]:
+                   t_range: tuple[float, float] | None = None, channel_major: bool = False
+                   ) -> Iterator[tuple[FloatArray, np.ndarray]]:
     """Channels of all ``samples`` resampled (linear interpolation) on a uniform grid, with validity.
 
     Yields ``(block, valid)``: (≤ chunk, total_channels) blocks in time order and a (≤ chunk,) bool
     mask, False where some sensor's bracketing samples are more than 1.5 of its median sample period
     apart (a gap from frame loss, bridged by the interpolation).  Memory is bounded by one chunk.
+    With ``channel_major`` the blocks are (total_channels, ≤ chunk) single-precision arrays instead
+    (what :meth:`CrossSpectra.add_channel_major` takes: sensor data have ≤ 16 significant bits, and the
+    FFT runs twice as fast).
     """
     t0 = max(float(s.time_s[0]) for s in samples)
     t1 = min(float(s.time_s[-1]) for s in samples)
@@ -695,20 +712,42 @@ def uniform_chunks(samples: Sequence[SensorSamples], sample_rate_hz: float, chun
     n_total = int(np.floor((t1 - t0) * sample_rate_hz)) + 1
     if n_total < 2:
         raise InputError("random run: the sensors' records do not overlap in time")
-    chans = [s.channels() for s in samples]
     periods = [float(np.median(np.diff(s.time_s[: min(s.time_s.size, 10001)]))) for s in samples]
+    parts = [[a for a in (s.accel if s.sensor.accel else None, s.gyro if s.sensor.gyro else None) if a is not None]
+             for s in samples]
+    for s, p in zip(samples, parts, strict=True):
+        if len(p) != (int(s.sensor.accel) + int(s.sensor.gyro)):
+            s.channels()  # raises the one-line error naming the sensor
+    n_ch = sum(s.sensor.n_channels for s in samples)
     for start in range(0, n_total, chunk):
         grid = t0 + np.arange(start, min(start + chunk, n_total)) / sample_rate_hz
-        cols: list[np.ndarray] = []
+        out = np.empty((n_ch, grid.size), dtype=np.float32 if channel_major else np.float64)
         valid = np.ones(grid.size, dtype=bool)
-        for s, c, per in zip(samples, chans, periods, strict=True):
+        col = 0
+        for s, p, per in zip(samples, parts, periods, strict=True):
             i0 = max(int(np.searchsorted(s.time_s, grid[0])) - 1, 0)
             i1 = min(int(np.searchsorted(s.time_s, grid[-1])) + 2, s.time_s.size)
             ts = s.time_s[i0:i1]
-            cols.extend(np.interp(grid, ts, c[i0:i1, k]) for k in range(c.shape[1]))
-            j = np.clip(np.searchsorted(ts, grid), 1, ts.size - 1)
-            valid &= (ts[j] - ts[j - 1]) <= 1.5 * per
-        yield np.column_stack(cols), valid
+            span = (ts[-1] - ts[0]) / max(ts.size - 1, 1)
+            if abs(span - per) < 1e-3 * per and abs((ts[ts.size // 2] - ts[0]) - span * (ts.size // 2)) < 1e-3 * per:
+                # No gap in this stretch and a linear clock: nothing to flag, plain interpolation.
+                for a in p:
+                    seg = a[i0:i1]
+                    for k in range(3):
+                        out[col + k] = np.interp(grid, ts, seg[:, k])
+                    col += 3
+                continue
+            else:
+                j = np.clip(np.searchsorted(ts, grid), 1, ts.size - 1)
+                gap = ts[j] - ts[j - 1]
+                valid &= gap <= 1.5 * per
+                frac = np.clip((grid - ts[j - 1]) / gap, 0.0, 1.0)
+            for a in p:
+                seg_t = a[i0:i1].T  # (3, n_s) view
+                lo_v = seg_t[:, j - 1]
+                out[col:col + 3] = lo_v + frac * (seg_t[:, j] - lo_v)
+                col += 3
+        yield (out if channel_major else out.T), valid
 
 
 def random_frf(samples: Sequence[SensorSamples], height: float, *, sample_rate_hz: float | None = None,
@@ -742,7 +781,6 @@ def random_frf(samples: Sequence[SensorSamples], height: float, *, sample_rate_h
                        overlap=overlap, window=window, band_hz=band_hz, height=height,
                        reference_point=reference_point, inputs=inputs, gyro_tilt=gyro_tilt,
                        reject_gaps=reject_gaps)
-    nb = sum(s.sensor.n_channels for s in base_s)
-    for block, valid in uniform_chunks(list(base_s) + list(pay_s), sample_rate_hz, chunk):
-        acc.add(block[:, :nb], block[:, nb:], valid)
+    for block, valid in uniform_chunks(list(base_s) + list(pay_s), sample_rate_hz, chunk, channel_major=True):
+        acc.add_channel_major(block, valid)
     return acc.result()

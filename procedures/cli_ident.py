@@ -53,7 +53,7 @@ def _is_mcap(path: Path) -> bool:
 
 
 def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = True,
-             bandwidth_hz: float = 1.0) -> tuple[MeasuredFRF, list[Any]]:
+             bandwidth_hz: float = 1.0, sweep_method: str = "fft") -> tuple[MeasuredFRF, list[Any]]:
     """The FRF matrix of FILE...: a UFF file, or MCAP recordings (analysed)."""
     paths = [Path(f) for f in files]
     for p in paths:
@@ -72,7 +72,8 @@ def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = T
 
     show = not quiet and sys.stderr.isatty()
     with tqdm(total=len(paths), desc="analysing recordings", disable=not show, file=sys.stderr) as bar:
-        frf, runs = frf_from_recordings([str(p) for p in paths], band_hz=band, bandwidth_hz=bandwidth_hz)
+        frf, runs = frf_from_recordings([str(p) for p in paths], band_hz=band, bandwidth_hz=bandwidth_hz,
+                                        sweep_method=sweep_method)
         bar.update(len(paths))
     return frf, runs
 
@@ -94,7 +95,7 @@ def _label_weights(spec: IsolatorSpec) -> np.ndarray:
 
 def _estimate(args: argparse.Namespace) -> tuple[ModalEstimate, MeasuredFRF, IsolatorSpec]:
     band = _band(args.band)
-    frf, _ = load_frf(args.files, band, args.quiet)
+    frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method)
     spec = _spec(args)
     est = estimate_modes(frf, max_order=args.max_order, label_weights=_label_weights(spec))
     return est, frf, spec
@@ -127,7 +128,7 @@ def run_modal(args: argparse.Namespace) -> int:
 def run_update(args: argparse.Namespace) -> int:
     """``isobench ident update``."""
     band = _band(args.band)
-    frf, _ = load_frf(args.files, band, args.quiet)
+    frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method)
     spec = load_isolator(args.isolator)
     res = update_legs(frf, spec.isolator, args.formulation)
     if args.json:
@@ -184,7 +185,7 @@ def run_compare(args: argparse.Namespace) -> int:
 
 def run_frf(args: argparse.Namespace) -> int:
     """``isobench ident frf``."""
-    frf, _ = load_frf(args.files, _band(args.band), args.quiet, args.bandwidth)
+    frf, _ = load_frf(args.files, _band(args.band), args.quiet, args.bandwidth, args.sweep_method)
     if args.output is None and args.csv is None:
         raise InputError("ident frf: give -o FRF.uff and/or --csv FILE")
     if args.output is not None:
@@ -201,6 +202,10 @@ def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("files", nargs="+", metavar="FILE", help="a UFF file or MCAP recording(s)")
     p.add_argument("--band", metavar="LO:HI", help="analysis band (Hz)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--sweep-method", choices=("fft", "tracking"), default="fft",
+                   help="swept-sine recordings: whole-record transform (fft, default: exact, no sweep-rate lag)"
+                        " or tracking demodulation at the drive frequency")
+    p.add_argument("--bandwidth", type=float, default=1.0, help="tracking filter bandwidth (Hz, default 1)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -231,5 +236,4 @@ def register(sub: argparse._SubParsersAction) -> None:
     _common(fr)
     fr.add_argument("-o", "--output", metavar="FRF.uff", help="UFF file to write")
     fr.add_argument("--csv", metavar="FILE.csv", help="CSV file to write")
-    fr.add_argument("--bandwidth", type=float, default=1.0, help="tracking filter bandwidth (Hz, default 1)")
     fr.set_defaults(func=run_frf)
