@@ -678,7 +678,7 @@ class _TiltRemoval:
         """Remove the gyro-derived tilt from a (platform channels, n) block, in place."""
         from scipy.signal import sosfilt
 
-        rate = sum(r @ block[c:c + 3] for c, r in self.gyro_cols) / len(self.gyro_cols)  # (3, n) platform axes
+        rate: FloatArray = np.mean([r @ block[c:c + 3] for c, r in self.gyro_cols], axis=0)  # (3, n) platform
         prev = rate[:, :1] if self.last_rate is None else self.last_rate[:, None]
         inc = rate.copy()
         inc[:, 1:] += rate[:, :-1]
