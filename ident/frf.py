@@ -686,8 +686,8 @@ class _TiltRemoval:
         inc *= 0.5 * self.dt
         theta = np.cumsum(inc, axis=1)
         theta += self.theta[:, None]
-        self.theta = theta[:, -1].copy()
-        self.last_rate = rate[:, -1].copy()
+        self.theta = np.asarray(theta[:, -1], float).copy()
+        self.last_rate = np.asarray(rate[:, -1], float).copy()
         hp, self.zi = sosfilt(self.sos, theta, axis=1, zi=self.zi)
         for c, m in self.accel_cols:
             block[c:c + 3] -= m @ hp
