@@ -10,8 +10,9 @@
    7 300 frames/s of 64 bytes) — a fixed figure, not a measurement; target 10× (≥ 90 000 frames/s),
    with no frame lost.  A second result sets the same path against a plain per-frame cantools decode
    loop (``Database.decode_message`` on every frame, nothing recorded), measured in the same run.
-2. **Simulated sweep** — a Tx sine sweep 1→100 Hz at 6 oct/min on the simulated bench (plant, sensor
-   nodes, devices on the virtual bus, drivers, safety supervisor, recorder) on the virtual clock.
+2. **Simulated sweep** — a Tx sine sweep 1→100 Hz at 2 oct/min (the command's default, 200 s) on the
+   simulated bench (plant, sensor nodes, devices on the virtual bus, drivers, safety supervisor,
+   recorder) on the virtual clock.
    Figure: bench seconds per wall second; baseline: real time (1 s/s); target 50×.
 """
 
@@ -35,6 +36,8 @@ from procedures.cli_bench import DEFAULT_BENCH
 
 SATURATED_BUS_FRAMES_PER_S = 9000.0
 N_FRAMES = 120_000
+#: The default sweep rate of ``isobench bench sweep`` (octaves per minute): a 200 s sweep.
+SWEEP_RATE = 2.0
 
 
 def _frames(n: int) -> tuple[list[can.Message], list[SensorNode]]:
@@ -122,12 +125,17 @@ def run() -> list[BenchmarkResult]:
                    "frames/s", None, note="baseline measured in the same run: Database.decode_message per frame"),
     ]
     cfg = load_bench_config(DEFAULT_BENCH)
-    session = BenchSession(cfg, simulate=True, progress=False)
-    t0 = time.perf_counter()
-    res = session.run(ExcitationRequest("Tx", "sweep", 1.0, 100.0, 6.0, parse_amplitude("0.05g")), io.BytesIO())
-    wall = time.perf_counter() - t0
-    results.append(rate_ratio("simulated Tx sweep 1-100 Hz, 6 oct/min (bench s per wall s)",
-                              res.bench_duration_s / wall, 1.0, "s/s", 50.0,
-                              note=f"{res.bench_duration_s:.1f} s of bench time in {wall:.2f} s, "
+    best_wall, best_cpu = float("inf"), float("inf")
+    for _ in range(2):
+        session = BenchSession(cfg, simulate=True, progress=False)
+        t0, c0 = time.perf_counter(), time.process_time()
+        res = session.run(ExcitationRequest("Tx", "sweep", 1.0, 100.0, SWEEP_RATE, parse_amplitude("0.05g")),
+                          io.BytesIO())
+        best_wall = min(best_wall, time.perf_counter() - t0)
+        best_cpu = min(best_cpu, time.process_time() - c0)
+    results.append(rate_ratio(f"simulated Tx sweep 1-100 Hz, {SWEEP_RATE:g} oct/min (bench s per wall s)",
+                              res.bench_duration_s / best_wall, 1.0, "s/s", 50.0,
+                              note=f"{res.bench_duration_s:.1f} s of bench time in {best_wall:.2f} s wall "
+                                   f"({best_cpu:.2f} s CPU: {res.bench_duration_s / best_cpu:.0f}x), "
                                    f"{res.frames} frames recorded; baseline = real time"))
     return results

@@ -62,7 +62,7 @@ ABORT_RAMP_S = 0.05
 
 def _take_motion(m: BaseMotion, idx: NDArray[np.intp]) -> BaseMotion:
     """The instants ``idx`` of a base motion."""
-    values = {f.name: getattr(m, f.name) for f in fields(m)}
+    values: dict[str, Any] = {f.name: getattr(m, f.name) for f in fields(m)}
     return BaseMotion(**{k: v[idx] if isinstance(v, np.ndarray) else v for k, v in values.items()})
 
 
@@ -81,6 +81,24 @@ class _SenderBus(VirtualBus):
         for bus_queue in self.channel:
             if bus_queue is not self.queue:
                 bus_queue.put(msg, block=True, timeout=timeout)
+
+    def send_many(self, msgs: Sequence[can.Message]) -> None:
+        """Send frames in order, handing them to each receiver's queue in one locked step."""
+        self._check_if_open()
+        for msg in msgs:
+            msg.channel = self.channel_id
+            msg.is_rx = True
+        for bus_queue in self.channel:
+            if bus_queue is self.queue:
+                continue
+            if bus_queue.maxsize > 0:   # bounded receiver: let the queue apply its policy frame by frame
+                for msg in msgs:
+                    bus_queue.put(msg)
+                continue
+            with bus_queue.not_empty:   # the queue's own lock (queue.Queue): same effect as n put() calls
+                bus_queue.queue.extend(msgs)
+                bus_queue.unfinished_tasks += len(msgs)
+                bus_queue.not_empty.notify(len(msgs))
 
 
 class _Device:
@@ -813,9 +831,7 @@ class SimulatedBench:
             return
         out = sorted(self._out, key=lambda m: m.timestamp)
         self._out = []
-        send = self.bus.send
-        for m in out:
-            send(m)
+        self.bus.send_many(out)
 
     # ------------------------------------------------------------------ stepping
     def _receive(self, t: float) -> None:
