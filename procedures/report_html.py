@@ -77,7 +77,7 @@ def render_report(record: TestRecord, tables: Sequence[Table], figures: Sequence
     failed = record.failed()
     meta = {
         "serial": record.serial, "operator": record.operator, "isolator": record.isolator,
-        "variant": record.variant, "formulation": record.formulation, "bench": record.bench,
+        "variant": record.variant or "base limits", "formulation": record.formulation, "bench": record.bench,
         "faults": ", ".join(record.faults) or "none", "procedure": record.procedure,
         "procedure sha256": record.procedure_sha256, "software": record.software_version,
         "started (UTC)": record.started_utc, "finished (UTC)": record.finished_utc,

@@ -8,9 +8,12 @@ import matplotlib
 
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.ticker import NullFormatter  # noqa: E402
 
 from ident.dof import DOF_NAMES  # noqa: E402
+from ident.linalg import FloatArray  # noqa: E402
 from procedures.campaign_results import CampaignAnalysis  # noqa: E402
 
 _LABELS = {"o": ("new", "0.7", "."), "f": ("stable frequency", "tab:blue", "x"),
@@ -22,6 +25,13 @@ def _png(fig: Figure) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100)
     return buf.getvalue()
+
+
+def _hz_axis(ax: Axes, f: FloatArray) -> None:
+    """Log frequency axis labelled in plain numbers (1, 2, 5, 10, 20 …) without minor labels."""
+    ticks = [t for t in (0.1, 0.2, 0.5, 1, 2, 5, 10, 20, 50, 100, 200, 500, 1000) if f.min() <= t <= f.max()]
+    ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
+    ax.xaxis.set_minor_formatter(NullFormatter())
 
 
 def frf_overlay_png(a: CampaignAnalysis) -> bytes:
@@ -37,6 +47,7 @@ def frf_overlay_png(a: CampaignAnalysis) -> bytes:
             ax.semilogx(f, 20 * np.log10(np.abs(a.other_model[:, j, j])), "--", color="tab:red",
                         label=f"model ({a.other_formulation})")
         ax.set_title(f"{DOF_NAMES[j]} / {DOF_NAMES[j]}")
+        _hz_axis(ax, f)
         ax.grid(True, which="both", alpha=0.3)
         if j % 3 == 0:
             ax.set_ylabel("|H| (dB)")
