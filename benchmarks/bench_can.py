@@ -97,7 +97,7 @@ def _cantools_loop(frames: list[can.Message]) -> float:
     db = load_database()
     t0 = time.perf_counter()
     for m in frames:
-        db.decode_message(m.arbitration_id, m.data)
+        db.decode_message(m.arbitration_id, bytes(m.data))
     return time.perf_counter() - t0
 
 

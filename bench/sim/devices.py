@@ -17,7 +17,7 @@ from __future__ import annotations
 import heapq
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import can
@@ -62,8 +62,9 @@ ABORT_RAMP_S = 0.05
 
 def _take_motion(m: BaseMotion, idx: NDArray[np.intp]) -> BaseMotion:
     """The instants ``idx`` of a base motion."""
-    values: dict[str, Any] = {f.name: getattr(m, f.name) for f in fields(m)}
-    return BaseMotion(**{k: v[idx] if isinstance(v, np.ndarray) else v for k, v in values.items()})
+    changes: dict[str, Any] = {f.name: getattr(m, f.name)[idx] for f in fields(m)
+                               if isinstance(getattr(m, f.name), np.ndarray)}
+    return replace(m, **changes)
 
 
 class _SenderBus(VirtualBus):
