@@ -277,7 +277,7 @@ class BenchSession:
         network = None
         try:
             bus = open_bus(bus_cfg)
-            network = CanNetwork(bus, clock, owns_bus=True)
+            network = CanNetwork(bus, clock, owns_bus=True, rebase_timestamps=sim is None)
             if runner is not None:
                 runner.start()
             result = self._run(request, network, recorder, events, sim, timeout_s, wall0, str(output))

@@ -220,3 +220,22 @@ def test_real_bench_answers() -> None:
         stage = RotaryStage(net)
         stage.wait_heartbeat(1.0)
         stage.ping()
+
+
+def test_network_rebases_foreign_timestamps_to_bench_time() -> None:
+    """A real interface stamps frames on its own clock; recordings need bench time."""
+    channel = f"rebase-{uuid.uuid4().hex[:8]}"
+    tx = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    clock = VirtualClock(0.01)
+    net = CanNetwork(open_bus(BusConfig(channel=channel)), clock, owns_bus=True, rebase_timestamps=True)
+    got: list[float] = []
+    net.subscribe([0x701], lambda frames, now: got.extend(m.timestamp for m in frames))
+    epoch = 1.7e9
+    clock.advance_to(2.0)
+    for dt in (0.0, 0.05):
+        tx.send(can.Message(arbitration_id=0x701, data=bytes(8), is_fd=True, is_extended_id=False,
+                            timestamp=epoch + dt))
+    net.poll(0.0)
+    assert got[1] - got[0] == pytest.approx(0.05) and got[1] == pytest.approx(2.0)
+    tx.shutdown()
+    net.close()

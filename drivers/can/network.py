@@ -43,10 +43,15 @@ class CanNetwork:
         Shut the bus down on :meth:`close`.
     max_batch : int
         Most frames drained by one :meth:`poll`.
+    rebase_timestamps : bool
+        Rewrite every received frame's timestamp into bench time (:meth:`frame_time`) before anyone
+        sees it — for real interfaces, whose timestamps are on the host's or the adapter's clock, so that
+        recordings carry bench time.  Simulated devices already stamp their frames with bench time.
     """
 
     def __init__(self, bus: can.BusABC, clock: Clock | None = None, codec: Codec | None = None,
-                 owns_bus: bool = False, max_batch: int = 8192) -> None:
+                 owns_bus: bool = False, max_batch: int = 8192, rebase_timestamps: bool = False) -> None:
+        self.rebase_timestamps = rebase_timestamps
         self.bus = bus
         self.clock: Clock = clock or MonotonicClock()
         self.codec = codec or Codec()
@@ -173,6 +178,10 @@ class CanNetwork:
         lag = now - batch[-1].timestamp
         if lag < self._ts_offset:
             self._ts_offset = lag
+        if self.rebase_timestamps:
+            off = self._ts_offset
+            for m in batch:
+                m.timestamp = min(now, m.timestamp + off)
         for tap in self._taps:
             tap(batch)
         groups: dict[int, tuple[Handler, list[can.Message]]] = {}
