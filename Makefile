@@ -21,10 +21,13 @@ lint: $(STAMP)
 test: lint
 	$(BIN)/pytest --strict-markers -q
 
+DEMO_DIR ?= out/demo
+
+# The acceptance campaign of the paper on the simulated bench, with a plausibly built unit.
 demo: $(STAMP)
 	$(BIN)/isobench model --formulation paper
-	$(BIN)/isobench model
-	$(BIN)/isobench model optics
+	rm -rf $(DEMO_DIR)
+	$(BIN)/isobench campaign run procedures/paper_acceptance.toml --sim --serial DEMO-0001 --operator demo -o $(DEMO_DIR)
 
 bench: $(STAMP)
 	$(BIN)/python -m benchmarks.run --json benchmarks/results.json
