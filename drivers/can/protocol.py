@@ -106,6 +106,8 @@ class Codec:
     def __init__(self, database: Database | None = None) -> None:
         self.db = database or load_database()
         self._by_id: dict[int, DbcMessage] = {m.frame_id: m for m in self.db.messages}
+        self._by_name: dict[str, DbcMessage] = {m.name: m for m in self.db.messages}
+        self._defaults: dict[str, dict[str, Any]] = {m.name: {s.name: 0 for s in m.signals} for m in self.db.messages}
 
     def message(self, name: str) -> DbcMessage:
         """The DBC message ``name`` (raises :class:`ProtocolError` when unknown)."""
@@ -127,12 +129,15 @@ class Codec:
 
         Enumerated signals take their choice name (``"SINE_SWEEP"``) or the raw integer.
         """
-        msg = self.message(name)
-        values: dict[str, Any] = {s.name: 0 for s in msg.signals}
-        unknown = set(signals) - set(values)
-        if unknown:
-            raise ProtocolError(f"frame {name}: unknown signal(s) {', '.join(sorted(unknown))}")
+        msg = self._by_name.get(name)
+        if msg is None:
+            raise ProtocolError(f"frame {name}: not in the DBC")
+        values = dict(self._defaults[name])
+        n = len(values)
         values.update(signals)
+        if len(values) != n:
+            unknown = set(values) - set(self._defaults[name])
+            raise ProtocolError(f"frame {name}: unknown signal(s) {', '.join(sorted(unknown))}")
         try:
             data = msg.encode(values, strict=False)
         except (cantools.database.EncodeError, KeyError, ValueError, TypeError, OverflowError) as exc:

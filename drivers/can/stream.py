@@ -10,7 +10,6 @@ receive path raises because of a frame's content.
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import asdict, dataclass
 
@@ -24,6 +23,8 @@ from drivers.can.protocol import MAX_SENSOR_NODES
 from drivers.can.stream_codec import StreamCodec
 from drivers.samples import SampleBlock
 
+#: Frames remembered per node to tell a duplicate from a late frame.
+RECENT_FRAMES = 512
 _WRAP = 1 << 32
 _HALF = 1 << 31
 
@@ -87,8 +88,7 @@ class _NodeStream:
         self.ref_counter: int | None = None
         self.ref_time: int | None = None
         self.next_expected: int | None = None
-        self.recent: deque[int] = deque(maxlen=512)
-        self.recent_set: set[int] = set()
+        self.recent: NDArray[np.int64] = np.zeros(0, dtype=np.int64)   # first counters of recent frames
         self._pend: list[tuple[NDArray[np.int64], ...]] = []
         self._pend_f: list[tuple[NDArray[np.float64], NDArray[np.float64] | None]] = []
 
@@ -149,11 +149,9 @@ class _NodeStream:
         if self.next_expected is not None:
             old = keep & (uc < self.next_expected)
             if old.any():
-                for u in uc[old].tolist():
-                    if u in self.recent_set:
-                        self.stats.duplicate_frames += 1
-                    else:
-                        self.stats.late_frames += 1
+                seen = np.isin(uc[old], self.recent)
+                self.stats.duplicate_frames += int(np.count_nonzero(seen))
+                self.stats.late_frames += int(seen.size - np.count_nonzero(seen))
                 keep &= ~old
         # hold the newest frames back for reordering
         ready = keep.copy()
@@ -168,11 +166,7 @@ class _NodeStream:
             return []
         uc, ut, ns, fa = uc[sel], ut[sel], ns[sel], fa[sel]
         fg = fg[sel] if fg is not None else None
-        for u in uc.tolist():
-            if len(self.recent) == self.recent.maxlen:
-                self.recent_set.discard(self.recent[0])
-            self.recent.append(u)
-            self.recent_set.add(u)
+        self.recent = np.concatenate([self.recent, uc])[-RECENT_FRAMES:]
         self.stats.frames += int(sel.size)
         # contiguous runs: frame k+1 must start where frame k ended
         ends = uc + ns
