@@ -142,3 +142,32 @@ def test_random_and_corrupted_frames_never_raise_and_are_counted(
     c = np.concatenate([b.counter for b in blocks]) if blocks else np.zeros(0, dtype=np.int64)
     assert np.all(np.diff(c) > 0)                       # strictly increasing, never a repeated sample
     assert stats.samples == c.size
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from([0x020, 0x101, 0x111, 0x143, 0x203, 0x213, 0x300, 0x301, 0x313, 0x701,
+                                           0x713, 0x7FF, 0x555]),
+                          st.binary(max_size=64)), max_size=80))
+def test_random_frames_on_the_bus_never_raise_out_of_poll(frames: list[tuple[int, bytes]]) -> None:
+    """Garbage on every id the host listens to: poll() returns, and every frame is accounted for."""
+    from drivers.can import RotaryStage, ShakerController
+
+    channel = f"junk-{np.random.default_rng().integers(1 << 30)}"
+    tx = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    net = CanNetwork(can.Bus(interface="virtual", channel=channel), owns_bus=True)
+    sh, sg = ShakerController(net), RotaryStage(net)
+    stream = SensorStream(net, [SensorNode("a", 3, False)])
+    for fid, data in frames:
+        tx.send(can.Message(arbitration_id=fid, data=data, is_fd=True, is_extended_id=False))
+    while net.poll(0.0):
+        pass
+    stream.flush()
+    st_ = stream.stats["a"]
+    n_stream = sum(1 for fid, _ in frames if fid == 0x203)
+    assert st_.frames + st_.corrupt_frames + st_.duplicate_frames + st_.late_frames == n_stream
+    assert net.frames_received == len(frames)
+    assert net.handler_errors == 0 and stream.receive_errors == 0
+    assert net.unhandled_frames >= sum(1 for fid, _ in frames if fid in (0x7FF, 0x555, 0x213))
+    assert sh.decode_errors + sg.decode_errors <= len(frames)
+    tx.shutdown()
+    net.close()
