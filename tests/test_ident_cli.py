@@ -56,7 +56,8 @@ def test_update_json_flags_only_the_degraded_leg(leg6_uff: Path, capsys: pytest.
 
 
 def test_compare_text_and_plots(leg6_uff: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    assert main(["ident", "compare", str(leg6_uff), "--isolator", ISO, "--plot", str(tmp_path), "--max-order", "12"]) == 0
+    args = ["ident", "compare", str(leg6_uff), "--isolator", ISO, "--plot", str(tmp_path), "--max-order", "12"]
+    assert main(args) == 0
     out = capsys.readouterr().out
     assert "paper formulation" in out and "rigid-body formulation" in out and "MAC" in out
     assert {p.name for p in tmp_path.iterdir()} >= {"mac_paper.png", "mac_rigid-body.png", "frf_overlay.png"}
