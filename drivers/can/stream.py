@@ -131,17 +131,23 @@ class _NodeStream:
     def emit(self, final: bool = False) -> list[SampleBlock]:
         if not self._pend:
             return []
-        uc = np.concatenate([p[0] for p in self._pend])
-        ut = np.concatenate([p[1] for p in self._pend])
-        ns = np.concatenate([p[2] for p in self._pend])
-        fa = np.concatenate([p[0] for p in self._pend_f])
-        fg = None if self._pend_f[0][1] is None else np.concatenate([p[1] for p in self._pend_f if p[1] is not None])
+        if len(self._pend) == 1:
+            uc, ut, ns, _ = self._pend[0]
+            fa, fg = self._pend_f[0]
+        else:
+            uc = np.concatenate([p[0] for p in self._pend])
+            ut = np.concatenate([p[1] for p in self._pend])
+            ns = np.concatenate([p[2] for p in self._pend])
+            fa = np.concatenate([p[0] for p in self._pend_f])
+            fg = None if self._pend_f[0][1] is None else np.concatenate(
+                [p[1] for p in self._pend_f if p[1] is not None])
         self._pend.clear()
         self._pend_f.clear()
         # order by counter; drop exact repeats inside the batch
-        order = np.argsort(uc, kind="stable")
-        uc, ut, ns, fa = uc[order], ut[order], ns[order], fa[order]
-        fg = fg[order] if fg is not None else None
+        if uc.size > 1 and bool(np.any(uc[1:] < uc[:-1])):
+            order = np.argsort(uc, kind="stable")
+            uc, ut, ns, fa = uc[order], ut[order], ns[order], fa[order]
+            fg = fg[order] if fg is not None else None
         keep = np.ones(uc.size, dtype=bool)
         keep[1:] = uc[1:] != uc[:-1]
         self.stats.duplicate_frames += int(uc.size - np.count_nonzero(keep))
@@ -153,10 +159,21 @@ class _NodeStream:
                 self.stats.duplicate_frames += int(np.count_nonzero(seen))
                 self.stats.late_frames += int(seen.size - np.count_nonzero(seen))
                 keep &= ~old
-        # hold the newest frames back for reordering
+        # deliver the frames that continue the stream without a gap; after a gap, hold frames back until
+        # the missing one arrives or ``hold`` samples have come after them (then the gap is a loss)
         ready = keep.copy()
-        if not final and self.hold:
-            ready &= uc <= int(uc[keep].max(initial=np.iinfo(np.int64).min)) - self.hold
+        kept = np.flatnonzero(keep)
+        if not final and self.hold and kept.size:
+            u = uc[kept]
+            e = u + ns[kept]
+            start = self.next_expected if self.next_expected is not None else int(u[0])
+            cont = np.empty(u.size, dtype=bool)
+            cont[0] = u[0] == start
+            cont[1:] = u[1:] == e[:-1]
+            chain = u.size if cont.all() else int(np.argmin(cont))
+            ok = u <= int(u[-1]) - self.hold
+            ok[:chain] = True
+            ready[kept[~ok]] = False
         if (keep & ~ready).any():
             held = keep & ~ready
             self._pend.append((uc[held], ut[held], ns[held], np.zeros(int(held.sum()), dtype=np.int64)))
