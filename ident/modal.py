@@ -631,14 +631,20 @@ def cmif(frf: MeasuredFRF) -> FloatArray:
     return np.asarray(np.linalg.svd(frf.matrix, compute_uv=False), float)
 
 
-def peak_picking(frf: MeasuredFRF, prominence_db: float = 1.0) -> list[PeakEstimate]:
+def peak_picking(frf: MeasuredFRF, prominence_db: float = 3.0) -> list[PeakEstimate]:
     """Peaks of the CMIF curves with half-power damping (cross-check of the pLSCF result).
 
-    Each singular-value curve's local maxima with at least ``prominence_db`` prominence; the
-    half-power points are where the curve falls to peak/√2 on each side (linear interpolation).
-    Peaks within 2 % of a stronger curve's peak are dropped.
+    Each singular-value curve, smoothed by a running median over 1 % of the lines (noise on dense
+    lines), is searched for local maxima with at least ``prominence_db`` prominence; the half-power
+    points are where the curve falls to peak/√2 on each side (linear interpolation).  Peaks within
+    2 % of a stronger curve's peak are dropped.
     """
+    from scipy.ndimage import median_filter
+
     sv = cmif(frf)
+    win = max(frf.frequencies_hz.size // 100, 1) | 1
+    if win > 1:
+        sv = median_filter(sv, size=(win, 1), mode="nearest")
     f = frf.frequencies_hz
     out: list[PeakEstimate] = []
     for c in range(sv.shape[1]):
