@@ -92,7 +92,7 @@ class SafetySupervisor:
         self._shaker_id = network.codec.frame_id("SHAKER_CMD")
         self._stage_id = network.codec.frame_id("STAGE_CMD")
         self._installed = False
-        for client in self.drives.values():
+        for client in {id(c): c for c in (*self.drives.values(), *self.watched.values())}.values():
             client.add_alarm_listener(self._on_alarm)
         self._pending_alarms: list[Alarm] = []
 

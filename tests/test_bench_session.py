@@ -201,3 +201,16 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path: Path, capsys: pytest.Capt
     err = capsys.readouterr().err.strip()
     assert code == 2
     assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_saturated_sensor_raises_an_alarm_that_is_recorded(tmp_path: Path) -> None:
+    cfg = load_bench_config(SIM_BENCH)
+    out = tmp_path / "sat.mcap"
+    result = BenchSession(cfg, simulate=True, faults=parse_faults(["saturate:payload_1"])).run(
+        ExcitationRequest("Tx", "sweep", 5.0, 10.0, 120.0, parse_amplitude("0.05g"), ramp_s=0.1), out)
+    assert not result.aborted                       # a WARNING alarm does not stop the run
+    rec = read_recording(out)
+    assert any(e.kind == "alarm" and "payload_1: SENSOR_SATURATION" in e.message for e in rec.events)
+    sat = rec.sensors["payload_1"].accel
+    assert sat is not None and np.all(np.abs(sat) >= 16 * 9.80665 * 0.999)
+    assert rec.sensors["payload_2"].accel is not None and np.abs(rec.sensors["payload_2"].accel).max() < 20

@@ -565,8 +565,10 @@ class SimSensorNode(_Device):
             gyro_bias=np.asarray(cfg.gyro_bias_rad_s, dtype=np.float64),
             accel_lsb=self.stream.accel_scale, gyro_lsb=self.stream.gyro_scale or 0.0,
             accel_full_scale=acc_fs, gyro_full_scale=gyr_fs, clock_ppm=cfg.clock_ppm, seed=seed))
-        self.accel_range = acc_fs
-        self.gyro_range = gyr_fs
+        # largest readings after quantisation: a sample at these values is saturated
+        self.accel_range = math.floor(acc_fs / self.stream.accel_scale) * self.stream.accel_scale
+        gl = self.stream.gyro_scale or 0.0
+        self.gyro_range = math.floor(gyr_fs / gl) * gl if gl and math.isfinite(gyr_fs) else gyr_fs
         self.streaming = False
         self.stream_from_s = math.inf   # bench time from which samples are streamed
         self.reset_k = 0                # sample index that carries counter 0
