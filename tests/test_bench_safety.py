@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import uuid
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -96,6 +97,15 @@ def _within_limits(cfg: BenchConfig, device: str, s: dict[str, Any]) -> bool:
 
 
 _RIG: Supervised | None = None
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _close_shared_rig() -> Iterator[None]:
+    yield
+    global _RIG
+    if _RIG is not None:
+        _RIG.close()
+        _RIG = None
 
 
 def _rig() -> Supervised:
