@@ -78,8 +78,9 @@ def run() -> list[BenchmarkResult]:
     worst = max(p for _, p in out)
     hours = INTACT_FLIGHTS * INTACT_FLIGHT_S / 3600
     results.append(BenchmarkResult(name="false alarms over ten intact hours (must be 0)", figure=float(alarms),
-                      baseline=hours, unit="alarms", ratio=1.0 if alarms == 0 else 0.0, target_ratio=1.0,
+                      baseline=0.0, unit="alarms", ratio=1.0 if alarms == 0 else 0.0, target_ratio=1.0,
                       higher_is_better=False,
                       note=f"{hours:.0f} simulated hours in {INTACT_FLIGHTS} flights, {wall:.1f} s wall on "
-                           f"{workers} processes; largest fault probability {worst:.2e}; ratio 1 = no alarm"))
+                           f"{workers} processes; largest fault probability {worst:.2e}; baseline = alarms allowed, "
+                           "ratio 1 = no alarm"))
     return results
