@@ -327,7 +327,7 @@ def replay_many(paths: Sequence[str | Path], flight_path: str | Path | None = No
         from dask.distributed import Client
 
         try:
-            client = Client(dask_address, timeout="10s")
+            client = Client(dask_address, timeout="5s")
         except OSError as exc:
             raise InputError(f"--dask {dask_address}: cannot connect ({exc})") from None
         try:
