@@ -95,8 +95,16 @@ def cmd_replay(args: argparse.Namespace) -> int:
         for s in summaries:
             c = s["counts"]
             print(f"{s['file']}: {s['finding']}")
-            print(f"  {c['frames']} frames, {c['crc_failures']} CRC failures, {c['bad_bytes']} bad bytes, "
-                  f"{c['foreign_system']} from other systems, {s['duration_s']:.1f} s")
+            print(f"  {c['frames']} frames (MAVLink 1: {c['mavlink1']}, 2: {c['mavlink2']}), {c['crc_failures']} CRC "
+                  f"failures, {c['bad_bytes']} bad bytes, {c['foreign_system']} from other systems, "
+                  f"{s['duration_s']:.1f} s")
+            comps: dict[str, int] = {}
+            for key, count in c["sources"].items():
+                comps[key.split()[0]] = comps.get(key.split()[0], 0) + count
+            print("  components: " + ", ".join(f"{k} ({v})" for k, v in sorted(comps.items())))
+            for role, st in s["streams"].items():
+                print(f"  {role} IMU: {st['samples']} samples at {st['rate_hz']} Hz, {st['lost']} lost in "
+                      f"{st['gaps']} gaps, {st['duplicates']} duplicates, {st['out_of_order']} out of order")
             for e in s["events"]:
                 leg = f" leg {e['leg']}" if e["leg"] else ""
                 print(f"  t = {e['t_s']:9.2f} s  {e['state']}{leg}  (p = {e['probability']:.3f})")
