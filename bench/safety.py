@@ -85,7 +85,7 @@ class SafetySupervisor:
         self.watched = dict(watched)
         self.on_event = on_event
         #: Latest time after a device's last heartbeat at which a lost heartbeat must have been acted on (s).
-        self.max_reaction_s = 0.27
+        self.max_reaction_s = 0.285
         self.trips: list[Trip] = []
         self.refusals: list[str] = []
         self.armed_at: float | None = None

@@ -203,7 +203,7 @@ class BenchSession:
 
     def __init__(self, config: BenchConfig, *, simulate: bool = True, isolator: IsolatorSpec | None = None,
                  faults: Sequence[Fault] = (), seed: int = 0, realtime: bool = False,
-                 progress: bool | None = None, max_step_s: float = 0.25) -> None:
+                 progress: bool | None = None, max_step_s: float = 0.3) -> None:
         self.config = config
         self.simulate = simulate
         self.isolator = isolator or load_isolator(config.sim.isolator)

@@ -204,7 +204,7 @@ def _run_until(r: Supervised, t_end: float) -> None:
 
 @settings(max_examples=12, deadline=None)
 @given(st.sampled_from(["shaker", "stage", "payload_1", "base_2"]), st.sampled_from(["no-heartbeat", "silent"]),
-       st.floats(0.3, 1.5), st.sampled_from([0.02, 0.1, 0.25]))
+       st.floats(0.3, 1.5), st.sampled_from([0.02, 0.1, 0.3, 0.5]))
 def test_heartbeat_loss_ramps_the_drive_down_within_300_ms(device: str, kind: str, t_fault: float,
                                                           max_step: float) -> None:
     r = supervised((f"{kind}:{device}@{t_fault:.3f}",), max_step_s=max_step)

@@ -933,12 +933,17 @@ class SimulatedBench:
             L = codec.length
             ts = t_send.tolist()
             i = 0
+            Message = can.Message
             for node, got in parts:
                 fid = node.stream.frame_id
                 nf = got[0].size
-                for j in range(i, i + nf):
-                    self.emit_stream(node, can.Message(arbitration_id=fid, data=raw[j * L:(j + 1) * L], is_fd=True,
-                                                       bitrate_switch=True, is_extended_id=False, timestamp=ts[j]))
+                msgs = [Message(arbitration_id=fid, data=raw[j * L:(j + 1) * L], is_fd=True, bitrate_switch=True,
+                                is_extended_id=False, timestamp=ts[j]) for j in range(i, i + nf)]
+                if self.frame_faults or ts[i + nf - 1] >= min(node.silent_from, node.no_heartbeat_from):
+                    for m in msgs:
+                        self.emit_stream(node, m)
+                else:
+                    self._out.extend(msgs)
                 node.note_flags(flags[i:i + nf], t_send[i:i + nf])
                 i += nf
 

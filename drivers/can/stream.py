@@ -297,21 +297,33 @@ class SensorStream:
 
     # ------------------------------------------------------------------ receive path
     def _on_frames(self, frames: list[can.Message], now: float) -> None:
-        # a streaming node's frames are its heartbeat
-        last: dict[int, can.Message] = {m.arbitration_id: m for m in frames}
-        for fid, m in last.items():
+        by_node = self._group(frames)
+        for fid, (_, last) in by_node.items():   # a streaming node's frames are its heartbeat
             ns = self._by_id.get(fid)
             if ns is not None:
-                self.nodes[ns.sensor.name].note_alive(self.network.frame_time(m))
-        self._deliver(self._ingest(frames))
+                self.nodes[ns.sensor.name].note_alive(self.network.frame_time(last))
+        self._deliver(self._ingest_grouped(by_node))
+
+    @staticmethod
+    def _group(frames: Iterable[can.Message]) -> dict[int, tuple[list[bytes | bytearray], can.Message]]:
+        """Payloads by frame id, in arrival order, with the last frame of each id."""
+        by_node: dict[int, list[bytes | bytearray]] = {}
+        last: dict[int, can.Message] = {}
+        for m in frames:
+            fid = m.arbitration_id
+            lst = by_node.get(fid)
+            if lst is None:
+                by_node[fid] = lst = []
+            lst.append(m.data)
+            last[fid] = m
+        return {fid: (lst, last[fid]) for fid, lst in by_node.items()}
 
     def _ingest(self, frames: Iterable[can.Message]) -> list[SampleBlock]:
-        by_node: dict[int, list[bytes | bytearray]] = {}
-        for m in frames:
-            lst = by_node.get(m.arbitration_id)
-            if lst is None:
-                by_node[m.arbitration_id] = lst = []
-            lst.append(m.data)
+        return self._ingest_grouped(self._group(frames))
+
+    def _ingest_grouped(self, grouped: dict[int, tuple[list[bytes | bytearray], can.Message]]
+                        ) -> list[SampleBlock]:
+        by_node = {fid: v[0] for fid, v in grouped.items()}
         out: list[SampleBlock] = []
         for fid, payloads in by_node.items():
             ns = self._by_id.get(fid)
