@@ -359,10 +359,12 @@ class BenchSession:
                    file=sys.stderr, leave=False,
                    bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]")
         reason: str | None = None
+        # a virtual clock jumps to the next frame or watchdog deadline; in real time, look at least every 20 ms
+        poll_s = self.max_step_s if isinstance(clock, VirtualClock) else 0.02
         try:
             started = False
             while True:
-                network.poll(self.max_step_s)
+                network.poll(poll_s)
                 bar.n = round(min(expected, clock.now() - t_start), 1)
                 bar.refresh()
                 state = drive.status.get("state") if drive.status else None
