@@ -239,3 +239,18 @@ def test_network_rebases_foreign_timestamps_to_bench_time() -> None:
     assert got[1] - got[0] == pytest.approx(0.05) and got[1] == pytest.approx(2.0)
     tx.shutdown()
     net.close()
+
+
+@pytest.mark.hardware
+def test_real_sensor_nodes_stream_without_loss() -> None:
+    """Against the real bench: every configured node streams one second with complete counters."""
+    cfg = load_bench_config(os.environ.get("ISOBENCH_BENCH", SIM_BENCH))
+    with CanNetwork(open_bus(cfg.bus), owns_bus=True, rebase_timestamps=True) as net:
+        with SensorStream(net, [SensorNode(s.name, s.node, s.gyro) for s in cfg.sensors]) as stream:
+            stream.start()
+            net.run_for(1.0)
+            stream.stop()
+            stream.flush()
+            for s in cfg.sensors:
+                st = stream.stats[s.name]
+                assert st.samples > 0.9 * s.sample_rate_hz and st.lost_samples == 0 and st.corrupt_frames == 0
