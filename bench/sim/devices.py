@@ -345,20 +345,20 @@ class _Drive(_Device):
         return "UNKNOWN_COMMAND", 0.0
 
     # ------------------------------------------------------------------ motion
-    def base_motion(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray] | None:
-        """Base twist, rate, acceleration about B at plant-grid ``times`` (None when at rest)."""
+    def base_motion(self, times: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray] | None:
+        """Base twist, rate, acceleration and jerk about B at plant-grid ``times`` (None when at rest)."""
         if self.exc is None or times.size == 0 or times[0] - self.t_start >= self.exc.duration_s:
             return None
         m = self.exc.motion(times - self.t_start)
         self._grid_motion = (float(times[0]), m)
         c = self.bench.stage_centre
-        return m.twist(c), m.twist_rate(c), m.twist_accel(c)
+        return m.twist(c), m.twist_rate(c), m.twist_accel(c), m.twist_jerk(c)
 
     # ------------------------------------------------------------------ periodic
     def status_signals(self, t: float, m: Any, i: int) -> dict[str, Any]:
         raise NotImplementedError
 
-    def periodic(self, t0: float, t1: float, grid_t: FloatArray) -> None:
+    def periodic(self, t0: float, t1: float) -> None:
         self.heartbeats(t0, t1)
         times = []
         while self._next_status <= t1 + 1e-12:
@@ -863,7 +863,7 @@ class SimulatedBench:
                     drive.raise_alarm(ot, "OVER_TRAVEL", "ABORT", lim * 1.05 if lim else 1.0, lim)
         self._step_plant(t)
         for d in self.drives:
-            d.periodic(t0, t, np.zeros(0))
+            d.periodic(t0, t)
         for n in self.nodes:
             n.periodic(t0, t)
         self.t = t
@@ -880,17 +880,19 @@ class SimulatedBench:
         xb = np.zeros((n, 6))
         vb = np.zeros((n, 6))
         ab = np.zeros((n, 6))
+        jb = np.zeros((n, 6))
         for d in self.drives:
             mot = d.base_motion(grid_t)
             if mot is not None:
                 xb += mot[0]
                 vb += mot[1]
                 ab += mot[2]
+                jb += mot[3]
                 d.check_limits(float(grid_t[-1]), grid_t, mot[0], mot[2])
         resp = plant.advance(plant.base_input(xb), plant.base_input(vb), plant.base_input(ab))
         pay = plant.payload_about_centre(resp)
         assert pay.jerk is not None
-        base = base_platform_motion(grid_t, xb, vb, ab)
+        base = base_platform_motion(grid_t, xb, vb, ab, jb)
         for node in self.nodes:
             node.sample(pay if node.cfg.platform == "payload" else base)
         self._encode_frames(self.nodes, partial=False)
