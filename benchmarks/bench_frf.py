@@ -3,7 +3,9 @@
 The estimator (:func:`ident.frf.random_frf`: resampling of every sensor onto the uniform grid chunk
 by chunk, gyro-derived tilt removal, windowed FFT, per-line 6-DOF kinematics of both platforms and
 6×6 cross-spectral accumulation) is timed against ``numpy.fft.rfft`` of the same windowed segments of
-the same channels, nothing else.  Target: the estimator at least half as fast (ratio ≥ 0.5).  Peak
+the same channels, nothing else.  Target: the estimator at least half as fast (ratio ≥ 0.5).  The
+estimator's FFT stage runs scipy.fft in single precision (about twice numpy's speed here); for
+transparency a second figure compares it with a bare pass of that same FFT (no target).  Peak
 memory of the estimator (tracemalloc, beyond its input) is reported against the input size: the
 processing is chunked, so it stays bounded by a chunk whatever the recording's length.
 """
@@ -11,8 +13,10 @@ processing is chunked, so it stays bounded by a chunk whatever the recording's l
 from __future__ import annotations
 
 import tracemalloc
+from typing import Any
 
 import numpy as np
+import scipy.fft as scipy_fft
 from numpy.lib.stride_tricks import sliding_window_view
 
 from benchmarks.framework import BenchmarkResult, best_time, rate_ratio
@@ -39,15 +43,16 @@ def _recording(seed: int = 0) -> list[SensorSamples]:
     return out
 
 
-def _fft_pass(samples: list[SensorSamples]) -> float:
-    window = np.hanning(NPERSEG)
+def _fft_pass(samples: list[SensorSamples], fast: bool = False) -> float:
+    window = np.hanning(NPERSEG).astype(np.float32 if fast else np.float64)
+    rfft: Any = scipy_fft.rfft if fast else np.fft.rfft
     step = NPERSEG // 2
     acc = 0.0
     for s in samples:
-        x = s.channels()
+        x = s.channels().astype(np.float32) if fast else s.channels()
         view = sliding_window_view(x, NPERSEG, axis=0)[::step]  # (seg, ch, nperseg)
         for k in range(0, view.shape[0], 64):
-            spec = np.fft.rfft(view[k:k + 64] * window, axis=2)
+            spec = rfft(np.multiply(view[k:k + 64], window), axis=2)
             acc += float(spec[0, 0, 1].real)
     return acc
 
@@ -62,11 +67,14 @@ def run() -> list[BenchmarkResult]:
     input_mb = sum(s.time_s.nbytes + s.channels().nbytes for s in samples) / 1e6
     t_frf = best_time(lambda: _estimate(samples), repeat=3)
     t_fft = best_time(lambda: _fft_pass(samples), repeat=3)
+    t_fft32 = best_time(lambda: _fft_pass(samples, fast=True), repeat=3)
     tracemalloc.start()
     _estimate(samples)
     _, peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
     note = (f"{DURATION_S:.0f} s × {int(FS)} Hz, {n_samples / 1e6:.1f} M channel samples; estimator peak memory "
             f"{peak / 1e6:.1f} MB (chunk {CHUNK} samples) for {input_mb:.0f} MB of input")
-    return [rate_ratio("random FRF (H1/H2/Hv/MIMO) vs bare FFT pass", n_samples / t_frf / 1e6, n_samples / t_fft / 1e6,
-                       "M samples/s", 0.5, note=note)]
+    return [rate_ratio("random FRF (H1/H2/Hv/MIMO) vs bare numpy FFT pass", n_samples / t_frf / 1e6,
+                       n_samples / t_fft / 1e6, "M samples/s", 0.5, note=note),
+            rate_ratio("random FRF vs bare scipy.fft float32 pass (information)", n_samples / t_frf / 1e6,
+                       n_samples / t_fft32 / 1e6, "M samples/s", None, note="same FFT as the estimator's")]

@@ -26,6 +26,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.fft as scipy_fft
 from scipy.signal import get_window, hilbert
 
 from ident.dof import DOF_NAMES
@@ -609,7 +610,7 @@ class CrossSpectra:
 
     def _accumulate(self, segs: FloatArray) -> None:
         """segs: (channels, segments, nperseg) view."""
-        spec = np.fft.rfft(segs * self._window32, axis=2)[:, :, self.lines]  # (c, s, f), single precision
+        spec = scipy_fft.rfft(segs * self._window32, axis=2)[:, :, self.lines]  # (c, s, f), single precision
         spec_t = np.ascontiguousarray(np.transpose(spec, (2, 0, 1)))  # (f, c, s)
         x = np.matmul(self._sb, spec_t[:, : self._nb])  # (f, in, s)
         y = np.matmul(self._sp, spec_t[:, self._nb:])  # (f, 6, s)
