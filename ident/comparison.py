@@ -11,8 +11,14 @@ Which formulation fits better is decided by two stated metrics, each computed fo
     below their column's level count little and cannot blow up), both matrices about the payload
     centre (the paper model, written about the CoM, is moved there).
 
-The verdict ranks by ``frf_residual_db`` when an FRF is available (it uses all the data), else by
-``freq_rms``; "by how much" is the ratio of the two formulations' metrics.
+``frf_chi2``
+    Mean over lines and elements of |H_meas − H_model|²/σ², σ the measurement noise of each line and
+    element estimated from the data (:func:`ident.modal.noise_sigma`, dense lines only, ≥ 200): about 1
+    for a model that explains the data to within their noise.
+
+The verdict ranks by ``frf_chi2`` when available, else ``frf_residual_db`` when an FRF is available
+(both use all the data), else ``freq_rms``; "by how much" is the ratio of the two formulations'
+metrics (worse / better).
 """
 
 from __future__ import annotations
@@ -27,7 +33,7 @@ from ident.frf import MeasuredFRF
 from ident.isolator import Isolator
 from ident.kinematics import shift_matrix
 from ident.linalg import ComplexArray, FloatArray
-from ident.modal import ModalEstimate
+from ident.modal import ModalEstimate, noise_sigma
 from ident.modes import modal_analysis
 from ident.stabilization import mac_matrix
 from ident.transmissibility import transmissibility_direct
@@ -71,6 +77,7 @@ class FormulationComparison:
         both about the payload centre.
     freq_rms : float
     frf_residual_db : float or None
+    frf_chi2 : float or None
     """
 
     formulation: str
@@ -78,6 +85,7 @@ class FormulationComparison:
     mac: FloatArray
     freq_rms: float
     frf_residual_db: float | None
+    frf_chi2: float | None = None
 
 
 @dataclass(frozen=True)
@@ -111,7 +119,9 @@ class ModelComparison:
                 lines.append(f"{r.dof:<5}{r.model_hz:>10.3f}{r.measured_hz:>13.3f}{100 * r.relative_error:>11.2f}%"
                              f"{r.model_damping:>9.3f}{r.measured_damping:>9.3f}")
             frf = "n/a" if res.frf_residual_db is None else f"{res.frf_residual_db:.3f} dB"
-            lines.append(f"RMS frequency error {100 * res.freq_rms:.2f} %, FRF log-magnitude residual {frf}")
+            chi = "n/a" if res.frf_chi2 is None else f"{res.frf_chi2:.3g}"
+            lines.append(f"RMS frequency error {100 * res.freq_rms:.2f} %, FRF log-magnitude residual {frf},"
+                         f" FRF χ²/N {chi}")
             lines.append("")
         lines.append(f"better: {self.better} ({self.metric} smaller by a factor {self.factor:.2f})")
         return "\n".join(lines)
@@ -121,7 +131,7 @@ class ModelComparison:
         return {
             "better": self.better, "metric": self.metric, "factor": self.factor,
             "formulations": {
-                name: {"freq_rms": r.freq_rms, "frf_residual_db": r.frf_residual_db,
+                name: {"freq_rms": r.freq_rms, "frf_residual_db": r.frf_residual_db, "frf_chi2": r.frf_chi2,
                        "mac": r.mac.tolist(),
                        "rows": [{"dof": x.dof, "model_hz": x.model_hz, "measured_hz": x.measured_hz,
                                  "relative_error": x.relative_error, "model_damping": x.model_damping,
@@ -163,6 +173,18 @@ def frf_residual_db(measured: MeasuredFRF, model: ComplexArray) -> float:
     return float(np.sqrt(np.sum(w * r**2) / np.sum(w)))
 
 
+def frf_chi2(measured: MeasuredFRF, model: ComplexArray) -> float | None:
+    """Mean |H_meas − H_model|²/σ² with σ estimated from the data; None with fewer than 200 lines."""
+    if measured.frequencies_hz.size < 200:
+        return None
+    out_idx = [DOF_NAMES.index(d) for d in measured.outputs]
+    in_idx = [DOF_NAMES.index(d) for d in measured.inputs]
+    m = model[:, out_idx][:, :, in_idx]
+    col = np.abs(measured.matrix).max(axis=(0, 1), keepdims=True)
+    sigma = np.maximum(noise_sigma(measured), 1e-4 * col)
+    return float(np.mean(np.abs(measured.matrix - m) ** 2 / sigma**2))
+
+
 def compare_formulations(estimate: ModalEstimate, isolator: Isolator, frf: MeasuredFRF | None = None
                          ) -> ModelComparison:
     """Compare an identification with both model formulations.
@@ -193,13 +215,18 @@ def compare_formulations(estimate: ModalEstimate, isolator: Isolator, frf: Measu
         errs = np.array([r.relative_error for r in rows])
         freq_rms = float(np.sqrt(np.nanmean(errs**2)))
         mac = mac_matrix(meas_shapes, shapes) if meas_shapes.shape[0] == 6 else np.zeros((0, 6))
-        resid = None
+        resid = chi2 = None
         if data is not None:
-            resid = frf_residual_db(data, model_transmissibility_at_payload_centre(
-                isolator, form, data.frequencies_hz))
-        results[form] = FormulationComparison(form, tuple(rows), mac, freq_rms, resid)
-    use_frf = all(r.frf_residual_db is not None for r in results.values())
-    metric = "frf_residual_db" if use_frf else "freq_rms"
+            model = model_transmissibility_at_payload_centre(isolator, form, data.frequencies_hz)
+            resid = frf_residual_db(data, model)
+            chi2 = frf_chi2(data, model)
+        results[form] = FormulationComparison(form, tuple(rows), mac, freq_rms, resid, chi2)
+    if all(r.frf_chi2 is not None for r in results.values()):
+        metric = "frf_chi2"
+    elif all(r.frf_residual_db is not None for r in results.values()):
+        metric = "frf_residual_db"
+    else:
+        metric = "freq_rms"
     vals = {k: float(getattr(v, metric)) for k, v in results.items()}
     better = min(vals, key=lambda k: vals[k])
     worse = max(vals, key=lambda k: vals[k])

@@ -91,7 +91,7 @@ def test_six_axes_modes_match_the_simulated_plant(intact_runs: list[Path], paper
     from ident.comparison import compare_formulations
 
     cmp = compare_formulations(est, paper_spec.isolator, frf)
-    assert cmp.better == "rigid-body" and cmp.factor > 1.2  # FRF residual, raw (noisy) lines
+    assert cmp.better == "rigid-body" and cmp.metric == "frf_chi2" and cmp.factor > 100
     assert cmp.results["rigid-body"].freq_rms < 5e-3 < 0.03 < cmp.results["paper"].freq_rms
 
 

@@ -72,7 +72,8 @@ def test_comparison_picks_the_generating_formulation(paper_spec, truth: str) -> 
     frf = MeasuredFRF(f, _noisy(model_transmissibility_at_payload_centre(paper_spec.isolator, truth, f), 2))
     est = estimate_modes(frf, max_order=12)
     cmp = compare_formulations(est, paper_spec.isolator)
-    assert cmp.better == truth and cmp.metric == "frf_residual_db" and cmp.factor > 10
+    assert cmp.better == truth and cmp.metric == "frf_chi2" and cmp.factor > 10
+    assert cmp.results[truth].frf_chi2 < 2  # explains the data to within their (1 %) noise
     own = cmp.results[truth]
     assert own.freq_rms < 2e-3
     other = cmp.results["paper" if truth == "rigid-body" else "rigid-body"]
