@@ -81,12 +81,9 @@ def test_six_axes_modes_match_the_simulated_plant(intact_runs: list[Path], paper
         t = truth.by_dof(m.dof)
         assert abs(m.damping_ratio / t.damping_ratio - 1) < 0.10, (m.dof, m.damping_ratio, t.damping_ratio)
         assert abs(m.undamped_hz / t.undamped_hz - 1) < 5e-3, (m.dof, m.undamped_hz, t.undamped_hz)
-        if t.damping_ratio < 0.5:
-            assert abs(m.damped_hz / t.damped_hz - 1) < 5e-3, (m.dof, m.damped_hz, t.damped_hz)
-        else:
-            # Rz: ζ = 0.85 and f_n = 38 Hz beyond the stage's 30 Hz: f_d = f_n √(1 − ζ²) multiplies the
-            # damping error by ζ²/(1 − ζ²) ≈ 2.6; the check is 0.5 % or 3 reported standard deviations.
-            assert abs(m.damped_hz - t.damped_hz) < max(5e-3 * t.damped_hz, 3 * m.std_damped_hz), m.dof
+        # the criterion for every mode, Rz included (ζ = 0.85, f_n = 38 Hz beyond the stage's
+        # 30 Hz, where f_d = f_n √(1 − ζ²) amplifies the damping error by ζ²/(1 − ζ²) ≈ 2.6)
+        assert abs(m.damped_hz / t.damped_hz - 1) < 5e-3, (m.dof, m.damped_hz, t.damped_hz)
     # The simulated plant is the rigid-body model: the comparison says so.
     from ident.comparison import compare_formulations
 
