@@ -6,7 +6,8 @@ import math
 from collections.abc import Sequence
 from typing import Any
 
-from drivers.can.device import Ack, DeviceClient
+from drivers.can.device import Ack
+from drivers.can.drive import DriveController
 from drivers.can.errors import InvalidSetpoint
 from drivers.can.network import CanNetwork
 from drivers.can.protocol import Amplitude, parse_amplitude
@@ -69,7 +70,7 @@ def psd_rms(frequencies_hz: Sequence[float], levels: Sequence[float]) -> float:
     return math.sqrt(max(total, 0.0))
 
 
-class ShakerController(DeviceClient):
+class ShakerController(DriveController):
     """The shaker controller on the bench bus.
 
     Parameters
@@ -107,13 +108,7 @@ class ShakerController(DeviceClient):
             raise InvalidSetpoint(f"shaker: amplitude {a} must be in g or mm")
         return a
 
-    def enable(self) -> Ack:
-        """Close the amplifier interlock (state READY)."""
-        return self.command("ENABLE")
 
-    def disable(self) -> Ack:
-        """Open the amplifier interlock (state DISABLED)."""
-        return self.command("DISABLE")
 
     def set_abort_limits(self, accel_g: float, displacement_mm: float) -> Ack:
         """Device-side abort limits: control acceleration (g peak) and table displacement (mm peak)."""
@@ -170,23 +165,3 @@ class ShakerController(DeviceClient):
                             FreqStart=f[0], FreqEnd=f[-1],
                             Duration=_finite_positive(self.device, "duration", duration_s), RampTime=float(ramp_s))
 
-    def stop(self, ramp_s: float = 0.5) -> Ack:
-        """Controlled ramp-down of the drive over ``ramp_s`` (state RAMP_DOWN, then READY)."""
-        return self.command("STOP", RampTime=float(ramp_s))
-
-    def abort(self) -> Ack:
-        """Fastest safe ramp-down (the controller's own minimum ramp)."""
-        return self.command("ABORT")
-
-    def clear_alarm(self) -> Ack:
-        """Acknowledge latched alarms (FAULT → DISABLED)."""
-        return self.command("CLEAR_ALARM")
-
-    @property
-    def state(self) -> str | None:
-        """Last reported state (``READY``, ``RUNNING``, ``RAMP_DOWN``, ``DONE``, ``FAULT`` …)."""
-        return self.status.get("state", self.heartbeat_state)
-
-    def wait_state(self, states: Sequence[str], timeout_s: float) -> bool:
-        """Poll until the reported state is one of ``states``; returns whether it happened in time."""
-        return self.network.wait_until(lambda: self.state in states, timeout_s, poll_s=0.01)

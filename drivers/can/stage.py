@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
-from drivers.can.device import Ack, DeviceClient
+from drivers.can.device import Ack
+from drivers.can.drive import DriveController
 from drivers.can.errors import InvalidSetpoint
 from drivers.can.network import CanNetwork
 from drivers.can.protocol import Amplitude, parse_amplitude
@@ -14,7 +14,7 @@ from drivers.can.shaker import _finite_positive, axis_code, stepped_fields, swee
 AXIS_NAMES = {"X": "X", "Y": "Y", "Z": "Z", "RX": "X", "RY": "Y", "RZ": "Z"}
 
 
-class RotaryStage(DeviceClient):
+class RotaryStage(DriveController):
     """The rotary stage on the bench bus (one axis oscillates at a time).
 
     Notes
@@ -48,13 +48,7 @@ class RotaryStage(DeviceClient):
             raise InvalidSetpoint(f"stage: amplitude {a} must be in deg")
         return a.value
 
-    def enable(self) -> Ack:
-        """Power the axes (state READY)."""
-        return self.command("ENABLE")
 
-    def disable(self) -> Ack:
-        """Remove axis power (state DISABLED)."""
-        return self.command("DISABLE")
 
     def set_abort_limits(self, angle_deg: float, rate_deg_s: float) -> Ack:
         """Device-side abort limits: angle (deg peak) and angular rate (deg/s peak)."""
@@ -76,23 +70,3 @@ class RotaryStage(DeviceClient):
         return self.command("STEPPED_SINE", Axis=axis_code(axis, AXIS_NAMES, self.device), Unit="DEG",
                             Amplitude=self._degrees(amplitude_deg), **fields)
 
-    def stop(self, ramp_s: float = 0.5) -> Ack:
-        """Controlled ramp-down of the oscillation."""
-        return self.command("STOP", RampTime=float(ramp_s))
-
-    def abort(self) -> Ack:
-        """Fastest safe ramp-down."""
-        return self.command("ABORT")
-
-    def clear_alarm(self) -> Ack:
-        """Acknowledge latched alarms."""
-        return self.command("CLEAR_ALARM")
-
-    @property
-    def state(self) -> str | None:
-        """Last reported state."""
-        return self.status.get("state", self.heartbeat_state)
-
-    def wait_state(self, states: Sequence[str], timeout_s: float) -> bool:
-        """Poll until the reported state is one of ``states``."""
-        return self.network.wait_until(lambda: self.state in states, timeout_s, poll_s=0.01)
