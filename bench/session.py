@@ -419,31 +419,23 @@ class BenchSession:
             late_frames={k: v.late_frames for k, v in stats.items()}, events=events)
 
     def _start(self, r: ExcitationRequest, shaker: ShakerController | None, stage: RotaryStage | None) -> None:
-        if r.device == "shaker":
-            assert shaker is not None
-            if r.kind == "sweep":
-                shaker.sine_sweep(r.axis, r.from_hz, r.to_hz, r.rate_oct_per_min, r.amplitude, spacing=r.spacing,
-                                  ramp_s=r.ramp_s)
-            elif r.kind == "stepped":
-                shaker.stepped_sine(r.axis, r.from_hz, r.to_hz, r.steps_per_octave, r.amplitude, r.dwell_s,
-                                    r.settle_s, r.ramp_s)
-            else:
-                psd = self.isolator.random_vibration
-                if psd is None:
-                    raise SessionError("random: the isolator file has no [random_vibration] PSD")
-                f = [float(x) for x in psd.frequencies_hz]
-                lv = [float(x) * r.amplitude.value ** 2 for x in psd.psd_g2_per_hz]
-                keep = [i for i, fi in enumerate(f) if r.from_hz <= fi <= r.to_hz]
-                if len(keep) < 2:
-                    raise SessionError(f"random: fewer than 2 PSD breakpoints within {r.from_hz:g}-{r.to_hz:g} Hz")
-                shaker.random(r.axis, [f[i] for i in keep], [lv[i] for i in keep], r.duration_s, r.ramp_s)
+        drive = shaker if r.device == "shaker" else stage
+        assert drive is not None
+        if r.kind == "sweep":
+            drive.sine_sweep(r.axis, r.from_hz, r.to_hz, r.rate_oct_per_min, r.amplitude, spacing=r.spacing,
+                             ramp_s=r.ramp_s)
+        elif r.kind == "stepped":
+            drive.stepped_sine(r.axis, r.from_hz, r.to_hz, r.steps_per_octave, r.amplitude, r.dwell_s,
+                               r.settle_s, r.ramp_s)
+        elif not isinstance(drive, ShakerController):
+            raise SessionError("random excitation: translations only")
         else:
-            assert stage is not None
-            if r.kind == "sweep":
-                stage.sine_sweep(r.axis, r.from_hz, r.to_hz, r.rate_oct_per_min, r.amplitude, spacing=r.spacing,
-                                 ramp_s=r.ramp_s)
-            elif r.kind == "stepped":
-                stage.stepped_sine(r.axis, r.from_hz, r.to_hz, r.steps_per_octave, r.amplitude, r.dwell_s,
-                                   r.settle_s, r.ramp_s)
-            else:
-                raise SessionError("random excitation: translations only")
+            psd = self.isolator.random_vibration
+            if psd is None:
+                raise SessionError("random: the isolator file has no [random_vibration] PSD")
+            f = [float(x) for x in psd.frequencies_hz]
+            lv = [float(x) * r.amplitude.value ** 2 for x in psd.psd_g2_per_hz]
+            keep = [i for i, fi in enumerate(f) if r.from_hz <= fi <= r.to_hz]
+            if len(keep) < 2:
+                raise SessionError(f"random: fewer than 2 PSD breakpoints within {r.from_hz:g}-{r.to_hz:g} Hz")
+            drive.random(r.axis, [f[i] for i in keep], [lv[i] for i in keep], r.duration_s, r.ramp_s)

@@ -38,7 +38,7 @@ from procedures.acceptance import analyse, judge_analysis
 from procedures.acceptance_report import write_report
 from procedures.campaign_results import read_analysis, write_analysis
 from procedures.procedure_file import Procedure, RunSpec, load_procedure
-from procedures.recording_analysis import frf_from_recordings
+from procedures.recording_analysis import frf_from_recordings, inner_band
 from procedures.test_record import RecordingRef, TestRecord, Verdict, read_record, sha256_file, write_record
 
 STATE_FILE = "campaign.json"
@@ -266,11 +266,9 @@ def _stop(out: Path, state: dict[str, Any], settings: CampaignSettings, proc: Pr
     return record
 
 
-def _band(proc: Procedure) -> tuple[float, float]:
-    lo = max(r.from_hz for r in proc.runs)
-    hi = min(r.to_hz for r in proc.runs)
-    ratio = (hi / lo) ** 0.05
-    return lo * ratio, hi / ratio
+def _band(proc: Procedure) -> tuple[float, float] | None:
+    """The band every run covers, without the sweeps' ramps (as the FRF estimate trims each run)."""
+    return inner_band((max(r.from_hz for r in proc.runs), min(r.to_hz for r in proc.runs)))
 
 
 def _finish(out: Path, state: dict[str, Any], settings: CampaignSettings, proc: Procedure,

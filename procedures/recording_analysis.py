@@ -242,7 +242,7 @@ def frf_from_recordings(paths: Sequence[str | Path], *, band_hz: tuple[float, fl
     for r in runs:
         if r.kind in ("sweep", "stepped"):
             assert r.drive is not None
-            lo_hi = band_hz or _inner_band(r.band_hz)
+            lo_hi = band_hz or inner_band(r.band_hz)
             if r.kind == "sweep" and sweep_method == "fft":
                 lo_hi = band_hz or r.band_hz  # the whole transient is transformed: ramps do no harm
                 if lo_hi is None:
@@ -274,7 +274,7 @@ def frf_from_recordings(paths: Sequence[str | Path], *, band_hz: tuple[float, fl
                        method=random_cols[0].method), runs
 
 
-def _inner_band(band: tuple[float, float] | None) -> tuple[float, float] | None:
+def inner_band(band: tuple[float, float] | None) -> tuple[float, float] | None:
     """The sweep band without its ends (ramps): 5 % inside in log frequency."""
     if band is None:
         return None
