@@ -25,7 +25,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
 from bench.errors import BenchError
-from ident.isolator import Isolator
+from ident.model.isolator import Isolator
 
 
 class FaultSpecError(BenchError):

@@ -39,7 +39,7 @@ from drivers.can.protocol import Amplitude, dbc_path
 from drivers.can.shaker import ShakerController
 from drivers.can.stage import RotaryStage
 from drivers.can.stream import SensorNode, SensorStream
-from ident.isolator_file import IsolatorSpec, load_isolator
+from ident.model.isolator_file import IsolatorSpec, load_isolator
 
 KINDS = ("sweep", "stepped", "random")
 TRANSLATIONS = ("Tx", "Ty", "Tz")

@@ -19,8 +19,8 @@ from bench.sim.excitation import SineSweep
 from bench.sim.plant import IsolatorPlant
 from bench.sim.sensors import SensorSpec, SimulatedSensor, base_platform_motion, sample_group
 from benchmarks.framework import BenchmarkResult, best_time, time_ratio
-from ident.formulation import system_matrices
-from ident.isolator_file import load_isolator
+from ident.model.formulation import system_matrices
+from ident.model.isolator_file import load_isolator
 
 DT = 1.0 / 4000.0
 BLOCK = 200  # steps: 50 ms

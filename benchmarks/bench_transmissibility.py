@@ -7,9 +7,9 @@ from functools import partial
 import numpy as np
 
 from benchmarks.framework import BenchmarkResult, best_time, time_ratio
-from ident.formulation import system_matrices
-from ident.isolator_file import load_isolator
-from ident.transmissibility import paper_band_hz, transmissibility_response
+from ident.model.formulation import system_matrices
+from ident.model.isolator_file import load_isolator
+from ident.model.transmissibility import paper_band_hz, transmissibility_response
 
 
 def _solve_loop(mass: np.ndarray, stiffness: np.ndarray, damping: np.ndarray, freqs: np.ndarray) -> np.ndarray:

@@ -19,10 +19,10 @@ from scipy.signal import lfilter
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
-from ident.formulation import SystemMatrices
+from ident.identification.signals import SensorSamples
 from ident.kinematics import G0, Sensor, base_twist_about_centre, reference_to_platform_centre
 from ident.linalg import FloatArray
-from ident.signals import SensorSamples
+from ident.model.formulation import SystemMatrices
 
 
 @dataclass(frozen=True)

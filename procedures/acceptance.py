@@ -8,20 +8,20 @@ from __future__ import annotations
 
 import numpy as np
 
-from ident.comparison import (
+from ident.dof import DOF_NAMES, ROTATIONS, TRANSLATIONS
+from ident.errors import GeometricallyUnstable
+from ident.identification.comparison import (
     compare_formulations,
     model_shapes_at_payload_centre,
     model_transmissibility_at_payload_centre,
 )
-from ident.dof import DOF_NAMES, ROTATIONS, TRANSLATIONS
-from ident.errors import GeometricallyUnstable
-from ident.formulation import FORMULATIONS
-from ident.frf import MeasuredFRF
-from ident.isolator_file import IsolatorSpec
+from ident.identification.frf import MeasuredFRF
+from ident.identification.modal import ModalEstimate, cmif, estimate_modes
+from ident.identification.updating import UpdateResult, update_legs
 from ident.linalg import ComplexArray, FloatArray
-from ident.line_of_sight import line_of_sight_report
-from ident.modal import ModalEstimate, cmif, estimate_modes
-from ident.updating import UpdateResult, update_legs
+from ident.model.formulation import FORMULATIONS
+from ident.model.isolator_file import IsolatorSpec
+from ident.model.line_of_sight import line_of_sight_report
 from procedures.campaign_results import BandMargin, CampaignAnalysis, LegRow, ModeRow, StabilizationPoints
 from procedures.measurements import Measurement, judge, relative_band
 from procedures.procedure_file import AcceptanceLimits

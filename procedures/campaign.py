@@ -33,7 +33,7 @@ from bench.errors import BenchError
 from bench.faults import parse_faults
 from bench.session import BenchSession, ExcitationRequest
 from ident.errors import InputError
-from ident.isolator_file import IsolatorSpec, load_isolator
+from ident.model.isolator_file import IsolatorSpec, load_isolator
 from procedures.acceptance import analyse, judge_analysis
 from procedures.acceptance_report import write_report
 from procedures.campaign_results import read_analysis, write_analysis

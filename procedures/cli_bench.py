@@ -19,7 +19,7 @@ from bench.config import load_bench_config
 from bench.faults import parse_faults
 from bench.session import BenchSession, ExcitationRequest, SessionError
 from drivers.can.protocol import parse_amplitude
-from ident.isolator_file import load_isolator
+from ident.model.isolator_file import load_isolator
 
 DEFAULT_BENCH = Path(__file__).resolve().parent / "benches" / "sim.toml"
 AXES = ("Tx", "Ty", "Tz", "Rx", "Ry", "Rz")

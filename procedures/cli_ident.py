@@ -15,19 +15,19 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from ident.comparison import (
+from ident.dof import DOF_NAMES
+from ident.errors import InputError
+from ident.identification.comparison import (
     compare_formulations,
     model_shapes_at_payload_centre,
     model_transmissibility_at_payload_centre,
 )
-from ident.dof import DOF_NAMES
-from ident.errors import InputError
-from ident.formulation import DEFAULT_FORMULATION, FORMULATIONS
-from ident.frf import MeasuredFRF
-from ident.isolator_file import IsolatorSpec, load_isolator
-from ident.modal import ModalEstimate, estimate_modes, real_shape
-from ident.uff import read_uff, write_csv, write_uff
-from ident.updating import BROKEN_BELOW, DEGRADED_BELOW, update_legs
+from ident.identification.frf import MeasuredFRF
+from ident.identification.modal import ModalEstimate, estimate_modes, real_shape
+from ident.identification.uff import read_uff, write_csv, write_uff
+from ident.identification.updating import BROKEN_BELOW, DEGRADED_BELOW, update_legs
+from ident.model.formulation import DEFAULT_FORMULATION, FORMULATIONS
+from ident.model.isolator_file import IsolatorSpec, load_isolator
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 

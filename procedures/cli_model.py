@@ -11,14 +11,14 @@ from typing import Any
 import numpy as np
 
 from ident.errors import GeometricallyUnstable, InputError
-from ident.formulation import DEFAULT_FORMULATION, FORMULATIONS, system_matrices
-from ident.isolator import Isolator
-from ident.isolator_file import IsolatorSpec, load_isolator
-from ident.line_of_sight import line_of_sight_report
-from ident.modes import modal_analysis
-from ident.random_vibration import random_response, random_response_time_domain
-from ident.transmissibility import paper_band_hz, transmissibility_response
-from ident.wind import wind_response
+from ident.model.formulation import DEFAULT_FORMULATION, FORMULATIONS, system_matrices
+from ident.model.isolator import Isolator
+from ident.model.isolator_file import IsolatorSpec, load_isolator
+from ident.model.line_of_sight import line_of_sight_report
+from ident.model.modes import modal_analysis
+from ident.model.random_vibration import random_response, random_response_time_domain
+from ident.model.transmissibility import paper_band_hz, transmissibility_response
+from ident.model.wind import wind_response
 from procedures import model_report
 
 EXIT_UNSTABLE = 3

@@ -31,13 +31,13 @@ from drivers.mavlink import (
     read_tlog,
 )
 from ident.errors import InputError
-from ident.formulation import check_formulation, system_matrices
 from ident.health.bank import NoiseModel
 from ident.health.diagnosis import HealthConfig, HealthMonitor, HealthResult, HypothesisBank, diagnose
 from ident.health.motion import AlignedImus, ImuGeometry, MotionChannels, align_imus, motion_channels
 from ident.health.posterior import SwitchingPrior
 from ident.health.tracks import FrequencyTracks, frequency_tracks
-from ident.isolator_file import IsolatorSpec, load_isolator
+from ident.model.formulation import check_formulation, system_matrices
+from ident.model.isolator_file import IsolatorSpec, load_isolator
 from ident.toml_fields import Fields, load_toml
 
 ROLES = ("base", "payload")

@@ -9,11 +9,11 @@ from typing import Any
 import numpy as np
 
 from ident.dof import DOF_NAMES, ROTATIONS
-from ident.line_of_sight import JitterCase, LineOfSightReport
-from ident.modes import ModalResult
-from ident.random_vibration import RandomResponse, RandomTimeResponse
-from ident.transmissibility import FrequencyResponse
-from ident.wind import WindResponse
+from ident.model.line_of_sight import JitterCase, LineOfSightReport
+from ident.model.modes import ModalResult
+from ident.model.random_vibration import RandomResponse, RandomTimeResponse
+from ident.model.transmissibility import FrequencyResponse
+from ident.model.wind import WindResponse
 
 FORMULATION_TEXT = {
     "paper": "paper (J about the CoM, M as the paper prints it)",

@@ -14,7 +14,7 @@ from drivers.can.errors import InvalidSetpoint
 from drivers.can.protocol import Amplitude, parse_amplitude
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
-from ident.formulation import FORMULATIONS
+from ident.model.formulation import FORMULATIONS
 from ident.toml_fields import Fields, load_toml
 
 EXCITATIONS = ("sweep", "stepped", "random")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from ident.isolator_file import IsolatorSpec, load_isolator
+from ident.model.isolator_file import IsolatorSpec, load_isolator
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
 SHARED_DATA = REPO_ROOT.parent / "shared" / "data"

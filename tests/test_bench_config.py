@@ -19,8 +19,8 @@ from bench.faults import (
     parse_fault,
 )
 from ident.errors import InputError
-from ident.isolator_file import IsolatorSpec
 from ident.kinematics import Sensor, observation_matrix, unseen_dofs
+from ident.model.isolator_file import IsolatorSpec
 from ident.toml_fields import load_toml
 
 SIM_BENCH = Path(__file__).resolve().parent.parent / "procedures" / "benches" / "sim.toml"

@@ -10,9 +10,9 @@ import bench.sim.plant as plant_mod
 from bench.sim.plant import IsolatorPlant, base_twist_about_reference, shift_twist
 from ident.dof import DOF_NAMES
 from ident.errors import GeometricallyUnstable
-from ident.formulation import system_matrices
-from ident.modes import modal_analysis
-from ident.transmissibility import transmissibility_response
+from ident.model.formulation import system_matrices
+from ident.model.modes import modal_analysis
+from ident.model.transmissibility import transmissibility_response
 
 DT = 1.0 / 4000.0
 DOF_INDEX = {name: i for i, name in enumerate(DOF_NAMES)}
@@ -179,7 +179,7 @@ def test_plant_base_input_and_payload_centre(paper_spec):
 
 @pytest.mark.parametrize("case", ["rigid-body", "paper", "broken-6"])
 def test_free_decay_reproduces_modal_analysis(paper_spec, case):
-    """Started on one mode (shape and eigenvalue from ident.modes), the plant rings at that mode only."""
+    """Started on one mode (shape and eigenvalue from ident.model.modes), the plant rings at that mode only."""
     iso = paper_spec.isolator.with_broken_leg(6) if case == "broken-6" else paper_spec.isolator
     sm = system_matrices(iso, "paper" if case == "paper" else "rigid-body")
     for mode in modal_analysis(sm).modes:

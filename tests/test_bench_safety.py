@@ -20,7 +20,7 @@ from bench.sim.clock import VirtualClock
 from bench.sim.devices import SimulatedBench
 from drivers.can import BusConfig, CanError, CanNetwork, RotaryStage, ShakerController, open_bus
 from drivers.can.stream import SensorNode, SensorStream
-from ident.isolator_file import IsolatorSpec, load_isolator
+from ident.model.isolator_file import IsolatorSpec, load_isolator
 
 SIM_BENCH = "procedures/benches/sim.toml"
 SPEC = load_isolator()

@@ -18,9 +18,9 @@ from bench.sim.sensors import (
     sample_group,
     specific_force,
 )
-from ident.formulation import system_matrices
-from ident.psd import G0
-from ident.transmissibility import transmissibility_response
+from ident.model.formulation import system_matrices
+from ident.model.psd import G0
+from ident.model.transmissibility import transmissibility_response
 
 # sensor x along platform −y, sensor y along platform +x, z up
 ROT = np.array([[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])

@@ -16,9 +16,9 @@ from bench.recording import Recording, read_recording, verify_raw_frames
 from bench.session import BenchSession, ExcitationRequest, SessionError, SessionResult
 from drivers.can.protocol import parse_amplitude
 from drivers.can.stream import SensorNode, decode_stream_frames
-from ident.formulation import system_matrices
-from ident.isolator_file import IsolatorSpec
-from ident.modes import modal_analysis
+from ident.model.formulation import system_matrices
+from ident.model.isolator_file import IsolatorSpec
+from ident.model.modes import modal_analysis
 from procedures.cli import main
 
 SIM_BENCH = Path(__file__).resolve().parent.parent / "procedures" / "benches" / "sim.toml"

@@ -32,7 +32,7 @@ from drivers.can import (
 )
 from drivers.can.errors import BusError
 from drivers.can.stream import SensorNode, SensorStream
-from ident.isolator_file import IsolatorSpec
+from ident.model.isolator_file import IsolatorSpec
 
 SIM_BENCH = "procedures/benches/sim.toml"
 

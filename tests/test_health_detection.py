@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from bench.sim.flight import FlightFault, FlightSimConfig, simulate_flight, write_flight_tlog
-from ident.formulation import system_matrices
 from ident.health.diagnosis import HealthResult
-from ident.modes import modal_analysis
+from ident.model.formulation import system_matrices
+from ident.model.modes import modal_analysis
 from procedures.health import FlightConfig, diagnose_arrays, load_flight, replay_file
 
 FAULT_AT = 5.0

@@ -7,7 +7,6 @@ import pytest
 from scipy.signal import StateSpace, lsim
 
 from bench.sim.flight import FlightSimConfig, simulate_flight
-from ident.formulation import system_matrices
 from ident.health.bank import (
     NoiseModel,
     fast_log_likelihoods,
@@ -21,7 +20,8 @@ from ident.health.diagnosis import default_noise, evidence_mask
 from ident.health.model import foh_discretise, modal_recursion, relative_model
 from ident.health.motion import ImuGeometry, align_imus, motion_channels
 from ident.health.posterior import SwitchingPrior, forward
-from ident.isolator_file import IsolatorSpec
+from ident.model.formulation import system_matrices
+from ident.model.isolator_file import IsolatorSpec
 
 
 def test_foh_discretisation_is_exact_for_piecewise_linear_input(paper_spec: IsolatorSpec) -> None:
@@ -61,9 +61,9 @@ def test_fast_bank_equals_filterpy_predict_update(paper_spec: IsolatorSpec) -> N
 
 def test_geometrically_unstable_hypothesis_is_reported() -> None:
     from ident.errors import GeometricallyUnstable
-    from ident.geometry import grouped_layout
-    from ident.isolator import Isolator
-    from ident.mass import MassProperties
+    from ident.model.geometry import grouped_layout
+    from ident.model.isolator import Isolator
+    from ident.model.mass import MassProperties
 
     layout = grouped_layout(n_groups=3, base_radius=0.5, payload_radius=0.44, height=0.1,
                             payload_angle_rad=np.radians(35), base_angle_rad=np.radians(20))

@@ -9,12 +9,12 @@ import pytest
 
 from bench.sim.flight import FlightFault, FlightSimConfig, simulate_flight
 from drivers.mavlink import TlogWriter, read_tlog
-from ident.formulation import system_matrices
 from ident.health.diagnosis import HealthConfig, HypothesisBank
 from ident.health.motion import ImuGeometry, align_imus, motion_channels
 from ident.health.tracks import frequency_tracks
-from ident.isolator_file import IsolatorSpec
-from ident.modes import modal_analysis
+from ident.model.formulation import system_matrices
+from ident.model.isolator_file import IsolatorSpec
+from ident.model.modes import modal_analysis
 from procedures.health import NO_STREAM, analyse_log, load_flight
 
 
@@ -49,8 +49,8 @@ def test_tracks_follow_the_model_and_show_the_broken_leg(paper_spec: IsolatorSpe
 
 
 def test_six_leg_bank_leaves_out_unstable_hypotheses(paper_spec: IsolatorSpec) -> None:
-    from ident.geometry import grouped_layout
-    from ident.isolator import Isolator
+    from ident.model.geometry import grouped_layout
+    from ident.model.isolator import Isolator
 
     layout = grouped_layout(n_groups=3, base_radius=0.5, payload_radius=0.44, height=0.1,
                             payload_angle_rad=np.radians(35), base_angle_rad=np.radians(20))

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ident.comparison import model_transmissibility_at_payload_centre
-from ident.frf import MeasuredFRF
-from ident.uff import write_uff
+from ident.identification.comparison import model_transmissibility_at_payload_centre
+from ident.identification.frf import MeasuredFRF
+from ident.identification.uff import write_uff
 from procedures.cli import main
 
 ISO = str(Path(__file__).resolve().parent.parent / "procedures" / "isolators" / "paper.toml")

@@ -6,8 +6,7 @@ import numpy as np
 import pytest
 
 from ident.errors import InputError
-from ident.formulation import system_matrices
-from ident.frf import (
+from ident.identification.frf import (
     CrossSpectra,
     DrivePhase,
     random_frf,
@@ -16,6 +15,8 @@ from ident.frf import (
     uniform_chunks,
 )
 from ident.kinematics import PlatformKinematics
+from ident.model.formulation import system_matrices
+from ident.model.transmissibility import transmissibility_response
 from ident.simulate import (
     SensorImperfections,
     default_sensors,
@@ -24,7 +25,6 @@ from ident.simulate import (
     simulate_sensors,
     stepped_sine,
 )
-from ident.transmissibility import transmissibility_response
 
 IMPERFECT = SensorImperfections(accel_noise=0.02, gyro_noise=0.002, accel_lsb=0.0048, gyro_lsb=0.00027,
                                 frame_loss=0.01, frame_samples=8)

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from ident.errors import InputError
-from ident.frf import DrivePhase, lockin_phasors, sweep_blocks
+from ident.identification.frf import DrivePhase, lockin_phasors, sweep_blocks
+from ident.identification.signals import SensorSamples
 from ident.kinematics import (
     PlatformKinematics,
     Sensor,
@@ -16,7 +17,6 @@ from ident.kinematics import (
     shift_twist,
 )
 from ident.linalg import rotation_z
-from ident.signals import SensorSamples
 from ident.simulate import base_twist_to_reference, default_sensors, sensor_readings
 
 

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from ident.dof import DOF_NAMES
-from ident.formulation import system_matrices
-from ident.frf import MeasuredFRF
-from ident.modal import estimate_modes, lsfd, peak_picking, plscf
-from ident.modes import modal_analysis
-from ident.stabilization import mac_matrix
-from ident.transmissibility import transmissibility_response
+from ident.identification.frf import MeasuredFRF
+from ident.identification.modal import estimate_modes, lsfd, peak_picking, plscf
+from ident.identification.stabilization import mac_matrix
+from ident.model.formulation import system_matrices
+from ident.model.modes import modal_analysis
+from ident.model.transmissibility import transmissibility_response
 
 
 def _noisy(h: np.ndarray, level: float, seed: int) -> np.ndarray:

@@ -11,11 +11,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ident.formulation import system_matrices
-from ident.modal import estimate_modes
-from ident.modes import modal_analysis
-from ident.uff import read_uff
-from ident.updating import update_legs
+from ident.identification.modal import estimate_modes
+from ident.identification.uff import read_uff
+from ident.identification.updating import update_legs
+from ident.model.formulation import system_matrices
+from ident.model.modes import modal_analysis
 from procedures.cli import main
 from procedures.recording_analysis import frf_from_recordings, run_inputs
 
@@ -85,7 +85,7 @@ def test_six_axes_modes_match_the_simulated_plant(intact_runs: list[Path], paper
         # 30 Hz, where f_d = f_n √(1 − ζ²) amplifies the damping error by ζ²/(1 − ζ²) ≈ 2.6)
         assert abs(m.damped_hz / t.damped_hz - 1) < 5e-3, (m.dof, m.damped_hz, t.damped_hz)
     # The simulated plant is the rigid-body model: the comparison says so.
-    from ident.comparison import compare_formulations
+    from ident.identification.comparison import compare_formulations
 
     cmp = compare_formulations(est, paper_spec.isolator, frf)
     assert cmp.better == "rigid-body" and cmp.metric == "frf_chi2" and cmp.factor > 100

@@ -10,10 +10,10 @@ import pytest
 import pyuff
 
 from ident.errors import InputError
-from ident.formulation import system_matrices
-from ident.frf import MeasuredFRF
-from ident.transmissibility import transmissibility_response
-from ident.uff import read_uff, write_csv, write_uff
+from ident.identification.frf import MeasuredFRF
+from ident.identification.uff import read_uff, write_csv, write_uff
+from ident.model.formulation import system_matrices
+from ident.model.transmissibility import transmissibility_response
 
 
 @pytest.fixture(scope="module")

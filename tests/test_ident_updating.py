@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ident.comparison import compare_formulations, model_transmissibility_at_payload_centre
-from ident.frf import MeasuredFRF
-from ident.modal import estimate_modes
-from ident.updating import update_legs
+from ident.identification.comparison import compare_formulations, model_transmissibility_at_payload_centre
+from ident.identification.frf import MeasuredFRF
+from ident.identification.modal import estimate_modes
+from ident.identification.updating import update_legs
 
 
 def _noisy(h: np.ndarray, seed: int) -> np.ndarray:

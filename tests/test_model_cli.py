@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from ident.errors import InputError
-from ident.isolator_file import default_isolator_path, load_isolator
+from ident.model.isolator_file import default_isolator_path, load_isolator
 from procedures.cli import main
 
 PAPER = default_isolator_path().read_text()

@@ -8,12 +8,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from ident.errors import GeometricallyUnstable
-from ident.formulation import system_matrices
-from ident.geometry import grouped_layout
-from ident.isolator import Isolator
-from ident.isolator_file import IsolatorSpec
-from ident.mass import MassProperties
-from ident.modes import modal_analysis
+from ident.model.formulation import system_matrices
+from ident.model.geometry import grouped_layout
+from ident.model.isolator import Isolator
+from ident.model.isolator_file import IsolatorSpec
+from ident.model.mass import MassProperties
+from ident.model.modes import modal_analysis
 
 
 def _six_leg() -> Isolator:
@@ -90,7 +90,7 @@ def test_n_group_layouts_have_n_pairs_and_six_modes(groups: int) -> None:
 
 
 def test_explicit_point_layout_equals_grouped_one(paper_spec: IsolatorSpec) -> None:
-    from ident.geometry import LegLayout
+    from ident.model.geometry import LegLayout
 
     lay = paper_spec.isolator.layout
     explicit = LegLayout(lay.base_points.copy(), lay.payload_points.copy(), lay.height)

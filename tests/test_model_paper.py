@@ -7,10 +7,10 @@ import pytest
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
-from ident.formulation import geometry_matrix, system_matrices
-from ident.geometry import grouped_layout, layout_condition_radii
-from ident.isolator_file import IsolatorSpec
-from ident.modes import modal_analysis
+from ident.model.formulation import geometry_matrix, system_matrices
+from ident.model.geometry import grouped_layout, layout_condition_radii
+from ident.model.isolator_file import IsolatorSpec
+from ident.model.modes import modal_analysis
 
 TABLE_2 = {  # paper formulation: damped frequency (Hz), damping ratio, as printed
     "frequencies": [6.23, 6.24, 6.87, 14.04, 15.13, 20.07],
@@ -48,7 +48,7 @@ def test_layout_condition_gives_the_papers_payload_radius() -> None:
     # at the smaller root A15 vanishes too; away from both it does not
     for r, vanishes in ((smaller, True), (0.47, False)):
         lay = grouped_layout(4, 0.5, r, 0.1, np.radians(35), np.radians(20))
-        from ident.formulation import jacobian
+        from ident.model.formulation import jacobian
 
         j = jacobian(lay, np.array([0, 0, 0.1]))
         a15 = (j.T @ j)[0, 4]

@@ -7,13 +7,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from ident.formulation import system_matrices
-from ident.isolator_file import IsolatorSpec
-from ident.line_of_sight import line_of_sight_report
-from ident.psd import AccelerationPSD
-from ident.random_vibration import random_response, random_response_time_domain
-from ident.transmissibility import paper_band_hz, transmissibility_direct, transmissibility_response
-from ident.wind import wind_response
+from ident.model.formulation import system_matrices
+from ident.model.isolator_file import IsolatorSpec
+from ident.model.line_of_sight import line_of_sight_report
+from ident.model.psd import AccelerationPSD
+from ident.model.random_vibration import random_response, random_response_time_domain
+from ident.model.transmissibility import paper_band_hz, transmissibility_direct, transmissibility_response
+from ident.model.wind import wind_response
 
 
 def test_paper_band_limits() -> None:

@@ -8,9 +8,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ident.comparison import model_transmissibility_at_payload_centre
-from ident.frf import MeasuredFRF
-from ident.isolator_file import IsolatorSpec
+from ident.identification.comparison import model_transmissibility_at_payload_centre
+from ident.identification.frf import MeasuredFRF
+from ident.model.isolator_file import IsolatorSpec
 from procedures.acceptance import analyse, judge_analysis
 from procedures.acceptance_report import write_report
 from procedures.procedure_file import load_procedure

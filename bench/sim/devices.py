@@ -43,9 +43,9 @@ from bench.sim.sensors import SensorSpec, SimulatedSensor, base_platform_motion
 from drivers.can.protocol import Codec
 from drivers.can.stream_codec import StreamCodec
 from ident.errors import InputError
-from ident.formulation import system_matrices
-from ident.isolator import Isolator
-from ident.psd import AccelerationPSD
+from ident.model.formulation import system_matrices
+from ident.model.isolator import Isolator
+from ident.model.psd import AccelerationPSD
 
 FloatArray = NDArray[np.floating[Any]]
 

@@ -31,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from bench.errors import BenchError
 from ident.dof import DOF_NAMES, ROTATIONS, TRANSLATIONS
-from ident.psd import G0, AccelerationPSD
+from ident.model.psd import G0, AccelerationPSD
 
 FloatArray = NDArray[np.float64]
 Unit = Literal["g", "mm", "deg"]

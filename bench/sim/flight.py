@@ -39,13 +39,13 @@ from scipy.signal import resample_poly
 
 from bench.errors import BenchError
 from drivers.mavlink.writer import TlogWriter
-from ident.formulation import system_matrices
 from ident.health.blas import single_threaded_blas
 from ident.health.model import foh_discretise, modal_recursion, relative_model
-from ident.isolator import Isolator
-from ident.isolator_file import IsolatorSpec
 from ident.linalg import FloatArray
-from ident.psd import G0, AccelerationPSD
+from ident.model.formulation import system_matrices
+from ident.model.isolator import Isolator
+from ident.model.isolator_file import IsolatorSpec
+from ident.model.psd import G0, AccelerationPSD
 
 
 class FlightSpecError(BenchError):

@@ -36,7 +36,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.linalg import expm
 from scipy.signal import cont2discrete, lfilter
 
-from ident.formulation import SystemMatrices
+from ident.model.formulation import SystemMatrices
 
 FloatArray = NDArray[np.float64]
 

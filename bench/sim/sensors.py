@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from bench.errors import BenchError
 from drivers.samples import SampleBlock
-from ident.psd import G0
+from ident.model.psd import G0
 
 FloatArray = NDArray[np.float64]
 Platform = Literal["base", "payload"]

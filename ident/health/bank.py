@@ -21,10 +21,10 @@ from scipy.linalg import solve_discrete_are, solve_triangular
 from scipy.signal import lfilter
 
 from ident.errors import InputError
-from ident.formulation import system_matrices
 from ident.health.model import foh_discretise, modal_recursion, relative_model
-from ident.isolator import Isolator
 from ident.linalg import FloatArray
+from ident.model.formulation import system_matrices
+from ident.model.isolator import Isolator
 
 State = Literal["intact", "leg_broken", "leg_degraded"]
 

@@ -21,8 +21,8 @@ from ident.health.bank import (
 from ident.health.blas import single_threaded_blas
 from ident.health.motion import MotionChannels
 from ident.health.posterior import SwitchingPrior, forward
-from ident.isolator import Isolator
 from ident.linalg import FloatArray
+from ident.model.isolator import Isolator
 
 
 def default_noise() -> NoiseModel:

@@ -20,8 +20,8 @@ import numpy as np
 from scipy.linalg import expm
 from scipy.signal import lfilter
 
-from ident.formulation import SystemMatrices
 from ident.linalg import FloatArray
+from ident.model.formulation import SystemMatrices
 
 
 @dataclass(frozen=True)

@@ -17,12 +17,12 @@ from filterpy.kalman import KalmanFilter
 from numpy.typing import NDArray
 
 from ident.dof import DOF_NAMES
-from ident.formulation import SystemMatrices, system_matrices
 from ident.health.blas import single_threaded_blas
 from ident.health.motion import MotionChannels
-from ident.isolator import Isolator
 from ident.linalg import FloatArray
-from ident.modes import modal_analysis
+from ident.model.formulation import SystemMatrices, system_matrices
+from ident.model.isolator import Isolator
+from ident.model.modes import modal_analysis
 
 
 @dataclass(frozen=True)

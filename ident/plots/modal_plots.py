@@ -11,9 +11,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ident.frf import MeasuredFRF  # noqa: E402
+from ident.identification.frf import MeasuredFRF  # noqa: E402
+from ident.identification.modal import ModalEstimate, cmif  # noqa: E402
 from ident.linalg import ComplexArray, FloatArray  # noqa: E402
-from ident.modal import ModalEstimate, cmif  # noqa: E402
 
 _MARKERS = {"o": ("o", "0.7", "new"), "f": ("x", "tab:orange", "stable f"), "d": ("+", "tab:blue", "stable f, ζ"),
             "v": ("^", "tab:purple", "stable f, vector"), "s": ("s", "tab:green", "stable f, ζ, vector")}

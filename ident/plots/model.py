@@ -8,8 +8,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ident.dof import DOF_NAMES
-from ident.transmissibility import FrequencyResponse
-from ident.wind import WindResponse
+from ident.model.transmissibility import FrequencyResponse
+from ident.model.wind import WindResponse
 
 
 def transmissibility_plot(responses: Sequence[FrequencyResponse], column: str | None = None) -> Figure:

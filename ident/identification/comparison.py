@@ -13,7 +13,7 @@ Which formulation fits better is decided by two stated metrics, each computed fo
 
 ``frf_chi2``
     Mean over lines and elements of |H_meas − H_model|²/σ², σ the measurement noise of each line and
-    element estimated from the data (:func:`ident.modal.noise_sigma`, dense lines only, ≥ 200): about 1
+    element estimated from the data (:func:`ident.identification.modal.noise_sigma`, dense lines only, ≥ 200): about 1
     for a model that explains the data to within their noise.
 
 The verdict ranks by ``frf_chi2`` when available, else ``frf_residual_db`` when an FRF is available
@@ -28,15 +28,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from ident.dof import DOF_NAMES
-from ident.formulation import FORMULATIONS, system_matrices
-from ident.frf import MeasuredFRF
-from ident.isolator import Isolator
+from ident.identification.frf import MeasuredFRF
+from ident.identification.modal import ModalEstimate, noise_sigma
+from ident.identification.stabilization import mac_matrix
 from ident.kinematics import shift_matrix
 from ident.linalg import ComplexArray, FloatArray
-from ident.modal import ModalEstimate, noise_sigma
-from ident.modes import modal_analysis
-from ident.stabilization import mac_matrix
-from ident.transmissibility import transmissibility_direct
+from ident.model.formulation import FORMULATIONS, system_matrices
+from ident.model.isolator import Isolator
+from ident.model.modes import modal_analysis
+from ident.model.transmissibility import transmissibility_direct
 
 
 @dataclass(frozen=True)

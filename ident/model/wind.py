@@ -7,9 +7,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from ident.errors import InputError
-from ident.formulation import SystemMatrices
 from ident.linalg import FloatArray
 from ident.lti import simulate_lti
+from ident.model.formulation import SystemMatrices
 
 
 @dataclass(frozen=True)

@@ -28,11 +28,11 @@ import numpy as np
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
-from ident.formulation import DEFAULT_FORMULATION, system_matrices
-from ident.frf import MeasuredFRF
-from ident.isolator import Isolator
+from ident.identification.frf import MeasuredFRF
 from ident.kinematics import shift_matrix
 from ident.linalg import FloatArray
+from ident.model.formulation import DEFAULT_FORMULATION, system_matrices
+from ident.model.isolator import Isolator
 
 BROKEN_BELOW = 0.10
 DEGRADED_BELOW = 0.90

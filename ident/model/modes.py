@@ -8,8 +8,8 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ident.dof import DOF_NAMES
-from ident.formulation import Formulation, Reference, SystemMatrices
 from ident.linalg import ComplexArray, FloatArray
+from ident.model.formulation import Formulation, Reference, SystemMatrices
 
 
 @dataclass(frozen=True)

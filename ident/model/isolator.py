@@ -8,9 +8,9 @@ from typing import Literal
 import numpy as np
 
 from ident.errors import InputError
-from ident.geometry import LegLayout
 from ident.linalg import FloatArray
-from ident.mass import MassProperties
+from ident.model.geometry import LegLayout
+from ident.model.mass import MassProperties
 
 LegState = Literal["intact", "degraded", "broken"]
 

@@ -9,7 +9,7 @@ Poles
     p_min … p_max is solved from one set of normal equations (leading sub-blocks).  Poly-reference
     means an m-fold repeated pole appears as m poles with independent participation vectors.
 Selection
-    :mod:`ident.stabilization` labels the poles and selects physical ones.
+    :mod:`ident.identification.stabilization` labels the poles and selects physical ones.
 Shapes
     Least squares in the frequency domain: H(ω) = Σ_k R_k/(iω − λ_k) + R_k*/(iω − λ_k*) + UR + LR/(iω)²
     with one full residue matrix R_k (n_out × n_in) per distinct pole, a real upper residual UR and
@@ -33,15 +33,15 @@ from scipy.signal import find_peaks
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
-from ident.frf import MeasuredFRF
-from ident.linalg import ComplexArray, FloatArray
-from ident.stabilization import (
+from ident.identification.frf import MeasuredFRF
+from ident.identification.stabilization import (
     OrderPoles,
     PoleCluster,
     StabilizationDiagram,
     label_stability,
     select_physical_poles,
 )
+from ident.linalg import ComplexArray, FloatArray
 
 # ------------------------------------------------------------------------------------------ pLSCF
 

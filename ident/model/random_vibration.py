@@ -14,11 +14,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.dof import DOF_NAMES
-from ident.formulation import Formulation, SystemMatrices
 from ident.linalg import FloatArray
 from ident.lti import simulate_lti
-from ident.psd import G0, AccelerationPSD, Interpolation
-from ident.transmissibility import transmissibility_response
+from ident.model.formulation import Formulation, SystemMatrices
+from ident.model.psd import G0, AccelerationPSD, Interpolation
+from ident.model.transmissibility import transmissibility_response
 
 
 @dataclass(frozen=True)

@@ -16,9 +16,9 @@ import numpy as np
 
 from ident.dof import DOF_NAMES
 from ident.errors import GeometricallyUnstable, InputError
-from ident.geometry import LegLayout
-from ident.isolator import Isolator
 from ident.linalg import FloatArray
+from ident.model.geometry import LegLayout
+from ident.model.isolator import Isolator
 
 Formulation = Literal["paper", "rigid-body"]
 Reference = Literal["payload-centre", "com", "point"]

@@ -13,13 +13,13 @@ import numpy as np
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
-from ident.geometry import LegLayout, grouped_layout
-from ident.isolator import Isolator
-from ident.mass import MassProperties
-from ident.optics import OpticalBand, TrackingWindow
-from ident.psd import AccelerationPSD, Interpolation
+from ident.model.geometry import LegLayout, grouped_layout
+from ident.model.isolator import Isolator
+from ident.model.mass import MassProperties
+from ident.model.optics import OpticalBand, TrackingWindow
+from ident.model.psd import AccelerationPSD, Interpolation
+from ident.model.wind import WindCase
 from ident.toml_fields import REQUIRED, Fields, load_toml
-from ident.wind import WindCase
 
 
 @dataclass(frozen=True)
@@ -54,7 +54,7 @@ class IsolatorSpec:
 
 def default_isolator_path() -> Path:
     """Path of the shipped paper isolator, ``procedures/isolators/paper.toml``."""
-    return Path(__file__).resolve().parent.parent / "procedures" / "isolators" / "paper.toml"
+    return Path(__file__).resolve().parents[2] / "procedures" / "isolators" / "paper.toml"
 
 
 def _layout(geo: Fields) -> LegLayout:

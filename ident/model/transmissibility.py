@@ -8,8 +8,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.dof import DOF_NAMES
-from ident.formulation import Formulation, Reference, SystemMatrices
 from ident.linalg import ComplexArray, FloatArray
+from ident.model.formulation import Formulation, Reference, SystemMatrices
 
 PAPER_BAND_RAD_S: tuple[float, float] = (1.0, 3162.0)
 

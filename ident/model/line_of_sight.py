@@ -8,12 +8,12 @@ import numpy as np
 
 from ident.dof import ROTATIONS
 from ident.errors import GeometricallyUnstable
-from ident.formulation import DEFAULT_FORMULATION, system_matrices
-from ident.isolator import Isolator
 from ident.linalg import FloatArray
-from ident.optics import OpticalBand, TrackingWindow
-from ident.psd import AccelerationPSD
-from ident.random_vibration import random_response
+from ident.model.formulation import DEFAULT_FORMULATION, system_matrices
+from ident.model.isolator import Isolator
+from ident.model.optics import OpticalBand, TrackingWindow
+from ident.model.psd import AccelerationPSD
+from ident.model.random_vibration import random_response
 
 
 @dataclass(frozen=True)

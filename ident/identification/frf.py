@@ -31,11 +31,11 @@ from scipy.signal import get_window, hilbert
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
+from ident.identification.signals import SensorSamples, split_platforms
 from ident.kinematics import G0 as G0_TILT
 from ident.kinematics import PlatformKinematics, shift_matrix
 from ident.linalg import ComplexArray, FloatArray
-from ident.signals import SensorSamples, split_platforms
-from ident.transmissibility import FrequencyResponse
+from ident.model.transmissibility import FrequencyResponse
 
 # ------------------------------------------------------------------------------------------ data
 
