@@ -157,7 +157,7 @@ class SensorConfig:
     clock_ppm: float = 0.0
 
     def as_json(self) -> dict[str, object]:
-        """The entry of the recording's ``sensors`` metadata (CONTRACTS.md)."""
+        """The entry of the recording's ``sensors`` metadata (docs/contracts.md)."""
         return {"name": self.name, "platform": self.platform, "position_m": self.position_m.tolist(),
                 "orientation": self.orientation.tolist(), "accel": True, "gyro": self.gyro,
                 "sample_rate_hz": self.sample_rate_hz, "node": self.node}

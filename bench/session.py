@@ -123,7 +123,7 @@ class ExcitationRequest:
         return self.duration_s
 
     def to_json(self) -> dict[str, Any]:
-        """The recording's ``excitation`` metadata (CONTRACTS.md)."""
+        """The recording's ``excitation`` metadata (docs/contracts.md)."""
         return {"axis": self.axis, "kind": self.kind, "from_hz": self.from_hz, "to_hz": self.to_hz,
                 "rate_oct_per_min": self.rate_oct_per_min if self.kind == "sweep" else None,
                 "amplitude": self.amplitude.value, "unit": self.amplitude.unit, "spacing": self.spacing,

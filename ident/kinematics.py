@@ -1,6 +1,6 @@
 """Rigid-body 6-DOF motion of a platform from triaxial accelerometers and gyros (least squares).
 
-Sensor model (CONTRACTS.md): a sensor at r (m, platform axes, about the platform centre) with
+Sensor model (docs/contracts.md): a sensor at r (m, platform axes, about the platform centre) with
 orientation R (columns = sensor axes in platform axes) on a platform moving with the small twist
 X = [x, θ] about its centre reads
 

@@ -4,7 +4,7 @@ Used to generate test signals through the exact model (swept sines, stepped sine
 bench: the state equation M q̈ + C (q̇ − ṗ) + K (q − p) = 0 is integrated exactly for inputs that are
 linear between samples (first-order hold), mode by mode with :func:`scipy.signal.lfilter`.
 
-Sensor readings follow the sensor model of CONTRACTS.md: an accelerometer at r with orientation R
+Sensor readings follow the sensor model of docs/contracts.md: an accelerometer at r with orientation R
 reads f = Rᵀ (ẍ + θ̈ × r + g0 e_z − g0 (θ × e_z)), a gyro reads Rᵀ θ̇, both for the platform twist
 X = [x, θ] about the platform's own centre.
 """

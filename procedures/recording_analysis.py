@@ -1,6 +1,6 @@
 """From bench recordings (MCAP) to identification inputs: sensors, drive phase, FRF matrices.
 
-A recording carries everything its analysis needs (CONTRACTS.md): the sensors' geometry
+A recording carries everything its analysis needs (docs/contracts.md): the sensors' geometry
 (``sensors`` metadata), the isolator (``isolator`` metadata, TOML text), the excitation
 (``excitation`` metadata: axis, kind sweep|stepped|random, band) and the drive controller's status
 trace (device ``shaker`` for Tx/Ty/Tz, ``stage`` for Rx/Ry/Rz, field ``frequency_hz``).

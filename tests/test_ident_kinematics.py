@@ -29,7 +29,7 @@ def _harmonic_twist(amp: np.ndarray, f_hz: float, t: np.ndarray) -> tuple[np.nda
 
 @pytest.mark.parametrize("f_hz", [1.5, 12.0])
 def test_time_domain_sensor_model_and_frequency_solver_agree(f_hz: float) -> None:
-    """Readings built from the CONTRACTS formula in time (incl. gravity tilt) give back the twist."""
+    """Readings built from the docs/contracts.md formula in time (incl. gravity tilt) give back the twist."""
     rng = np.random.default_rng(3)
     amp_b = (rng.standard_normal(6) + 1j * rng.standard_normal(6)) * np.array([1e-3] * 3 + [5e-3] * 3)
     amp_p = (rng.standard_normal(6) + 1j * rng.standard_normal(6)) * np.array([1e-3] * 3 + [5e-3] * 3)
@@ -78,7 +78,7 @@ def test_bad_sensor_geometry_is_an_input_error() -> None:
 
 
 def test_rotary_stage_about_base_centre_maps_to_reference_point() -> None:
-    """CONTRACTS: p = [x_B + θ_B × (h e_z), θ_B]."""
+    """docs/contracts.md: p = [x_B + θ_B × (h e_z), θ_B]."""
     h = 0.1
     x_b = np.array([0.0, 0.0, 0.0, 0.01, -0.02, 0.03])
     p = base_centre_to_reference(x_b, h)

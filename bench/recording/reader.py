@@ -460,7 +460,7 @@ def _concat_blocks(blocks: list[SampleBlock]) -> tuple[Any, Any, Any, Any, int]:
 
 @dataclass(frozen=True)
 class Recording:
-    """An isobench session recording, read back (CONTRACTS.md).
+    """An isobench session recording, read back (docs/contracts.md).
 
     Attributes
     ----------

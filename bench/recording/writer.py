@@ -115,7 +115,7 @@ class SessionRecorder:
     target : path or binary stream
         File to create (replaced if present) or a writable binary stream (``BytesIO`` …; left open).
     metadata : mapping of str to str (or JSON-able values)
-        Session metadata (CONTRACTS.md: ``isobench.kind``, ``bench_config``, ``isolator``,
+        Session metadata (docs/contracts.md: ``isobench.kind``, ``bench_config``, ``isolator``,
         ``excitation``, ``faults``, ``sim``, ``sensors``); non-string values are stored as JSON.
         ``isobench.kind`` defaults to ``"bench-session"``.
     attachments : mapping of str to bytes or str

@@ -519,7 +519,7 @@ class SineSweep(_SineProgramme):
         return self.motion(time_s).frequency_hz
 
     def to_json(self) -> dict[str, object]:
-        """The ``excitation`` metadata of CONTRACTS.md."""
+        """The ``excitation`` metadata of docs/contracts.md."""
         return {"axis": self.axis, "kind": "sweep", "sweep": self.sweep, "from_hz": self.from_hz,
                 "to_hz": self.to_hz,
                 "rate_oct_per_min": self.rate if self.sweep == "log" else None,
@@ -590,7 +590,7 @@ class SteppedSine(_SineProgramme):
         return [(s.f_a, s.t0, s.t0 + s.duration) for s in self.segments if s.state == "dwell"]
 
     def to_json(self) -> dict[str, object]:
-        """The ``excitation`` metadata of CONTRACTS.md."""
+        """The ``excitation`` metadata of docs/contracts.md."""
         return {"axis": self.axis, "kind": "stepped", "from_hz": self.frequencies[0],
                 "to_hz": self.frequencies[-1], "frequencies_hz": list(self.frequencies),
                 "rate_oct_per_min": None, "settle_s": self.settle_s, "dwell_s": self.dwell_s,
@@ -718,7 +718,7 @@ class RandomExcitation(Excitation):
         return replace(self, envelope=env, aborted_at_s=t_a, total_s=min(self.total_s, t_a + duration_s))
 
     def to_json(self) -> dict[str, object]:
-        """The ``excitation`` metadata of CONTRACTS.md."""
+        """The ``excitation`` metadata of docs/contracts.md."""
         assert self.psd is not None
         return {"axis": self.axis, "kind": "random", "from_hz": float(self.psd.frequencies_hz[0]),
                 "to_hz": float(self.psd.frequencies_hz[-1]), "rate_oct_per_min": None,

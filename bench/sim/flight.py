@@ -1,6 +1,6 @@
 """Simulated flights: base vibration, manoeuvres and gravity, the isolator's answer, two IMUs, a real tlog.
 
-Physics (DESIGN.md §2, CONTRACTS.md sensor physics)
+Physics (DESIGN.md §2, docs/contracts.md sensor physics)
     The base platform moves with translational acceleration a_B(t) (random vibration drawn from the
     isolator file's ``[random_vibration]`` PSD, plus slow manoeuvre accelerations) and small rotations
     θ_B(t) (slow manoeuvres).  The model input is the base twist about the payload centre,

@@ -135,7 +135,7 @@ def base_twist_about_reference(base_twist_b: ArrayLike, height_m: float,
     """Base twist about the base platform centre B → about the model's reference point.
 
     The model's reference point r is given in frame P; at rest it lies at B + [0, 0, h] + r, so
-    p = [x_B + θ_B × (h e_z + r), θ_B] (CONTRACTS.md).
+    p = [x_B + θ_B × (h e_z + r), θ_B] (docs/contracts.md).
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-"""Simulated triaxial accelerometers and gyros on the base and payload platforms (CONTRACTS.md).
+"""Simulated triaxial accelerometers and gyros on the base and payload platforms (docs/contracts.md).
 
 A sensor at position r (platform frame, about the platform centre) with orientation R (columns: the
 sensor's axes in platform axes) on a platform moving with twist X = [x, θ] about its centre reads
@@ -166,7 +166,7 @@ class SensorSpec:
             object.__setattr__(self, label, b)
 
     def to_metadata(self) -> dict[str, object]:
-        """The recording's ``sensors`` entry (CONTRACTS.md)."""
+        """The recording's ``sensors`` entry (docs/contracts.md)."""
         return {"name": self.name, "platform": self.platform, "position_m": self.position_m.tolist(),
                 "orientation": self.orientation.tolist(), "accel": self.accel, "gyro": self.gyro,
                 "sample_rate_hz": self.sample_rate_hz}
@@ -174,7 +174,7 @@ class SensorSpec:
 
 def specific_force(position_m: ArrayLike, orientation: ArrayLike, twist: ArrayLike,
                    accel: ArrayLike) -> FloatArray:
-    """Ideal accelerometer reading (n, 3) in sensor axes (CONTRACTS.md), without errors.
+    """Ideal accelerometer reading (n, 3) in sensor axes (docs/contracts.md), without errors.
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """Base and payload IMU samples → the model's base input p̈ and payload measurements, on one time grid.
 
-Conventions (CONTRACTS.md): an accelerometer at r (platform axes, about its platform's centre) with
+Conventions (docs/contracts.md): an accelerometer at r (platform axes, about its platform's centre) with
 orientation R reads f = Rᵀ (ẍ + θ̈ × r + g0 e_z − g0 θ × e_z); a gyro reads Rᵀ θ̇.  The model's twists are
 about its reference point ρ (payload frame; the payload centre for the rigid-body default), the base twist
 being p = [x_B + θ_B × (h e_z + ρ), θ_B].
