@@ -5,6 +5,7 @@ Used by every description file of the project (isolator, bench, flight, procedur
 
 from __future__ import annotations
 
+import difflib
 import tomllib
 from collections.abc import Sequence
 from pathlib import Path
@@ -103,13 +104,16 @@ class Fields:
             raise self.error(key, f"must be ≤ {maximum:g}, got {value!r}")
         return x
 
-    def integer(self, key: str, default: Any = REQUIRED, *, minimum: int | None = None) -> int:
-        """An integer, optionally with a lower bound."""
+    def integer(self, key: str, default: Any = REQUIRED, *, minimum: int | None = None,
+                maximum: int | None = None) -> int:
+        """An integer, optionally with lower and upper bounds."""
         value = self._get(key, default)
         if isinstance(value, bool) or not isinstance(value, int):
             raise self.error(key, f"expected an integer, got {value!r}")
         if minimum is not None and value < minimum:
             raise self.error(key, f"must be ≥ {minimum}, got {value}")
+        if maximum is not None and value > maximum:
+            raise self.error(key, f"must be ≤ {maximum}, got {value}")
         return int(value)
 
     def string(self, key: str, default: Any = REQUIRED, *, choices: Sequence[str] | None = None) -> str:
@@ -164,7 +168,9 @@ class Fields:
         return list(value)
 
     def reject_unknown(self, allowed: Sequence[str]) -> None:
-        """Fail on keys that are not in ``allowed`` (catches typos)."""
+        """Fail on keys that are not in ``allowed`` (catches typos), suggesting the nearest valid key."""
         for key in self.data:
             if key not in allowed:
-                raise self.error(key, f"unknown field (expected one of {', '.join(allowed)})")
+                near = difflib.get_close_matches(key, list(allowed), n=1, cutoff=0.6)
+                hint = f"did you mean {near[0]!r}? " if near else ""
+                raise self.error(key, f"unknown field ({hint}expected one of {', '.join(allowed)})")

@@ -156,9 +156,9 @@ def _path(root: Fields, key: str, base: Path, default: Any = None) -> Path | Non
     return p
 
 
-def _limits(t: Fields, base: AcceptanceLimits) -> AcceptanceLimits:
+def _limits(t: Fields, base: AcceptanceLimits, *, variant: bool = False) -> AcceptanceLimits:
     t.reject_unknown(("frequency_tolerance", "damping_tolerance", "mac_min", "leg_stiffness_tolerance",
-                      "cross_coupling_max_db", "envelopes", "variants"))
+                      "cross_coupling_max_db", "envelopes") + (() if variant else ("variants",)))
     envelopes = base.envelopes
     if t.has("envelopes"):
         envs = []
@@ -263,8 +263,10 @@ def load_procedure(path: str | Path, variant: str | None = None) -> Procedure:
         raise InputError(f"{p}: acceptance.variants: no variant {variant!r} (defined: {', '.join(variants) or 'none'})")
     if not chosen and isolator.stem in variants:
         chosen = isolator.stem
+    # Every variant is validated, not only the one chosen: a typo in another variant is still a typo.
+    variant_limits = {name: _limits(variants_t.table(name), limits, variant=True) for name in variants}
     if chosen:
-        limits = _limits(variants_t.table(chosen), limits)
+        limits = variant_limits[chosen]
     return Procedure(
         path=p, sha256=hashlib.sha256(p.read_bytes()).hexdigest(), name=root.string("name", p.stem),
         description=root.string("description", ""), isolator=isolator, bench=_path(root, "bench", base),
