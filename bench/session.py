@@ -25,7 +25,7 @@ from tqdm import tqdm
 
 from bench.config import BenchConfig
 from bench.errors import BenchError
-from bench.faults import Fault, apply_leg_faults
+from bench.faults import BENCH, Fault, apply_leg_faults, check_faults
 from bench.recording import SessionRecorder
 from bench.safety import SafetySupervisor
 from bench.sim.clock import RealTimeRunner, VirtualClock
@@ -190,7 +190,8 @@ class BenchSession:
     isolator : IsolatorSpec, optional
         The isolator on the bench (default: the bench file's ``sim.isolator`` or the paper's).
     faults : sequence of Fault
-        Faults injected in the simulation (leg faults change the simulated isolator).
+        Faults injected in the simulation (leg faults change the simulated isolator); each must apply to
+        :data:`bench.faults.BENCH` and name a leg the isolator has.
     seed : int
         Seed of the simulation.
     realtime : bool
@@ -214,6 +215,7 @@ class BenchSession:
         self.max_step_s = max_step_s
         if not simulate and self.faults:
             raise SessionError("faults can only be injected into a simulated bench (--sim)")
+        check_faults(self.faults, BENCH, self.isolator.isolator.n_legs)
         if not simulate and config.bus.interface == "virtual":
             raise SessionError(f"{config.source}: bus interface 'virtual' has no devices: run with --sim")
 

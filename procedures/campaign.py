@@ -30,7 +30,7 @@ from tqdm import tqdm
 
 from bench.config import load_bench_config
 from bench.errors import BenchError
-from bench.faults import parse_faults
+from bench.faults import BENCH, parse_faults
 from bench.session import BenchSession, ExcitationRequest
 from ident.errors import InputError
 from ident.model.isolator_file import IsolatorSpec, load_isolator
@@ -143,7 +143,7 @@ def start_campaign(procedure_path: str | Path, directory: str | Path, *, simulat
                    variant: str | None = None) -> Path:
     """Create a campaign directory with its settings (nothing is run yet)."""
     proc = load_procedure(procedure_path, variant)
-    parse_faults(faults)  # validate before anything is written
+    parse_faults(faults, BENCH, load_isolator(proc.isolator).isolator.n_legs)  # validate before anything is written
     if faults and not simulate:
         raise InputError("--fault: faults can only be injected into the simulated bench (--sim)")
     bench_path = Path(bench) if bench is not None else proc.bench
@@ -194,7 +194,7 @@ def continue_campaign(directory: str | Path, *, progress: bool | None = None,
     spec = load_isolator(proc.isolator)
     bench = load_bench_config(settings.bench)
     unit = built_unit(spec, settings.leg_spread, settings.seed)
-    faults = parse_faults(settings.faults)
+    faults = parse_faults(settings.faults, BENCH, spec.isolator.n_legs)
     done = {c["run"] for c in state["completed"]}
     show = sys.stderr.isatty() if progress is None else progress
     overall = tqdm(total=len(proc.runs), initial=len(done), desc="campaign", unit="run", disable=not show,

@@ -16,7 +16,7 @@ import sys
 from pathlib import Path
 
 from bench.config import load_bench_config
-from bench.faults import parse_faults
+from bench.faults import BENCH, parse_faults
 from bench.session import BenchSession, ExcitationRequest, SessionError
 from drivers.can.protocol import parse_amplitude
 from ident.model.isolator_file import load_isolator
@@ -87,8 +87,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run_sweep(args: argparse.Namespace) -> int:
     """Handler of ``isobench bench sweep``."""
     amplitude = parse_amplitude(args.amplitude)
-    faults = parse_faults(args.fault)
     config = load_bench_config(args.bench or DEFAULT_BENCH)
+    isolator = load_isolator(args.isolator if args.isolator is not None else config.sim.isolator)
+    faults = parse_faults(args.fault, BENCH, isolator.isolator.n_legs)
     simulate = bool(args.sim) or config.bus.interface == "virtual"
     if args.output.exists() and args.output.is_dir():
         raise SessionError(f"{args.output}: is a directory, expected the recording's file name")
@@ -98,7 +99,6 @@ def run_sweep(args: argparse.Namespace) -> int:
                                 spacing="linear" if args.linear else "log", steps_per_octave=args.steps_per_octave,
                                 dwell_s=args.dwell, settle_s=args.settle,
                                 duration_s=args.random if args.random is not None else 10.0, ramp_s=args.ramp)
-    isolator = load_isolator(args.isolator) if args.isolator is not None else None
     session = BenchSession(config, simulate=simulate, isolator=isolator, faults=faults, seed=args.seed,
                            realtime=args.realtime, progress=None if not args.quiet else False)
     result = session.run(request, args.output)

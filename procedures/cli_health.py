@@ -57,7 +57,7 @@ def register(subparsers: Any) -> None:
     common(sim)
     sim.add_argument("--duration", type=float, required=True, metavar="S")
     sim.add_argument("--fault", action="append", default=[], metavar="SPEC",
-                     help="broken-leg:N@T or degraded-leg:N:FRACTION@T (repeatable)")
+                     help="broken-leg:N[@T] or degraded-leg:N:FRACTION[@T], T in s (default 0; repeatable)")
     sim.add_argument("--seed", type=int, default=0, metavar="K")
     sim.add_argument("-o", "--output", required=True, metavar="FLIGHT.tlog")
     sim.set_defaults(func=cmd_simulate)
@@ -149,11 +149,12 @@ def cmd_live(args: argparse.Namespace) -> int:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """``isobench health simulate``."""
-    from bench.sim.flight import FlightSimConfig, ImuModel, parse_faults, simulate_flight, write_flight_tlog
+    from bench.faults import FLIGHT, leg_faults, parse_faults
+    from bench.sim.flight import FlightSimConfig, ImuModel, simulate_flight, write_flight_tlog
     from procedures.health import load_flight
 
     flight = load_flight(args.flight)
-    faults = parse_faults(args.fault)
+    faults = leg_faults(parse_faults(args.fault, FLIGHT, flight.spec.isolator.n_legs))
     imus = {}
     for role in ("base", "payload"):
         g = flight.geometry[role]
@@ -171,5 +172,5 @@ def cmd_simulate(args: argparse.Namespace) -> int:
                                component_id=sel.streams["base"].component_id,
                                base_id=sel.streams["base"].imu_id, payload_id=sel.streams["payload"].imu_id)
     print(json.dumps({"file": args.output, "frames": frames, "duration_s": args.duration, "seed": args.seed,
-                      "faults": [f.spec() for f in faults]}))
+                      "faults": [f.spec for f in faults]}))
     return EXIT_OK

@@ -8,8 +8,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from ident.errors import GeometricallyUnstable, InputError
 from ident.model.formulation import DEFAULT_FORMULATION, FORMULATIONS, system_matrices
 from ident.model.isolator import Isolator
@@ -24,41 +22,28 @@ from procedures import model_report
 EXIT_UNSTABLE = 3
 
 
-def _leg_number(text: str, option: str) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise InputError(f"{option}: expected a leg number, got {text!r}") from None
+def leg_fault_specs(args: argparse.Namespace) -> list[str]:
+    """The command line's leg faults in the common grammar (:mod:`bench.faults`).
 
-
-def _pair(text: str, option: str) -> tuple[int, float]:
-    leg, sep, value = text.partition(":")
-    if not sep:
-        raise InputError(f"{option}: expected N:VALUE, got {text!r}")
-    try:
-        return _leg_number(leg, option), float(value)
-    except ValueError:
-        raise InputError(f"{option}: expected a number after ':', got {text!r}") from None
+    ``--misalign N:DEG``, ``--degraded-leg N:FRACTION`` and ``--broken-leg N`` become ``misalign:N:DEG``,
+    ``degraded-leg:N:FRACTION`` and ``broken-leg:N``, in that order, then every ``--fault SPEC``.
+    """
+    return ([f"misalign:{t}" for t in args.misalign or []] + [f"degraded-leg:{t}" for t in args.degraded_leg or []]
+            + [f"broken-leg:{t}" for t in args.broken_leg or []] + list(args.fault or []))
 
 
 def apply_leg_options(isolator: Isolator, args: argparse.Namespace) -> tuple[Isolator, list[str]]:
-    """Apply --broken-leg, --degraded-leg and --misalign; return the isolator and a description."""
-    notes: list[str] = []
-    for text in args.misalign or []:
-        leg, deg = _pair(text, "--misalign")
-        isolator = isolator.with_base_misalignment(leg, np.radians(deg))
-        notes.append(f"leg {leg} base point shifted {deg:+g}°")
-    for text in args.degraded_leg or []:
-        leg, frac = _pair(text, "--degraded-leg")
-        if not 0.0 < frac <= 1.0:
-            raise InputError(f"--degraded-leg: fraction must lie in (0, 1], got {frac:g} (use --broken-leg for 0)")
-        isolator = isolator.with_degraded_leg(leg, frac)
-        notes.append(f"leg {leg} at {frac:g} of its stiffness")
-    for text in args.broken_leg or []:
-        leg = _leg_number(text, "--broken-leg")
-        isolator = isolator.with_broken_leg(leg)
-        notes.append(f"leg {leg} broken")
-    return isolator, notes
+    """Apply the leg faults of the command line; return the isolator and a description of each.
+
+    Raises
+    ------
+    bench.faults.FaultSpecError
+        A malformed spec, one the model does not take, or a leg the isolator does not have (one line).
+    """
+    from bench.faults import MODEL, apply_leg_faults, leg_faults, parse_faults
+
+    faults = leg_faults(parse_faults(leg_fault_specs(args), MODEL, isolator.n_legs))
+    return apply_leg_faults(isolator, faults), [f.description for f in faults]
 
 
 def _add_common(p: argparse.ArgumentParser, suppress: bool) -> None:
@@ -69,9 +54,11 @@ def _add_common(p: argparse.ArgumentParser, suppress: bool) -> None:
                    else DEFAULT_FORMULATION, help=f"model formulation (default {DEFAULT_FORMULATION})")
     p.add_argument("--broken-leg", action="append", default=d, metavar="N", help="leg N broken (repeatable)")
     p.add_argument("--degraded-leg", action="append", default=d, metavar="N:FRACTION",
-                   help="leg N keeps FRACTION of its stiffness (repeatable)")
+                   help="leg N keeps FRACTION (0 < FRACTION < 1) of its stiffness (repeatable)")
     p.add_argument("--misalign", action="append", default=d, metavar="N:DEGREES",
                    help="shift leg N's base point by DEGREES along the base circle, CCW about +Z (repeatable)")
+    p.add_argument("--fault", action="append", default=d, metavar="SPEC",
+                   help="a leg fault: broken-leg:N, degraded-leg:N:FRACTION or misalign:N:DEG (repeatable)")
     p.add_argument("--json", action="store_true", default=argparse.SUPPRESS if suppress else False,
                    help="print exactly one JSON object")
 

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bench.sim.flight import FlightFault, FlightSimConfig, simulate_flight, write_flight_tlog
+from bench.faults import LegFault
+from bench.sim.flight import FlightSimConfig, simulate_flight, write_flight_tlog
 from ident.health.diagnosis import HealthResult
 from ident.model.formulation import system_matrices
 from ident.model.modes import modal_analysis
@@ -22,7 +23,7 @@ def flight() -> FlightConfig:
     return load_flight()
 
 
-def judge(events: list[tuple[float, str, int | None]], final: tuple[str, int | None], fault: FlightFault,
+def judge(events: list[tuple[float, str, int | None]], final: tuple[str, int | None], fault: LegFault,
           ) -> tuple[bool, float | None, bool]:
     """(false alarm before the fault, delay of the first alarm after it, right state and leg named)."""
     early = any(t < fault.time_s and s != "intact" for t, s, _ in events)
@@ -41,7 +42,7 @@ def test_every_leg_broken_and_degraded_array_path(flight: FlightConfig) -> None:
     for leg in range(1, 9):
         for fraction in (0.0, 0.5):
             for seed in SEEDS:
-                fault = FlightFault(leg, fraction, FAULT_AT)
+                fault = LegFault.stiffness_fault(leg, fraction, FAULT_AT)
                 sim = simulate_flight(flight.spec, FlightSimConfig(duration_s=12.0 if fraction == 0 else 20.0,
                                                                    seed=1000 * leg + 10 * seed + int(fraction * 2),
                                                                    faults=(fault,)))
@@ -58,8 +59,8 @@ def test_every_leg_broken_and_degraded_array_path(flight: FlightConfig) -> None:
 
 def test_detection_through_real_tlogs(flight: FlightConfig, tmp_path: Path) -> None:
     rows = []
-    cases = [FlightFault(leg, 0.0, FAULT_AT) for leg in range(1, 9)]
-    cases += [FlightFault(leg, 0.5, FAULT_AT) for leg in (1, 4, 6, 7)]
+    cases = [LegFault.stiffness_fault(leg, 0.0, FAULT_AT) for leg in range(1, 9)]
+    cases += [LegFault.stiffness_fault(leg, 0.5, FAULT_AT) for leg in (1, 4, 6, 7)]
     for i, fault in enumerate(cases):
         sim = simulate_flight(flight.spec, FlightSimConfig(duration_s=14.0, seed=500 + i, faults=(fault,)))
         path = tmp_path / f"f{i}.tlog"
@@ -106,7 +107,7 @@ def test_mirror_legs_share_frequencies_but_are_told_apart(flight: FlightConfig) 
         np.testing.assert_allclose(np.sort(fa), np.sort(fb), rtol=0.01)
         for leg in (a, b):
             sim = simulate_flight(flight.spec, FlightSimConfig(duration_s=8.0, seed=leg,
-                                                               faults=(FlightFault(leg, 0.0, 3.0),)))
+                                                               faults=(LegFault.stiffness_fault(leg, 0.0, 3.0),)))
             r, _ = diagnose_arrays(sim, flight)
             assert (r.final.state, r.final.leg) == ("leg_broken", leg)
             # its mirror image is far less probable

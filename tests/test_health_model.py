@@ -131,11 +131,12 @@ def test_alignment_and_kinematics_with_offset_rotated_imus(paper_spec: IsolatorS
 
 def test_long_flights_in_pieces_equal_one_piece(paper_spec: IsolatorSpec, monkeypatch: pytest.MonkeyPatch) -> None:
     import ident.health.diagnosis as diag
-    from bench.sim.flight import FlightFault
+    from bench.faults import LegFault
     from procedures.health import diagnose_arrays, load_flight
 
     flight = load_flight()
-    sim = simulate_flight(paper_spec, FlightSimConfig(duration_s=90, seed=3, faults=(FlightFault(4, 0.5, 60.0),)))
+    fault = LegFault.stiffness_fault(4, 0.5, 60.0)
+    sim = simulate_flight(paper_spec, FlightSimConfig(duration_s=90, seed=3, faults=(fault,)))
     whole, _ = diagnose_arrays(sim, flight)
     monkeypatch.setattr(diag, "CHUNK_S", 20)
     pieces, _ = diagnose_arrays(sim, flight)

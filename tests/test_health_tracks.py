@@ -7,7 +7,8 @@ import io
 import numpy as np
 import pytest
 
-from bench.sim.flight import FlightFault, FlightSimConfig, simulate_flight
+from bench.faults import LegFault
+from bench.sim.flight import FlightSimConfig, simulate_flight
 from drivers.mavlink import TlogWriter, read_tlog
 from ident.health.diagnosis import HealthConfig, HypothesisBank
 from ident.health.motion import ImuGeometry, align_imus, motion_channels
@@ -29,7 +30,7 @@ def channels(spec: IsolatorSpec, cfg: FlightSimConfig):  # type: ignore[no-untyp
 
 
 def test_tracks_follow_the_model_and_show_the_broken_leg(paper_spec: IsolatorSpec) -> None:
-    mo = channels(paper_spec, FlightSimConfig(duration_s=40, seed=21, faults=(FlightFault(2, 0.0, 20.0),)))
+    mo = channels(paper_spec, FlightSimConfig(duration_s=40, seed=21, faults=(LegFault.stiffness_fault(2, 0.0, 20.0),)))
     tr = frequency_tracks(mo, paper_spec.isolator)
     before = tr.time_s < 17
     after = tr.time_s > 23

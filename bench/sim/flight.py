@@ -27,8 +27,6 @@ IMUs
 
 from __future__ import annotations
 
-import re
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import BinaryIO
@@ -38,6 +36,7 @@ from numpy.typing import NDArray
 from scipy.signal import resample_poly
 
 from bench.errors import BenchError
+from bench.faults import FLIGHT, LegFault, check_faults
 from drivers.mavlink.writer import TlogWriter
 from ident.health.blas import single_threaded_blas
 from ident.health.model import foh_discretise, modal_recursion, relative_model
@@ -49,67 +48,7 @@ from ident.model.psd import G0, AccelerationPSD
 
 
 class FlightSpecError(BenchError):
-    """A flight fault specification or simulation setting is malformed."""
-
-
-@dataclass(frozen=True)
-class FlightFault:
-    """A leg fault that appears during a flight.
-
-    Attributes
-    ----------
-    leg : int
-        Leg number (from 1).
-    fraction : float
-        Stiffness fraction the leg keeps (0 = broken).
-    time_s : float
-        Time of onset (s since the log's first message).
-    """
-
-    leg: int
-    fraction: float
-    time_s: float
-
-    @property
-    def state(self) -> str:
-        """``"leg_broken"`` or ``"leg_degraded"``."""
-        return "leg_broken" if self.fraction == 0 else "leg_degraded"
-
-    def spec(self) -> str:
-        """The fault in the command-line syntax."""
-        if self.fraction == 0:
-            return f"broken-leg:{self.leg}@{self.time_s:g}"
-        return f"degraded-leg:{self.leg}:{self.fraction:g}@{self.time_s:g}"
-
-
-_FAULT_RE = re.compile(r"^(broken-leg):(\d+)@([0-9.eE+]+)$|^(degraded-leg):(\d+):([0-9.eE+-]+)@([0-9.eE+]+)$")
-
-
-def parse_flight_fault(text: str) -> FlightFault:
-    """Parse ``broken-leg:N@T`` or ``degraded-leg:N:FRACTION@T`` (T in s, FRACTION in (0, 1)).
-
-    Raises
-    ------
-    FlightSpecError
-        One line naming the spec.
-    """
-    m = _FAULT_RE.match(text.strip())
-    if not m:
-        raise FlightSpecError(f"fault {text!r}: expected broken-leg:N@T or degraded-leg:N:FRACTION@T")
-    try:
-        if m.group(1):
-            leg, frac, t = int(m.group(2)), 0.0, float(m.group(3))
-        else:
-            leg, frac, t = int(m.group(5)), float(m.group(6)), float(m.group(7))
-    except ValueError:
-        raise FlightSpecError(f"fault {text!r}: leg, fraction or time is not a number") from None
-    if leg < 1:
-        raise FlightSpecError(f"fault {text!r}: legs are numbered from 1")
-    if m.group(4) and not 0.0 < frac < 1.0:
-        raise FlightSpecError(f"fault {text!r}: FRACTION must lie strictly between 0 and 1")
-    if not np.isfinite(t) or t < 0:
-        raise FlightSpecError(f"fault {text!r}: time must be ≥ 0")
-    return FlightFault(leg=leg, fraction=frac, time_s=t)
+    """A flight simulation setting is malformed (fault specs raise :class:`bench.faults.FaultSpecError`)."""
 
 
 @dataclass(frozen=True)
@@ -155,7 +94,8 @@ class FlightSimConfig:
     Attributes
     ----------
     duration_s : float
-    faults : tuple of FlightFault
+    faults : tuple of bench.faults.LegFault
+        ``broken-leg`` and ``degraded-leg`` faults, each from its ``time_s``.
     seed : int
     internal_rate_hz : float
         Rate the physics runs at (Hz).
@@ -185,7 +125,7 @@ class FlightSimConfig:
     """
 
     duration_s: float
-    faults: tuple[FlightFault, ...] = ()
+    faults: tuple[LegFault, ...] = ()
     seed: int = 0
     internal_rate_hz: float = 600.0
     base_imu: ImuModel = field(default_factory=ImuModel)
@@ -254,9 +194,7 @@ def _check(config: FlightSimConfig, isolator: Isolator) -> tuple[int, int]:
             raise FlightSpecError(f"{name} IMU rate {imu.rate_hz} Hz: must divide the internal rate "
                                   f"{config.internal_rate_hz} Hz")
         decim.append(int(round(ratio)))
-    for f in config.faults:
-        if f.leg > isolator.n_legs:
-            raise FlightSpecError(f"fault {f.spec()}: the isolator has {isolator.n_legs} legs")
+    check_faults(config.faults, FLIGHT, isolator.n_legs)
     return decim[0], decim[1]
 
 
@@ -348,7 +286,9 @@ def simulate_flight(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isola
     Raises
     ------
     FlightSpecError
-        Bad rates, fault legs or duration; a description without ``[random_vibration]``.
+        Bad rates or duration; a description without ``[random_vibration]``.
+    bench.faults.FaultSpecError
+        A fault a flight does not take, or a leg the isolator does not have.
     """
     with single_threaded_blas():
         return _simulate(spec, config, isolator)
@@ -495,7 +435,3 @@ def simulate_to_tlog(spec: IsolatorSpec, config: FlightSimConfig, target: str | 
     write_flight_tlog(flight, target)
     return flight
 
-
-def parse_faults(texts: Sequence[str]) -> tuple[FlightFault, ...]:
-    """Parse several fault specs (see :func:`parse_flight_fault`)."""
-    return tuple(parse_flight_fault(t) for t in texts)
