@@ -314,15 +314,15 @@ def _syntax(text: str) -> Fault:
 
 def _admit(fault: Fault, text: str, scope: FaultScope | None, n_legs: int | None) -> None:
     """Raise unless ``fault`` (written ``text``) applies to ``scope`` and to an isolator of ``n_legs`` legs."""
-    if scope is not None and fault.kind not in scope.kinds:
+    if isinstance(fault, LegFault) and n_legs is not None and fault.leg > n_legs:
+        raise _bad(text, f"no leg {fault.leg}, the isolator has {n_legs} legs")
+    if scope is None:
+        return
+    if fault.kind not in scope.kinds:
         why = f" ({scope.refusal})" if scope.refusal else ""
         raise _bad(text, f"{scope.name} takes only {', '.join(scope.kinds)}{why}")
-    if not isinstance(fault, LegFault):
-        return
-    if scope is not None and fault.time_s > 0 and not scope.leg_onset:
+    if isinstance(fault, LegFault) and fault.time_s > 0 and not scope.leg_onset:
         raise _bad(text, f"{scope.name} {scope.onset_refusal}: drop '@{fault.time_s:g}'")
-    if n_legs is not None and fault.leg > n_legs:
-        raise _bad(text, f"no leg {fault.leg}, the isolator has {n_legs} legs")
 
 
 def parse_fault(text: str, scope: FaultScope | None = None, n_legs: int | None = None) -> Fault:

@@ -103,9 +103,10 @@ def test_fault_specs(text: str, expected: object) -> None:
 
 
 @pytest.mark.parametrize("text, needle", [
-    ("broken-leg", "takes 1 argument"), ("broken-leg:0", "leg must be"), ("degraded-leg:3:1.5", "[0, 1]"),
-    ("drop-frames:2", "probability"), ("delay-frames:0.1:soon", "duration"), ("explode:1", "unknown fault"),
-    ("misalign:2:abc", "angle"), ("silent:", "takes 1"), ("over-travel:-1", "≥ 0"),
+    ("broken-leg", "expected broken-leg:N[@T]"), ("broken-leg:0", "leg must be"),
+    ("degraded-leg:3:1.5", "strictly between 0 and 1"), ("drop-frames:2", "probability"),
+    ("delay-frames:0.1:soon", "duration"), ("explode:1", "unknown fault"), ("misalign:2:abc", "angle"),
+    ("silent:", "expected silent:DEVICE[@T]"), ("over-travel:-1", "≥ 0"),
 ])
 def test_bad_fault_specs(text: str, needle: str) -> None:
     with pytest.raises(FaultSpecError) as exc:

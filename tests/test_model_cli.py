@@ -57,8 +57,8 @@ def test_unstable_case_exits_3_with_json(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("args, needle", [
     (["model", "--broken-leg", "9"], "leg 9"),
-    (["model", "--degraded-leg", "3"], "--degraded-leg"),
-    (["model", "--degraded-leg", "3:1.5"], "--degraded-leg"),
+    (["model", "--degraded-leg", "3"], "fault 'degraded-leg:3': expected degraded-leg:N:FRACTION"),
+    (["model", "--degraded-leg", "3:1.5"], "fault 'degraded-leg:3:1.5': FRACTION must lie strictly between"),
     (["model", "--formulation", "nope"], "formulation"),
     (["model", "--isolator", "/nonexistent/iso.toml"], "/nonexistent/iso.toml"),
 ])
