@@ -43,7 +43,7 @@ ROOT = Path(__file__).resolve().parents[1]
 PROCEDURE = ROOT / "procedures" / "paper_acceptance.toml"
 N_LEGS = 8  # the paper's isolator, used by every command's default
 
-VALID = [
+VALID: list[tuple[str, Fault]] = [
     ("broken-leg:6", LegFault("broken-leg", 6)),
     ("broken-leg:3@60", LegFault("broken-leg", 3, time_s=60.0)),
     ("degraded-leg:3:0.6", LegFault("degraded-leg", 3, fraction=0.6)),
