@@ -35,6 +35,8 @@ Why DEG lies in [−180, 180]
     place once (±180 coincide).
 
 Leg numbers are checked against the isolator's leg count wherever the isolator is known (``n_legs``).
+A leg takes at most one stiffness fault (``broken-leg`` or ``degraded-leg``) and one ``misalign`` per
+onset: two would contradict each other (a flight may degrade a leg at one T and break it at a later one).
 
 Where each fault applies (:class:`FaultScope`)
 
@@ -347,16 +349,35 @@ def parse_fault(text: str, scope: FaultScope | None = None, n_legs: int | None =
     return fault
 
 
+def _one_per_leg(faults: Sequence[Fault], texts: Sequence[str]) -> None:
+    """Raise when two leg faults of the same group (stiffness or misalignment) name one leg at one onset."""
+    seen: dict[tuple[int, bool, float], str] = {}
+    for f, text in zip(faults, texts, strict=True):
+        if isinstance(f, LegFault):
+            key = (f.leg, f.kind == "misalign", f.time_s)
+            if key in seen:
+                what = "misalignment" if key[1] else "stiffness fault"
+                raise _bad(text, f"leg {f.leg} already has {seen[key]!r} (one {what} per leg"
+                                 + (f" at {f.time_s:g} s)" if f.time_s else ")"))
+            seen[key] = text
+
+
 def parse_faults(texts: Iterable[str], scope: FaultScope | None = None, n_legs: int | None = None,
                  ) -> tuple[Fault, ...]:
-    """Parse several specifications (see :func:`parse_fault`)."""
-    return tuple(parse_fault(t, scope, n_legs) for t in texts)
+    """Parse several specifications (see :func:`parse_fault`); at most one stiffness fault
+    (``broken-leg``, ``degraded-leg``) and one ``misalign`` per leg and onset."""
+    texts = list(texts)
+    faults = tuple(parse_fault(t, scope, n_legs) for t in texts)
+    _one_per_leg(faults, texts)
+    return faults
 
 
 def check_faults(faults: Iterable[Fault], scope: FaultScope | None = None, n_legs: int | None = None) -> None:
-    """The checks of :func:`parse_fault` on faults already parsed (errors name their canonical ``spec``)."""
+    """The checks of :func:`parse_faults` on faults already parsed (errors name their canonical ``spec``)."""
+    faults = list(faults)
     for f in faults:
         _admit(f, f.spec, scope, n_legs)
+    _one_per_leg(faults, [f.spec for f in faults])
 
 
 def leg_faults(faults: Iterable[Fault]) -> tuple[LegFault, ...]:

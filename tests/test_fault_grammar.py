@@ -115,16 +115,16 @@ APPLIES: dict[str, Callable[[Fault], bool]] = {
 }
 
 
-def commands(tmp: Path, spec: str) -> dict[str, list[str]]:
-    """Every command that takes faults, with ``spec`` and otherwise the cheapest arguments."""
+def commands(tmp: Path, *specs: str) -> dict[str, list[str]]:
+    """Every command that takes faults, with ``specs`` and otherwise the cheapest arguments."""
+    f = [a for spec in specs for a in ("--fault", spec)]
     return {
-        "model": ["model", "--json", "--fault", spec],
-        "model transmissibility": ["model", "transmissibility", "--points", "2", "--json", "--fault", spec],
+        "model": ["model", "--json", *f],
+        "model transmissibility": ["model", "transmissibility", "--points", "2", "--json", *f],
         "bench sweep": ["bench", "sweep", "--axis", "Tx", "--from", "5", "--to", "10", "--amplitude", "0.05g",
-                        "--sim", "--quiet", "--fault", spec, "-o", str(tmp / "sweep.mcap")],
-        "campaign run": ["campaign", "run", str(PROCEDURE), "--sim", "--quiet", "--fault", spec,
-                         "-o", str(tmp / "campaign")],
-        "health simulate": ["health", "simulate", "--duration", "1", "--fault", spec, "-o", str(tmp / "f.tlog")],
+                        "--sim", "--quiet", *f, "-o", str(tmp / "sweep.mcap")],
+        "campaign run": ["campaign", "run", str(PROCEDURE), "--sim", "--quiet", *f, "-o", str(tmp / "campaign")],
+        "health simulate": ["health", "simulate", "--duration", "1", *f, "-o", str(tmp / "f.tlog")],
     }
 
 
@@ -192,6 +192,26 @@ def test_a_bad_spec_gets_the_same_line_from_every_command(capsys: pytest.Capture
         assert (code, err) == (2, expected), name
         assert out == ""
     assert not list(tmp_path.iterdir())  # refused before anything was simulated or written
+
+
+@pytest.mark.parametrize("specs, needle", [
+    (("broken-leg:3", "degraded-leg:3:0.5"), "fault 'degraded-leg:3:0.5': leg 3 already has 'broken-leg:3' "
+                                             "(one stiffness fault per leg)"),
+    (("degraded-leg:3:0.5", "degraded-leg:3:0.7"), "leg 3 already has 'degraded-leg:3:0.5'"),
+])
+def test_one_stiffness_fault_per_leg_everywhere(capsys: pytest.CaptureFixture[str], tmp_path: Path,
+                                                specs: tuple[str, ...], needle: str) -> None:
+    with pytest.raises(FaultSpecError) as exc:
+        parse_faults(specs)
+    assert needle in str(exc.value)
+    for name, argv in commands(tmp_path, *specs).items():
+        assert run(capsys, argv) == (2, "", f"isobench: error: {exc.value}\n"), name
+    assert not list(tmp_path.iterdir())
+    # a flight may degrade a leg and break it later, and misalign is a fault of its own
+    assert len(parse_faults(["degraded-leg:3:0.5@10", "broken-leg:3@20"], FLIGHT)) == 2
+    assert len(parse_faults(["degraded-leg:3:0.5", "misalign:3:1"], MODEL)) == 2
+    with pytest.raises(FaultSpecError, match="at 20 s"):
+        parse_faults(["degraded-leg:3:0.5@20", "broken-leg:3@20"], FLIGHT)
 
 
 def test_the_model_flags_are_the_same_specs(capsys: pytest.CaptureFixture[str]) -> None:
