@@ -434,4 +434,3 @@ def simulate_to_tlog(spec: IsolatorSpec, config: FlightSimConfig, target: str | 
     flight = simulate_flight(spec, config)
     write_flight_tlog(flight, target)
     return flight
-
