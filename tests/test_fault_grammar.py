@@ -266,12 +266,8 @@ def test_valid_specs_are_taken_where_they_apply(capsys: pytest.CaptureFixture[st
         assert not (tmp_path / "f.tlog").exists()
 
 
-@pytest.mark.parametrize("argv", [
-    ["model", "--misalign", "2:nan"],
-    ["model", "transmissibility", "--fault", "degraded-leg:3:1"],
-    ["bench", "sweep", "--axis", "Tx", "--from", "5", "--to", "10", "--amplitude", "0.05g", "--sim",
-     "--fault", "degraded-leg:3:1", "-o", "never.mcap"],
-    ["campaign", "run", str(PROCEDURE), "--sim", "--fault", "degraded-leg:3:1", "-o", "never"],
+@pytest.mark.parametrize("argv", [  # the in-process tests cover every command; two whole processes suffice
+    ["model", "--misalign", "2:nan"],  # reached an SVD and gave a traceback before the one grammar
     ["health", "simulate", "--duration", "1", "--fault", "degraded-leg:3:1", "-o", "never.tlog"],
 ])
 def test_the_process_exits_2_with_one_line_and_no_traceback(tmp_path: Path, argv: list[str]) -> None:
