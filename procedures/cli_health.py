@@ -60,6 +60,8 @@ def register(subparsers: Any) -> None:
                      help="broken-leg:N@T or degraded-leg:N:FRACTION@T (repeatable)")
     sim.add_argument("--seed", type=int, default=0, metavar="K")
     sim.add_argument("-o", "--output", required=True, metavar="FLIGHT.tlog")
+    sim.add_argument("--signing-key", metavar="FILE", help="sign every frame (MAVLink 2 signing) with this "
+                     "32-byte secret (default: the flight file's [signing] key, if any)")
     sim.set_defaults(func=cmd_simulate)
 
 
@@ -86,6 +88,12 @@ def _code(summaries: list[dict[str, Any]]) -> int:
     return EXIT_FAIL if bad else EXIT_OK
 
 
+def signing_line(c: dict[str, int]) -> str:
+    """Text of the signing counts of a replay."""
+    return (f"{c['accepted']} frames correctly signed; rejected: {c['unsigned']} unsigned, "
+            f"{c['bad_signature']} badly signed, {c['replayed']} replayed")
+
+
 def cmd_replay(args: argparse.Namespace) -> int:
     """``isobench health replay``."""
     summaries = _replay(args)
@@ -102,6 +110,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
             for key, count in c["sources"].items():
                 comps[key.split()[0]] = comps.get(key.split()[0], 0) + count
             print("  components: " + ", ".join(f"{k} ({v})" for k, v in sorted(comps.items())))
+            if c.get("signing"):
+                print("  signing: " + signing_line(c["signing"]))
             for role, st in s["streams"].items():
                 print(f"  {role} IMU: {st['samples']} samples at {st['rate_hz']} Hz, {st['lost']} lost in "
                       f"{st['gaps']} gaps, {st['duplicates']} duplicates, {st['out_of_order']} out of order")
@@ -130,12 +140,16 @@ def cmd_fleet(args: argparse.Namespace) -> int:
 
 def cmd_live(args: argparse.Namespace) -> int:
     """``isobench health live``."""
+    from procedures.exposure import exposure_warning
     from procedures.health import live_monitor, load_flight
 
     flight = load_flight(args.flight)
 
     def ready(addr: tuple[str, int]) -> None:
         print(f"isobench: listening on {addr[0]}:{addr[1]}", file=sys.stderr, flush=True)
+        warning = exposure_warning(addr[0], addr[1])
+        if warning:
+            print(warning, file=sys.stderr, flush=True)
 
     try:
         summary = live_monitor(args.udp, flight, duration_s=args.duration, idle_timeout_s=args.idle_timeout,
@@ -143,13 +157,15 @@ def cmd_live(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         return 3
     print(json.dumps({"final": summary.final, "frames": summary.frames, "crc_failures": summary.crc_failures,
-                      "foreign_system": summary.foreign_system, "samples": summary.samples}))
+                      "foreign_system": summary.foreign_system, "samples": summary.samples,
+                      "signing": summary.signing}))
     return EXIT_FAIL if summary.final["state"] in ("leg_broken", "leg_degraded") else EXIT_OK
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """``isobench health simulate``."""
     from bench.sim.flight import FlightSimConfig, ImuModel, parse_faults, simulate_flight, write_flight_tlog
+    from procedures.flight_signing import simulate_signing
     from procedures.health import load_flight
 
     flight = load_flight(args.flight)
@@ -169,7 +185,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise InputError(f"{flight.source}: simulate writes HIGHRES_IMU from one component only")
     frames = write_flight_tlog(sim, args.output, system_id=sel.system_id,
                                component_id=sel.streams["base"].component_id,
-                               base_id=sel.streams["base"].imu_id, payload_id=sel.streams["payload"].imu_id)
+                               base_id=sel.streams["base"].imu_id, payload_id=sel.streams["payload"].imu_id,
+                               signing=simulate_signing(args.signing_key, sel.signing))
     print(json.dumps({"file": args.output, "frames": frames, "duration_s": args.duration, "seed": args.seed,
                       "faults": [f.spec() for f in faults]}))
     return EXIT_OK

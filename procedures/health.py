@@ -39,6 +39,7 @@ from ident.health.tracks import FrequencyTracks, frequency_tracks
 from ident.model.formulation import check_formulation, system_matrices
 from ident.model.isolator_file import IsolatorSpec, load_isolator
 from ident.toml_fields import Fields, load_toml
+from procedures.flight_signing import signing_from_flight
 
 ROLES = ("base", "payload")
 NO_STREAM = "no base/payload IMU stream"
@@ -114,7 +115,8 @@ def load_flight(path: str | Path | None = None) -> FlightConfig:
     """
     p = default_flight_path() if path is None else Path(path)
     root = Fields(load_toml(p), str(p))
-    root.reject_unknown(("name", "description", "isolator", "telemetry", "imu", "diagnosis", "tracks", "live"))
+    root.reject_unknown(("name", "description", "isolator", "telemetry", "imu", "diagnosis", "tracks", "live",
+                         "signing"))
     iso = root.table("isolator", {})
     iso_file = iso.string("file", "")
     spec = load_isolator((p.parent / iso_file) if iso_file else None)
@@ -174,7 +176,8 @@ def load_flight(path: str | Path | None = None) -> FlightConfig:
     live = root.table("live", {})
     return FlightConfig(source=str(p), spec=spec, formulation=formulation,
                         selection=TelemetrySelection(system_id=tel.integer("system_id", 1, minimum=0),
-                                                     message=message, streams=streams),
+                                                     message=message, streams=streams,
+                                                     signing=signing_from_flight(root, p.parent)),
                         geometry=geometry, health=health, tracks=tracks,
                         severity=live.integer("statustext_severity", 4, minimum=0))
 
@@ -441,6 +444,7 @@ class LiveSummary:
     foreign_system: int
     samples: dict[str, int]
     final: dict[str, object]
+    signing: dict[str, int] | None = None
 
 
 def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: float | None = None,
@@ -471,6 +475,7 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
     events: list[dict[str, object]] = []
     frames = crc = foreign = 0
     samples = dict.fromkeys(ROLES, 0)
+    signing: dict[str, int] = {}
     sm = system_matrices(fl.spec.isolator, fl.formulation)
     start = time.monotonic()
     last_data = start
@@ -490,6 +495,8 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
             frames += batch.counts.frames
             crc += batch.counts.crc_failures
             foreign += batch.counts.foreign_system
+            if batch.counts.signing is not None:
+                signing = {k: signing.get(k, 0) + v for k, v in batch.counts.signing.items()}
             for role, s in batch.streams.items():
                 if role not in offsets:
                     offsets[role] = s.clock_offset_s
@@ -529,7 +536,7 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
         h = monitor.best
         final = {"state": h.state, "leg": h.leg}
     return LiveSummary(events=events, frames=frames, crc_failures=crc, foreign_system=foreign, samples=samples,
-                       final=final)
+                       final=final, signing=signing if fl.selection.signing is not None else None)
 
 
 def progress_printer(quiet: bool) -> Callable[[int, int], None] | None:

@@ -38,6 +38,7 @@ from numpy.typing import NDArray
 from scipy.signal import resample_poly
 
 from bench.errors import BenchError
+from drivers.mavlink.signing import SigningKey
 from drivers.mavlink.writer import TlogWriter
 from ident.health.blas import single_threaded_blas
 from ident.health.model import foh_discretise, modal_recursion, relative_model
@@ -429,8 +430,11 @@ def _losses(n: int, times: FloatArray, config: FlightSimConfig, rng: np.random.G
 
 
 def write_flight_tlog(flight: SimulatedFlight, target: str | Path | BinaryIO, system_id: int = 1,
-                      component_id: int = 154, base_id: int = 0, payload_id: int = 1) -> int:
+                      component_id: int = 154, base_id: int = 0, payload_id: int = 1,
+                      signing: SigningKey | None = None) -> int:
     """Write ``flight`` as a .tlog (pymavlink encoder, 8-byte receive stamp per frame).
+
+    With ``signing`` every frame is MAVLink 2 signed with that key and link id.
 
     Besides the two HIGHRES_IMU streams the log holds 1 Hz HEARTBEATs of the turret and of the autopilot
     (component 1) and the autopilot's 10 Hz ATTITUDE, as a real log would.
@@ -457,7 +461,7 @@ def write_flight_tlog(flight: SimulatedFlight, target: str | Path | BinaryIO, sy
     dup = rng.random(send.size) < cfg.duplicate_probability
     order = np.argsort(recv, kind="stable")
     t0 = float(recv[order[0]])
-    with TlogWriter(target) as w:
+    with TlogWriter(target, signing=signing) as w:
         from pymavlink.dialects.v20 import ardupilotmega as mav
 
         turret = w.encoder(system_id, component_id)

@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 from drivers.mavlink.errors import TelemetryConfigError, TelemetryError
 from drivers.mavlink.framing import FrameIndex, check_crc, crc_extra_table, scan_tlog
 from drivers.mavlink.imu import ImuMessageSpec, decode_payloads
+from drivers.mavlink.signing import SigningKey, SigningState, check_signatures
 from drivers.mavlink.streams import ImuStream, build_stream
 
 DECODE_CHUNK = 500_000  # IMU frames decoded at once
@@ -34,12 +35,14 @@ class TelemetrySelection:
     """What to decode: accepted system id, the IMU message and the streams wanted by role.
 
     The default is DESIGN.md §6: system 1, component 154 (MAV_COMP_ID_GIMBAL), HIGHRES_IMU id 0 = base,
-    id 1 = payload.
+    id 1 = payload.  With a ``signing`` key only correctly signed frames of the system are believed
+    (:mod:`drivers.mavlink.signing`).
     """
 
     system_id: int = 1
     message: ImuMessageSpec = field(default_factory=ImuMessageSpec)
     streams: Mapping[str, StreamSource] = field(default_factory=_default_streams)
+    signing: SigningKey | None = None
 
 
 @dataclass(frozen=True)
@@ -66,6 +69,9 @@ class TelemetryCounts:
         Whether the input ended inside a record.
     sources : dict
         ``"sys/comp MESSAGE" → count`` over valid frames.
+    signing : dict or None
+        With a signing key: frames of the system ``accepted``, and rejected as ``unsigned``,
+        ``bad_signature`` or ``replayed`` (see :func:`drivers.mavlink.signing.check_signatures`).
     """
 
     frames: int
@@ -78,13 +84,15 @@ class TelemetryCounts:
     mavlink2: int
     truncated: bool
     sources: dict[str, int]
+    signing: dict[str, int] | None = None
 
     def to_json(self) -> dict[str, object]:
         """Plain dict for JSON output."""
         return {"frames": self.frames, "bytes": self.bytes, "bad_bytes": self.bad_bytes,
                 "crc_failures": self.crc_failures, "unknown_messages": self.unknown_messages,
                 "foreign_system": self.foreign_system, "mavlink1": self.mavlink1, "mavlink2": self.mavlink2,
-                "truncated": self.truncated, "sources": dict(self.sources)}
+                "truncated": self.truncated, "sources": dict(self.sources),
+                "signing": None if self.signing is None else dict(self.signing)}
 
 
 @dataclass(frozen=True)
@@ -124,8 +132,12 @@ def _message_names(ids: NDArray[np.int64]) -> dict[int, str]:
     return out
 
 
-def decode_index(index: FrameIndex, selection: TelemetrySelection, source: str) -> TelemetryLog:
-    """Counts and selected IMU streams of an already framed buffer."""
+def decode_index(index: FrameIndex, selection: TelemetrySelection, source: str,
+                 signing_state: SigningState | None = None) -> TelemetryLog:
+    """Counts and selected IMU streams of an already framed buffer.
+
+    ``signing_state`` carries the signing timestamp rule across calls (live links); None starts afresh.
+    """
     spec = selection.message
     layout = spec.layout()
     table = crc_extra_table()
@@ -135,6 +147,10 @@ def decode_index(index: FrameIndex, selection: TelemetrySelection, source: str) 
     crc_fail = int((known & ~valid).sum())
     own = valid & (index.sysid == selection.system_id)
     foreign = int((valid & ~own).sum())
+    signing = None
+    if selection.signing is not None:
+        check = check_signatures(index, own, selection.signing, signing_state)
+        own, signing = check.accepted, check.to_json()
     pairs = index.sysid[valid] * (1 << 32) + index.compid[valid] * (1 << 24) + index.msgid[valid]
     uniq, cnt = np.unique(pairs, return_counts=True)
     names = _message_names(uniq & 0xFFFFFF)
@@ -169,7 +185,7 @@ def decode_index(index: FrameIndex, selection: TelemetrySelection, source: str) 
         frames=len(index), bytes=len(index.buffer), bad_bytes=index.bad_bytes, crc_failures=crc_fail,
         unknown_messages=int((~known).sum()), foreign_system=foreign,
         mavlink1=int((valid & (index.version == 1)).sum()), mavlink2=int((valid & (index.version == 2)).sum()),
-        truncated=index.truncated, sources=sources)
+        truncated=index.truncated, sources=sources, signing=signing)
     duration = float(stamps[-1] - stamps[0]) * 1e-6 if stamps.size else 0.0
     return TelemetryLog(source=source, start_unix_s=t0 * 1e-6 if stamps.size else float("nan"),
                         duration_s=duration, counts=counts, streams=streams)

@@ -13,6 +13,7 @@ import numpy as np
 
 from drivers.mavlink.errors import TelemetryConfigError, TelemetryError
 from drivers.mavlink.framing import scan_stream
+from drivers.mavlink.signing import SigningState
 from drivers.mavlink.streams import ImuStream
 from drivers.mavlink.tlog import TelemetryCounts, TelemetrySelection, decode_index
 from drivers.mavlink.writer import new_mavlink
@@ -83,6 +84,7 @@ class UdpTelemetry:
         self._sender: tuple[str, int] | None = None
         self._last_t: dict[str, float] = {}
         self._t0: float | None = None
+        self._signing = SigningState.live() if self.selection.signing is not None else None
         self._closed = False
 
     @property
@@ -125,10 +127,10 @@ class UdpTelemetry:
             first = int(round(t0 * 1e6))
             recv_us = np.concatenate([[first], recv_us])
             index = dataclasses.replace(index, log_time_us=recv_us[1:])
-            log = decode_index(index, self.selection, "udp")
+            log = decode_index(index, self.selection, "udp", self._signing)
             shift = (int(recv_us[1]) - first) * 1e-6
         else:
-            log = decode_index(index, self.selection, "udp")
+            log = decode_index(index, self.selection, "udp", self._signing)
             shift = 0.0
         streams: dict[str, ImuStream] = {}
         late = 0

@@ -8,6 +8,7 @@ from types import TracebackType
 from typing import Any, BinaryIO
 
 from drivers.mavlink.errors import TelemetryError
+from drivers.mavlink.signing import SigningKey, advance_encoder_clock, setup_encoder_signing
 
 
 def new_mavlink(system_id: int, component_id: int) -> Any:
@@ -24,9 +25,13 @@ class TlogWriter:
     ----------
     target
         File path (created / truncated) or a binary stream.
+    signing
+        Sign every frame packed by :meth:`write_message` (MAVLink 2 signing, the key's link id); each
+        frame's signing timestamp follows its log stamp (and increases by at least 1 per frame).
     """
 
-    def __init__(self, target: str | Path | BinaryIO) -> None:
+    def __init__(self, target: str | Path | BinaryIO, signing: SigningKey | None = None) -> None:
+        self._signing = signing
         self._own = isinstance(target, str | Path)
         if isinstance(target, str | Path):
             try:
@@ -44,11 +49,16 @@ class TlogWriter:
         key = (system_id, component_id)
         if key not in self._encoders:
             self._encoders[key] = new_mavlink(system_id, component_id)
+            if self._signing is not None:
+                setup_encoder_signing(self._encoders[key], self._signing, 0.0)
         return self._encoders[key]
 
     def write_message(self, msg: Any, system_id: int, component_id: int, log_time_unix_s: float) -> bytes:
         """Pack ``msg`` (a pymavlink message object) from ``system_id/component_id``; returns the frame."""
-        frame: bytes = msg.pack(self.encoder(system_id, component_id))
+        enc = self.encoder(system_id, component_id)
+        if self._signing is not None:
+            advance_encoder_clock(enc, log_time_unix_s)
+        frame: bytes = msg.pack(enc)
         self.write_frame(frame, log_time_unix_s)
         return frame
 
