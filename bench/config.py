@@ -186,6 +186,22 @@ class SimConfig:
 
 
 @dataclass(frozen=True)
+class SigningConfig:
+    """The ``[signing]`` table: who signs this bench's test records, with which Ed25519 private key.
+
+    Attributes
+    ----------
+    key : Path
+        Private key file (PEM; relative paths from the bench file's folder; must be mode 0600).
+    signer : str
+        Name shown as the signer ("" : the campaign's operator).
+    """
+
+    key: Path
+    signer: str = ""
+
+
+@dataclass(frozen=True)
 class BenchConfig:
     """A whole bench."""
 
@@ -199,6 +215,7 @@ class BenchConfig:
     safety: SafetyConfig
     sensors: tuple[SensorConfig, ...]
     sim: SimConfig
+    signing: SigningConfig | None = None
 
     def sensor(self, name: str) -> SensorConfig:
         """The sensor called ``name`` (raises :class:`InputError`)."""
@@ -306,11 +323,23 @@ def _stage(f: Fields) -> StageConfig:
     return StageConfig(_axes(f, ("Rx", "Ry", "Rz")), centre, limits, ang, rate)
 
 
+def _signing(root: Fields, base_dir: Path | None) -> SigningConfig | None:
+    if not root.has("signing"):
+        return None
+    f = root.table("signing")
+    f.reject_unknown(("key", "signer"))
+    key = Path(f.string("key"))
+    if not key.is_absolute() and base_dir is not None:
+        key = base_dir / key
+    return SigningConfig(key=key, signer=f.string("signer", ""))
+
+
 def parse_bench_config(data: dict[str, object], source: str, text: str = "",
                        base_dir: Path | None = None) -> BenchConfig:
     """Validate a parsed bench TOML (see :func:`load_bench_config`)."""
     root = Fields(data, source)
-    root.reject_unknown(("name", "description", "bus", "timing", "shaker", "stage", "safety", "sensors", "sim"))
+    root.reject_unknown(("name", "description", "bus", "timing", "shaker", "stage", "safety", "sensors", "sim",
+                         "signing"))
     bus_f = root.table("bus", {})
     bus_f.reject_unknown(("interface", "channel", "bitrate", "data_bitrate", "fd"))
     bus = BusConfig(interface=bus_f.string("interface", "virtual"), channel=bus_f.string("channel", "isobench"),
@@ -355,7 +384,8 @@ def parse_bench_config(data: dict[str, object], source: str, text: str = "",
         if sim.plant_rate_hz < sc.sample_rate_hz:
             raise sim_f.error("plant_rate_hz", f"must be ≥ the sample rate of sensor {sc.name} ({sc.sample_rate_hz:g})")
     return BenchConfig(name=root.string("name", Path(source).stem), source=source, text=text, bus=bus,
-                       timing=timing, shaker=shaker, stage=stage, safety=safety, sensors=sensors, sim=sim)
+                       timing=timing, shaker=shaker, stage=stage, safety=safety, sensors=sensors, sim=sim,
+                       signing=_signing(root, base_dir))
 
 
 def load_bench_config(path: str | Path) -> BenchConfig:

@@ -25,6 +25,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "procedures.cli_ident",
     "procedures.cli_campaign",
     "procedures.cli_health",
+    "procedures.cli_keys",
 )
 
 USER_ERRORS: tuple[type[BaseException], ...] = (InputError, DriverError, BenchError, OSError)

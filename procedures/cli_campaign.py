@@ -13,6 +13,7 @@ from procedures.campaign import (
     start_campaign,
 )
 from procedures.campaign_results import read_analysis
+from procedures.cli_keys import add_sign_options, plan_signing, sign_after_campaign
 from procedures.test_record import TestRecord
 
 
@@ -35,10 +36,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="simulated unit: relative spread of leg stiffness and damping (default 0.03)")
     run.add_argument("-o", "--output", type=Path, required=True, metavar="DIR", help="campaign directory")
     run.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_sign_options(run)
     run.set_defaults(func=run_campaign)
     res = csub.add_parser("resume", help="continue an interrupted campaign from its last completed run")
     res.add_argument("directory", type=Path)
     res.add_argument("--quiet", action="store_true", help="no progress bars")
+    add_sign_options(res)
     res.set_defaults(func=resume_campaign)
     rep = sub.add_parser("report", help="re-render a campaign's HTML report from its records")
     rep.add_argument("directory", type=Path)
@@ -68,18 +71,24 @@ def _summary(record: TestRecord, directory: Path) -> None:
 def run_campaign(args: argparse.Namespace) -> int:
     """``isobench campaign run``."""
     simulate = bool(args.sim) or args.bench is None
+    if args.sign_key is not None:
+        plan_signing(Path(), args.sign_key, args.signer)  # a bad key is refused before anything runs
     out = start_campaign(args.procedure, args.output, simulate=simulate, bench=args.bench, faults=args.fault,
                          serial=args.serial, operator=args.operator, seed=args.seed, leg_spread=args.leg_spread,
                          variant=args.variant)
+    plan = plan_signing(out, args.sign_key, args.signer)
     record = continue_campaign(out, progress=None if not args.quiet else False)
     _summary(record, out)
+    sign_after_campaign(out, plan)
     return record.exit_code
 
 
 def resume_campaign(args: argparse.Namespace) -> int:
     """``isobench campaign resume``."""
+    plan = plan_signing(args.directory, args.sign_key, args.signer)
     record = continue_campaign(args.directory, progress=None if not args.quiet else False)
     _summary(record, args.directory)
+    sign_after_campaign(args.directory, plan)
     return record.exit_code
 
 

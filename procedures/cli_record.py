@@ -18,6 +18,7 @@ from typing import Any
 
 from bench.errors import RecordingError
 from bench.recording import McapSummary, Recording, read_recording, summarize_mcap
+from procedures.cli_keys import register_verify
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
@@ -31,6 +32,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     info.add_argument("--json", action="store_true", help="print the summary as JSON")
     info.add_argument("--events", type=int, default=20, metavar="N", help="list at most N events (default 20)")
     info.set_defaults(func=run_info)
+    register_verify(rsub)
 
 
 def _finite(x: float) -> float | None:
