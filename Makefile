@@ -17,6 +17,7 @@ install: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
+	$(BIN)/bandit -q -r bench ident drivers procedures -ll
 
 test: lint
 	$(BIN)/pytest --strict-markers -q

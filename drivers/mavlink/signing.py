@@ -125,18 +125,15 @@ def _signatures_ok(buf: bytes, starts: NDArray[np.int64], ends: NDArray[np.int64
                    raw: NDArray[np.uint8]) -> NDArray[np.bool_]:
     """Whether each frame ``buf[start:end]`` carries the signature of ``secret`` (end = after the signature)."""
     ok = np.zeros(starts.size, dtype=bool)
-    base = hashlib.sha256(secret)
-    view = memoryview(buf)
+    sha256 = hashlib.sha256
     six = np.arange(6)
     for c0 in range(0, starts.size, _CHUNK):
         s_l = starts[c0:c0 + _CHUNK]
         e_l = ends[c0:c0 + _CHUNK]
-        digests = []
-        for s, e in zip(s_l.tolist(), e_l.tolist(), strict=True):
-            h = base.copy()
-            h.update(view[s:e - 6])
-            digests.append(h.digest()[:6])
-        mine = np.frombuffer(b"".join(digests), dtype=np.uint8).reshape(-1, 6)
+        # whole digests joined, then the first 6 bytes of each row: cheaper than slicing every digest
+        joined = b"".join([sha256(secret + buf[s:e]).digest() for s, e in zip(s_l.tolist(), (e_l - 6).tolist(),
+                                                                               strict=True)])
+        mine = np.frombuffer(joined, dtype=np.uint8).reshape(-1, 32)[:, :6]
         theirs = raw[(e_l - 6)[:, None] + six]
         ok[c0:c0 + _CHUNK] = (mine == theirs).all(axis=1)
     return ok
