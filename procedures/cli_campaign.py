@@ -13,7 +13,13 @@ from procedures.campaign import (
     start_campaign,
 )
 from procedures.campaign_results import read_analysis
-from procedures.cli_keys import add_sign_options, plan_signing, sign_after_campaign
+from procedures.cli_keys import (
+    add_sign_options,
+    check_sign_key,
+    plan_signing,
+    sign_after_campaign,
+    warn_stale_signature,
+)
 from procedures.test_record import TestRecord
 
 
@@ -71,8 +77,7 @@ def _summary(record: TestRecord, directory: Path) -> None:
 def run_campaign(args: argparse.Namespace) -> int:
     """``isobench campaign run``."""
     simulate = bool(args.sim) or args.bench is None
-    if args.sign_key is not None:
-        plan_signing(Path(), args.sign_key, args.signer)  # a bad key is refused before anything runs
+    check_sign_key(args.sign_key)  # a bad key is refused before anything runs
     out = start_campaign(args.procedure, args.output, simulate=simulate, bench=args.bench, faults=args.fault,
                          serial=args.serial, operator=args.operator, seed=args.seed, leg_spread=args.leg_spread,
                          variant=args.variant)
@@ -95,5 +100,6 @@ def resume_campaign(args: argparse.Namespace) -> int:
 def report(args: argparse.Namespace) -> int:
     """``isobench report``."""
     path = rerender_report(args.directory)
+    warn_stale_signature(args.directory, "sign again with 'isobench campaign resume DIR --sign-key FILE'")
     print(path, file=sys.stdout)
     return 0

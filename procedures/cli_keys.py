@@ -69,6 +69,14 @@ def cmd_verify(args: argparse.Namespace) -> int:
     return EXIT_OK if result.intact else EXIT_FAIL
 
 
+def check_sign_key(key: Path | None) -> None:
+    """Refuse a ``--sign-key`` that cannot be used (unreadable, open to others, not Ed25519): exit 2."""
+    if key is not None:
+        from procedures.signing import load_private_key
+
+        load_private_key(key)
+
+
 def plan_signing(directory: Path, key: Path | None, signer: str | None) -> tuple[Path, str | None] | None:
     """The key and signer name a campaign directory will be signed with, checked now (bad key: exit 2).
 
@@ -90,6 +98,15 @@ def plan_signing(directory: Path, key: Path | None, signer: str | None) -> tuple
     return key_path, name
 
 
+def warn_stale_signature(directory: Path, hint: str) -> None:
+    """Warn that ``DIR/signature.json`` (if any) signs files that were just rewritten."""
+    from procedures.signing import SIGNATURE_FILE
+
+    if (directory / SIGNATURE_FILE).is_file():
+        print(f"isobench: warning: {directory / SIGNATURE_FILE} signs the files as they were before and no "
+              f"longer matches ({hint})", file=sys.stderr)
+
+
 def sign_after_campaign(directory: Path, plan: tuple[Path, str | None] | None) -> None:
     """Sign the campaign directory as planned by :func:`plan_signing`.
 
@@ -98,9 +115,7 @@ def sign_after_campaign(directory: Path, plan: tuple[Path, str | None] | None) -
     from procedures.signing import SIGNATURE_FILE, sign_campaign
 
     if plan is None:
-        if (directory / SIGNATURE_FILE).is_file():
-            print(f"isobench: warning: {directory / SIGNATURE_FILE} signs an earlier record and no longer "
-                  "matches (give --sign-key to sign again)", file=sys.stderr)
+        warn_stale_signature(directory, "give --sign-key to sign again")
         return
     manifest = sign_campaign(directory, plan[0], plan[1])
     print(f"signed by {manifest['signer']} ({manifest['key_fingerprint']}): {directory / SIGNATURE_FILE}")
