@@ -127,6 +127,20 @@ def test_one_character_of_the_procedure(capsys: pytest.CaptureFixture[str], sign
     assert [(p["item"], p["name"]) for p in res["problems"]] == [("procedure", "as_run/procedure.toml")]
 
 
+def test_the_original_procedure_file_is_compared_too(capsys: pytest.CaptureFixture[str],
+                                                     signed: dict[str, Path], copy: Path) -> None:
+    original = signed["procedure"]
+    text = original.read_text()
+    try:
+        original.write_text(text.replace("mac_min = 0.9", "mac_min = 0.8", 1))
+        code, res = _verify(capsys, copy, signed["public"])
+    finally:
+        original.write_text(text)
+    assert code == 1
+    assert [(p["item"], p["name"]) for p in res["problems"]] == [("procedure", str(original.resolve()))]
+    assert _verify(capsys, copy, signed["public"])[0] == 0
+
+
 def test_one_character_of_the_report(capsys: pytest.CaptureFixture[str], signed: dict[str, Path], copy: Path) -> None:
     path = copy / "report.html"
     text = path.read_text()
@@ -199,6 +213,9 @@ def test_keys_are_private_and_open_keys_are_refused(capsys: pytest.CaptureFixtur
     code, out, err = run(capsys, "campaign", "resume", signed["dir"], "--sign-key", open_key)
     assert code == 2 and out == ""
     assert len(err.strip().splitlines()) == 1 and "open to other users" in err and "chmod 600" in err
+    code, _, err = run(capsys, "campaign", "run", signed["procedure"], "--sim", "-o", tmp_path / "never",
+                       "--sign-key", open_key)
+    assert code == 2 and "open to other users" in err and not (tmp_path / "never").exists()
     code, _, err = run(capsys, "keys", "new", "--out", signed["private"].parent)
     assert code == 2 and "already exists" in err
 
