@@ -84,8 +84,11 @@ def test_pymavlink_signed_frames_are_accepted_and_others_rejected() -> None:
     assert res.accepted.all() and (res.unsigned, res.bad_signature, res.replayed) == (0, 0, 0)
     assert _check(good, WRONG).bad_signature == 5
     plain = [mav2.MAVLink(None, 1, 154).heartbeat_encode(6, 8, 0, 0, 4).pack(mav2.MAVLink(None, 1, 154))]
-    res = _check(good[:2] + plain + good[2:])
-    assert res.unsigned == 1 and res.accepted.sum() == 5
+    v1_enc = mav2.MAVLink(None, 1, 154)
+    v1 = [v1_enc.heartbeat_encode(6, 8, 0, 0, 4).pack(v1_enc, force_mavlink1=True)]
+    assert v1[0][0] == 0xFE
+    res = _check(good[:2] + plain + v1 + good[2:])
+    assert res.unsigned == 2 and res.accepted.sum() == 5  # MAVLink 1 cannot be signed
     # a flipped signature byte leaves the CRC valid but the signature wrong
     forged = bytearray(good[1])
     forged[-1] ^= 0xFF
