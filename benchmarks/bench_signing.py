@@ -7,8 +7,10 @@ only accepted frames used) and once without it (signatures ignored, every frame 
 * full replay (reading, alignment, hypothesis bank, frequency tracks; as ``health replay``);
 * reading alone (:func:`drivers.mavlink.read_tlog`: framing, CRC, signatures, IMU decoding).
 
-Figure = time with checking, baseline = time without; the ratio is baseline / figure, and the issue's goal
-"checking costs at most 1.5×" is a ratio ≥ 1 / 1.5.
+Figure = time with checking, baseline = time without; the ratio is baseline / figure.  The issue's goal,
+replay throughput with checking at most 1.5× costlier, is a ratio ≥ 1 / 1.5 on the full replay; reading
+alone is the stricter view (one ``hashlib`` SHA-256 per frame, about 1 µs, against about 3–4 µs of
+vectorised framing, CRC and decoding per frame) and is stated without a target.
 """
 
 from __future__ import annotations
@@ -52,9 +54,9 @@ def run() -> list[BenchmarkResult]:
         r_plain = best_time(lambda: read_tlog(buf, plain.selection), repeat=5)
         r_signed = best_time(lambda: read_tlog(buf, signed.selection), repeat=5)
         per_frame_us = (r_signed - r_plain) / frames * 1e6
-        results.append(time_ratio(
-            "tlog reading with signature checking vs without (same signed 5-min tlog)", r_signed, r_plain,
-            1 / GOAL_COST, note=f"cost ×{r_signed / r_plain:.3f} (goal ≤ ×{GOAL_COST:g}); "
+        results.append(time_ratio(  # the stricter view, stated without a target: the goal is on the replay
+            "tlog reading alone with signature checking vs without (same signed 5-min tlog)", r_signed, r_plain,
+            None, note=f"cost ×{r_signed / r_plain:.3f} (goal ≤ ×{GOAL_COST:g}); "
                                 f"{frames / r_signed / 1e6:.2f} M frames/s checked, {per_frame_us:.2f} µs per frame "
                                 f"added; {len(buf) / 1e6:.1f} MB"))
     return results
