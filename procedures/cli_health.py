@@ -165,7 +165,6 @@ def cmd_live(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     """``isobench health simulate``."""
     from bench.sim.flight import FlightSimConfig, ImuModel, parse_faults, simulate_flight, write_flight_tlog
-    from procedures.flight_signing import simulate_signing
     from procedures.health import load_flight
 
     flight = load_flight(args.flight)
@@ -183,6 +182,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         from ident.errors import InputError
 
         raise InputError(f"{flight.source}: simulate writes HIGHRES_IMU from one component only")
+    from procedures.flight_signing import simulate_signing
+
     frames = write_flight_tlog(sim, args.output, system_id=sel.system_id,
                                component_id=sel.streams["base"].component_id,
                                base_id=sel.streams["base"].imu_id, payload_id=sel.streams["payload"].imu_id,

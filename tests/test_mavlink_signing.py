@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import io
 import json
 import os
 import socket
@@ -15,7 +17,6 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from bench.sim.flight import FlightSimConfig, parse_faults, simulate_flight, write_flight_tlog
 from drivers.mavlink import TelemetrySelection, UdpTelemetry, read_tlog
 from drivers.mavlink.framing import _frame_length, check_crc, scan_stream, scan_tlog
 from drivers.mavlink.signing import (
@@ -141,20 +142,31 @@ def test_a_forged_frame_does_not_lock_out_the_genuine_stream() -> None:
 
 @pytest.fixture(scope="module")
 def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+    """Signed flights (key SECRET, link 0) and spoofers' flights, written by ``health simulate``.
+
+    The spoofers fly the same vehicle id, components and clocks with another seed: unsigned, or signed with
+    a wrong key on link 1 (their own flight file's [signing] table).
+    """
     d = tmp_path_factory.mktemp("signed-flights")
-    key_file = _private(d / "vehicle.key", SECRET.hex().encode() + b"\n")
+    _private(d / "vehicle.key", SECRET.hex().encode() + b"\n")
+    (d / "spoofer").mkdir()
+    _private(d / "spoofer" / "wrong.key", WRONG)
     flight_path = _flight_file(d, 'key_file = "vehicle.key"')
-    flight = load_flight(flight_path)
-    spec = flight.spec
-    broken = parse_faults(["broken-leg:3@6"])
-    out: dict[str, object] = {"dir": d, "key_file": key_file, "flight_path": flight_path, "flight": flight}
-    plans = {"broken": (broken, 11, SigningKey(SECRET, 0)), "intact": ((), 12, SigningKey(SECRET, 0)),
-             "spoof_intact_unsigned": ((), 21, None), "spoof_intact_wrong": ((), 22, SigningKey(WRONG, 1)),
-             "spoof_broken_unsigned": (broken, 23, None), "spoof_broken_wrong": (broken, 24, SigningKey(WRONG, 1))}
-    for name, (faults, seed, key) in plans.items():
-        sim = simulate_flight(spec, FlightSimConfig(duration_s=DURATION_S, faults=faults, seed=seed))
+    files = {"signed": flight_path, "wrong": _flight_file(d / "spoofer", 'key_file = "wrong.key"\nlink_id = 1'),
+             "unsigned": default_flight_path()}
+    out: dict[str, object] = {"dir": d, "flight_path": flight_path, "flight": load_flight(flight_path)}
+    broken = ["--fault", "broken-leg:3@6"]
+    plans = {"broken": (broken, 11, "signed"), "intact": ([], 12, "signed"),
+             "spoof_intact_unsigned": ([], 21, "unsigned"), "spoof_intact_wrong": ([], 22, "wrong"),
+             "spoof_broken_unsigned": (broken, 23, "unsigned"), "spoof_broken_wrong": (broken, 24, "wrong")}
+    for name, (faults, seed, how) in plans.items():
         path = d / f"{name}.tlog"
-        out[name + "_frames"] = write_flight_tlog(sim, path, signing=key)
+        argv = ["health", "simulate", "--duration", str(DURATION_S), "--seed", str(seed), "--flight",
+                str(files[how]), "-o", str(path), *faults]
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            assert main(argv) == 0
+        out[name + "_frames"] = json.loads(buf.getvalue())["frames"]
         out[name] = path
     return out
 
@@ -199,6 +211,11 @@ def test_pymavlink_accepts_the_simulated_signatures(flights: dict[str, object]) 
 
 def test_spoofer_cannot_hide_a_broken_leg(flights: dict[str, object]) -> None:
     d = flights["dir"]
+    wrong = Path(flights["spoof_intact_wrong"]).read_bytes()
+    index = scan_tlog(wrong)
+    raw = np.frombuffer(wrong, np.uint8)
+    ends = index.start + 12 + index.payload_len + 13
+    assert (raw[index.start + 2] & 1).all() and (raw[ends - 13] == 1).all()  # all signed, on link 1
     mixed = _interleave(d / "broken_spoofed.tlog", flights["broken"], flights["spoof_intact_unsigned"],
                         flights["spoof_intact_wrong"])
     flight = flights["flight"]

@@ -31,14 +31,13 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import BinaryIO
+from typing import TYPE_CHECKING, BinaryIO
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.signal import resample_poly
 
 from bench.errors import BenchError
-from drivers.mavlink.signing import SigningKey
 from drivers.mavlink.writer import TlogWriter
 from ident.health.blas import single_threaded_blas
 from ident.health.model import foh_discretise, modal_recursion, relative_model
@@ -47,6 +46,9 @@ from ident.model.formulation import system_matrices
 from ident.model.isolator import Isolator
 from ident.model.isolator_file import IsolatorSpec
 from ident.model.psd import G0, AccelerationPSD
+
+if TYPE_CHECKING:
+    from drivers.mavlink.signing import SigningKey
 
 
 class FlightSpecError(BenchError):
