@@ -205,10 +205,18 @@ def sign_campaign(directory: str | Path, key_path: str | Path, signer: str | Non
     record = _read_json(record_path)
     state = _read_json(out / "campaign.json") if (out / "campaign.json").is_file() else {}
     variant = state.get("settings", {}).get("variant")
-    proc_path = Path(record["procedure"])
+    try:
+        proc_path = Path(record["procedure"])
+        proc_sha = str(record["procedure_sha256"])
+        recordings = [(str(r["path"]), str(r["sha256"])) for r in record.get("recordings", [])]
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise InputError(f"{record_path}: not a test record ({exc})") from None
     proc = load_procedure(proc_path, variant)
-    if proc.sha256 != record["procedure_sha256"]:
+    if proc.sha256 != proc_sha:
         raise InputError(f"{proc_path}: the procedure file changed since the campaign ran; not signing")
+    for rel, sha in recordings:
+        if sha256_file(out / rel) != sha:
+            raise InputError(f"{out / rel}: recording differs from the hash in the record; not signing")
     as_run = out / AS_RUN
     as_run.mkdir(exist_ok=True)
     shutil.copyfile(proc_path, as_run / "procedure.toml")
@@ -220,7 +228,7 @@ def sign_campaign(directory: str | Path, key_path: str | Path, signer: str | Non
     if (out / "analysis.json").is_file():
         items.append(("analysis", "analysis.json"))
     items += [("procedure", f"{AS_RUN}/procedure.toml"), ("isolator", f"{AS_RUN}/isolator.toml")]
-    items += [("recording", r["path"]) for r in record.get("recordings", [])]
+    items += [("recording", rel) for rel, _ in recordings]
     fields, measurements = _record_hashes(record)
     manifest: dict[str, Any] = {
         "format": FORMAT, "algorithm": "Ed25519", "signer": who.name, "signed_utc": who.signed_utc,
@@ -249,6 +257,7 @@ class Problem:
     message: str
 
     def to_json(self) -> dict[str, str]:
+        """``{"item", "name", "message"}``."""
         return {"item": self.item, "name": self.name, "message": self.message}
 
     def __str__(self) -> str:
@@ -257,7 +266,20 @@ class Problem:
 
 @dataclass(frozen=True)
 class Verification:
-    """Outcome of :func:`verify_campaign`."""
+    """Outcome of :func:`verify_campaign`.
+
+    Attributes
+    ----------
+    directory : str
+    signer, signed_utc, key_fingerprint : str
+        As the manifest states them ("" when it is unreadable).
+    public_key_fingerprint : str
+        Fingerprint of the public key checked against.
+    files_checked : int
+        Files the manifest lists.
+    problems : tuple of Problem
+        Every change found; empty when intact.
+    """
 
     directory: str
     signer: str
@@ -269,9 +291,11 @@ class Verification:
 
     @property
     def intact(self) -> bool:
+        """Nothing changed and the signature is ours."""
         return not self.problems
 
     def to_json(self) -> dict[str, Any]:
+        """Plain dict for ``record verify --json``."""
         return {"directory": self.directory, "intact": self.intact, "signer": self.signer,
                 "signed_utc": self.signed_utc, "key_fingerprint": self.key_fingerprint,
                 "public_key_fingerprint": self.public_key_fingerprint, "files_checked": self.files_checked,
