@@ -1,0 +1,49 @@
+"""The simulated devices' end of the python-can virtual channel."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import can
+from can.interfaces.virtual import VirtualBus
+
+
+class SenderBus(VirtualBus):
+    """A virtual bus that hands each frame to the other ends of its channel without copying it.
+
+    python-can's :class:`~can.interfaces.virtual.VirtualBus` deep-copies every frame for every
+    receiver; the simulated devices never touch a frame after sending it, so the copy is skipped.
+    Receivers are ordinary ``can.Bus(interface="virtual")`` instances on the same channel.  The
+    receivers' queues are the ``channel`` list that :class:`VirtualBus` keeps (one
+    :class:`queue.Queue` per bus on the channel, ``queue`` being this bus's own).
+    """
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Send one frame to every other bus on the channel (blocking up to ``timeout`` per full queue)."""
+        self._check_if_open()
+        msg.channel = self.channel_id
+        msg.is_rx = True
+        for bus_queue in self.channel:
+            if bus_queue is not self.queue:
+                bus_queue.put(msg, block=True, timeout=timeout)
+
+    def send_many(self, msgs: Sequence[can.Message]) -> None:
+        """Send frames in order, handing them to each unbounded receiver's queue in one locked step."""
+        self._check_if_open()
+        for msg in msgs:
+            msg.channel = self.channel_id
+            msg.is_rx = True
+        for bus_queue in self.channel:
+            if bus_queue is self.queue:
+                continue
+            if bus_queue.maxsize > 0:   # bounded receiver: let the queue apply its policy frame by frame
+                for msg in msgs:
+                    bus_queue.put(msg)
+                continue
+            # Not Queue.put() per frame: that costs ~0.6 µs a frame (a lock and a notify each), 0.1 s of
+            # CPU per 200 s simulated sweep, against ~0.02 µs for one extend under the queue's own lock
+            # (queue.Queue's documented-in-source internals: deque ``queue``, ``not_empty``, ``unfinished_tasks``).
+            with bus_queue.not_empty:
+                bus_queue.queue.extend(msgs)
+                bus_queue.unfinished_tasks += len(msgs)
+                bus_queue.not_empty.notify(len(msgs))
