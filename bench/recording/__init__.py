@@ -1,25 +1,18 @@
 """MCAP recording of bench sessions: raw CAN frames, sample blocks, status, commands, events, metadata.
 
-Writer: :class:`SessionRecorder`.  Reader: :func:`read_recording` → :class:`Recording`; any MCAP file:
-:func:`summarize_mcap`; raw frames → blocks check: :func:`verify_raw_frames`.
+Writer: :class:`SessionRecorder` (:mod:`~bench.recording.writer`).  Any MCAP file:
+:func:`summarize_mcap` (:mod:`~bench.recording.mcap_file`).  An isobench recording:
+:func:`read_recording` → :class:`Recording` (:mod:`~bench.recording.reader`); raw frames → blocks
+check: :func:`verify_raw_frames` (:mod:`~bench.recording.frame_check`).  Recordings → identification
+inputs: :mod:`bench.recording.analysis` (imported on its own: it pulls in the estimators).
 """
 
 from __future__ import annotations
 
 from bench.errors import RecordingError
-from bench.recording.reader import (
-    ChannelSummary,
-    Command,
-    Event,
-    Extent,
-    FrameCheck,
-    McapSummary,
-    Recording,
-    SensorRecord,
-    read_recording,
-    summarize_mcap,
-    verify_raw_frames,
-)
+from bench.recording.frame_check import FrameCheck, verify_raw_frames
+from bench.recording.mcap_file import ChannelSummary, Extent, McapSummary, summarize_mcap
+from bench.recording.reader import Command, Event, Recording, SensorRecord, read_recording
 from bench.recording.writer import SessionRecorder
 
 __all__ = [

@@ -1,31 +1,24 @@
-"""Reading MCAP files: any writer's, generically, and isobench recordings into numpy arrays.
+"""Reading isobench recordings: an MCAP session file → :class:`Recording` (numpy arrays per sensor,
+status columns, commands, events, raw frames).
 
-The file is first walked record by record (opcode, length) without decoding anything, to find where
-the last complete record ends; a file cut short — a recorder killed mid-write — is then read by the
-``mcap`` library's non-seeking stream reader up to that point, and what was lost is counted.
+The file is walked by the generic layer (:mod:`bench.recording.mcap_file`), so a file cut short is read
+up to its last complete record; the isobench channels (docs/contracts.md) are then decoded.
 """
 
 from __future__ import annotations
 
-import io
 import json
-import os
-import struct
-from collections import defaultdict
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import IO, Any
+from typing import Any
 
 import can
 import numpy as np
-from mcap.exceptions import McapError
-from mcap.opcode import Opcode
-from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
-from mcap.stream_reader import MAGIC_SIZE, StreamReader
 from numpy.typing import NDArray
 
 from bench.errors import RecordingError
+from bench.recording.mcap_file import McapSource, McapSummary, read_mcap
 from bench.recording.schemas import (
     COMMAND_PREFIX,
     EVENTS_TOPIC,
@@ -44,344 +37,7 @@ from bench.recording.schemas import (
 )
 from drivers.samples import SampleBlock
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
-_RECORD_HEADER = struct.Struct("<BQ")
 
-
-# ============================================================================ generic MCAP layer
-@dataclass(frozen=True)
-class Extent:
-    """Where the complete part of an MCAP file ends.
-
-    Attributes
-    ----------
-    size : int
-        File size (bytes).
-    complete_end : int
-        Offset just past the last complete record.
-    footer : bool
-        Whether the file ends with a footer and closing magic (written by a finished writer).
-    records : int
-        Complete records at top level.
-    chunks : int
-        Complete chunk records.
-    """
-
-    size: int
-    complete_end: int
-    footer: bool
-    records: int
-    chunks: int
-    incomplete_opcode: int | None = None
-    incomplete_length: int | None = None
-
-    @property
-    def truncated(self) -> bool:
-        """The file ends inside a record or without its footer."""
-        return not self.footer
-
-    @property
-    def lost_bytes(self) -> int:
-        """Bytes after the last complete record (a partial record that was being written)."""
-        return self.size - self.complete_end
-
-    @property
-    def incomplete_record(self) -> str:
-        """What was cut: e.g. ``"CHUNK of 131 kB, 20 kB present"`` ("" when nothing, "record header" when
-        even the 9-byte record header is cut)."""
-        if self.lost_bytes == 0:
-            return ""
-        if self.incomplete_opcode is None:
-            return "record header"
-        try:
-            name = Opcode(self.incomplete_opcode).name
-        except ValueError:
-            name = f"opcode 0x{self.incomplete_opcode:02x}"
-        have = self.lost_bytes - _RECORD_HEADER.size
-        return f"{name} of {self.incomplete_length} bytes, {max(have, 0)} present"
-
-
-def _name(source: Any) -> str:
-    return str(source) if isinstance(source, str | os.PathLike) else getattr(source, "name", "<stream>")
-
-
-def scan_extent(stream: IO[bytes], name: str = "<stream>") -> Extent:
-    """Walk an MCAP file's top-level records by their length prefixes (nothing is decoded).
-
-    Raises
-    ------
-    RecordingError
-        When the stream does not start with the MCAP magic.
-    """
-    stream.seek(0, io.SEEK_END)
-    size = stream.tell()
-    stream.seek(0)
-    magic = stream.read(MAGIC_SIZE)
-    if magic != MCAP_MAGIC:
-        if MCAP_MAGIC.startswith(magic) and magic:
-            raise RecordingError(f"{name}: truncated MCAP file ({size} bytes, no complete header)")
-        raise RecordingError(f"{name}: not an MCAP file (bad magic)")
-    pos = MAGIC_SIZE
-    records = chunks = 0
-    footer = False
-    cut_opcode: int | None = None
-    cut_length: int | None = None
-    while pos + _RECORD_HEADER.size <= size:
-        stream.seek(pos)
-        opcode, length = _RECORD_HEADER.unpack(stream.read(_RECORD_HEADER.size))
-        end = pos + _RECORD_HEADER.size + length
-        if end > size:
-            cut_opcode, cut_length = opcode, length
-            break
-        pos = end
-        records += 1
-        if opcode == Opcode.CHUNK:
-            chunks += 1
-        if opcode == Opcode.FOOTER:
-            stream.seek(pos)
-            footer = stream.read(MAGIC_SIZE) == MCAP_MAGIC
-            if footer:
-                pos += MAGIC_SIZE
-            break
-    stream.seek(0)
-    return Extent(size=size, complete_end=pos, footer=footer, records=records, chunks=chunks,
-                  incomplete_opcode=cut_opcode, incomplete_length=cut_length)
-
-
-class _Bounded(io.RawIOBase):
-    """Read-only view of the first ``limit`` bytes of a stream."""
-
-    def __init__(self, stream: IO[bytes], limit: int) -> None:
-        self._s = stream
-        self._limit = limit
-        self._pos = 0
-
-    def readable(self) -> bool:
-        return True
-
-    def read(self, n: int = -1) -> bytes:
-        left = self._limit - self._pos
-        n = left if n is None or n < 0 else min(n, left)
-        data = self._s.read(n) if n > 0 else b""
-        self._pos += len(data)
-        return data
-
-    def readinto(self, b: Any) -> int:
-        data = self.read(len(b))
-        b[:len(data)] = data
-        return len(data)
-
-
-def iter_complete_records(stream: IO[bytes], extent: Extent, name: str = "<stream>") -> Iterator[Any]:
-    """Records of the complete part of the file, chunks broken up (CRCs checked), via ``mcap``.
-
-    Raises
-    ------
-    RecordingError
-        When a complete record is corrupt (CRC mismatch, undecodable chunk).
-    """
-    from mcap.exceptions import EndOfFile
-
-    stream.seek(0)
-    reader = StreamReader(_Bounded(stream, extent.complete_end), validate_crcs=True,
-                          record_size_limit=None)
-    try:
-        yield from reader.records
-    except EndOfFile:
-        if extent.footer:
-            raise RecordingError(f"{name}: unexpected end of MCAP data") from None
-    except (McapError, ValueError, struct.error, EOFError) as exc:
-        raise RecordingError(f"{name}: corrupt MCAP record ({exc.__class__.__name__}: {exc})") from exc
-    except Exception as exc:  # decompressor errors (zstandard.ZstdError, lz4 RuntimeError)
-        raise RecordingError(f"{name}: corrupt MCAP chunk ({exc.__class__.__name__}: {exc})") from exc
-
-
-@dataclass(frozen=True)
-class ChannelSummary:
-    """One channel of an MCAP file.
-
-    Attributes
-    ----------
-    topic, message_encoding, schema_name, schema_encoding : str
-    messages : int
-    first_s, last_s : float
-        First and last log time (s; NaN without messages).
-    """
-
-    topic: str
-    message_encoding: str
-    schema_name: str
-    schema_encoding: str
-    messages: int
-    first_s: float
-    last_s: float
-
-    @property
-    def rate_hz(self) -> float:
-        """Mean message rate (Hz) between first and last message (0 with fewer than two)."""
-        span = self.last_s - self.first_s
-        return (self.messages - 1) / span if self.messages > 1 and span > 0 else 0.0
-
-
-@dataclass(frozen=True)
-class McapSummary:
-    """What any MCAP file holds, from its records (works on files from any writer).
-
-    Attributes
-    ----------
-    source : str
-    profile, library : str
-        From the header.
-    extent : Extent
-    channels : tuple of ChannelSummary
-    metadata : dict of str to dict of str to str
-        Metadata records by name (later records with the same name merged in).
-    attachments : tuple of (name, media_type, size)
-    chunk_compressions : dict of str to int
-        Chunk count per compression ("" = uncompressed).
-    start_s, end_s : float
-        Earliest and latest message log time (s; NaN without messages).
-    """
-
-    source: str
-    profile: str
-    library: str
-    extent: Extent
-    channels: tuple[ChannelSummary, ...]
-    metadata: dict[str, dict[str, str]]
-    attachments: tuple[tuple[str, str, int], ...]
-    chunk_compressions: dict[str, int]
-    start_s: float
-    end_s: float
-
-    @property
-    def messages(self) -> int:
-        return sum(c.messages for c in self.channels)
-
-    @property
-    def duration_s(self) -> float:
-        return self.end_s - self.start_s if self.messages else 0.0
-
-    @property
-    def is_isobench(self) -> bool:
-        """Whether the file declares itself an isobench recording."""
-        return KIND_KEY in self.metadata.get(METADATA_NAME, {})
-
-
-class _Collector:
-    """Walks the records once, for both the generic summary and the isobench reader."""
-
-    def __init__(self, keep_payloads: bool) -> None:
-        self.keep = keep_payloads
-        self.header: Header | None = None
-        self.schemas: dict[int, Schema] = {}
-        self.channels: dict[int, Channel] = {}
-        self.counts: dict[int, int] = defaultdict(int)
-        self.first: dict[int, int] = {}
-        self.last: dict[int, int] = {}
-        self.metadata: dict[str, dict[str, str]] = {}
-        self.attachments: list[Attachment] = []
-        self.compressions: dict[str, int] = defaultdict(int)
-        self.payloads: dict[int, list[tuple[int, bytes]]] = defaultdict(list)
-
-    def feed(self, record: Any) -> None:
-        if isinstance(record, Message):
-            cid = record.channel_id
-            self.counts[cid] += 1
-            t = record.log_time
-            if cid not in self.first:
-                self.first[cid] = t
-            self.last[cid] = max(self.last.get(cid, t), t)
-            if self.keep:
-                self.payloads[cid].append((t, bytes(record.data)))
-        elif isinstance(record, Channel):
-            self.channels[record.id] = record
-        elif isinstance(record, Schema):
-            self.schemas[record.id] = record
-        elif isinstance(record, Metadata):
-            self.metadata.setdefault(record.name, {}).update(record.metadata)
-        elif isinstance(record, Attachment):
-            self.attachments.append(record)
-        elif isinstance(record, Header):
-            self.header = record
-
-    def channel_summaries(self) -> tuple[ChannelSummary, ...]:
-        out = []
-        for cid, ch in sorted(self.channels.items()):
-            sch = self.schemas.get(ch.schema_id)
-            n = self.counts.get(cid, 0)
-            out.append(ChannelSummary(
-                topic=ch.topic, message_encoding=ch.message_encoding,
-                schema_name=sch.name if sch else "", schema_encoding=sch.encoding if sch else "",
-                messages=n, first_s=self.first[cid] * 1e-9 if n else float("nan"),
-                last_s=self.last[cid] * 1e-9 if n else float("nan")))
-        return tuple(out)
-
-
-def _walk(source: str | os.PathLike[str] | IO[bytes], keep_payloads: bool) -> tuple[_Collector, Extent, str]:
-    name = _name(source)
-    opened: IO[bytes] | None = None
-    try:
-        if isinstance(source, str | os.PathLike):
-            try:
-                opened = open(source, "rb")  # noqa: SIM115 - closed below
-            except OSError as exc:
-                raise RecordingError(f"{name}: cannot open: {exc.strerror}") from exc
-            stream: IO[bytes] = opened
-        else:
-            stream = source
-        extent = scan_extent(stream, name)
-        col = _Collector(keep_payloads)
-        # Count chunk compressions from the top-level records without decompressing twice.
-        for record in iter_complete_records(stream, extent, name):
-            col.feed(record)
-        _count_compressions(stream, extent, col)
-        if col.header is None:
-            raise RecordingError(f"{name}: MCAP file without a header record")
-        return col, extent, name
-    finally:
-        if opened is not None:
-            opened.close()
-
-
-def _count_compressions(stream: IO[bytes], extent: Extent, col: _Collector) -> None:
-    stream.seek(MAGIC_SIZE)
-    pos = MAGIC_SIZE
-    while pos + _RECORD_HEADER.size <= extent.complete_end:
-        stream.seek(pos)
-        opcode, length = _RECORD_HEADER.unpack(stream.read(_RECORD_HEADER.size))
-        if opcode == Opcode.CHUNK:
-            # Chunk: start, end (u64), uncompressed size (u64), crc (u32), compression (prefixed str)
-            head = stream.read(8 + 8 + 8 + 4 + 4)
-            (clen,) = struct.unpack_from("<I", head, 28)
-            col.compressions[stream.read(clen).decode("utf-8", "replace")] += 1
-        elif opcode == Opcode.FOOTER:
-            break
-        pos += _RECORD_HEADER.size + length
-
-
-def summarize_mcap(source: str | os.PathLike[str] | IO[bytes]) -> McapSummary:
-    """Summarise any MCAP file (channels, counts, rates, metadata, attachments), truncated or not.
-
-    Raises
-    ------
-    RecordingError
-        When the file is not MCAP, has no complete header, or a complete record is corrupt.
-    """
-    col, extent, name = _walk(source, keep_payloads=False)
-    chans = col.channel_summaries()
-    firsts = [c.first_s for c in chans if c.messages]
-    lasts = [c.last_s for c in chans if c.messages]
-    assert col.header is not None
-    return McapSummary(
-        source=name, profile=col.header.profile, library=col.header.library, extent=extent, channels=chans,
-        metadata=col.metadata,
-        attachments=tuple((a.name, a.media_type, len(a.data)) for a in col.attachments),
-        chunk_compressions=dict(col.compressions),
-        start_s=min(firsts) if firsts else float("nan"), end_s=max(lasts) if lasts else float("nan"))
-
-
-# ============================================================================ isobench recordings
 @dataclass(frozen=True)
 class Event:
     """A session event: bench time (s), kind (e.g. ``start``, ``abort``, ``fault``), one-line message."""
@@ -447,15 +103,39 @@ class SensorRecord:
         return int(np.count_nonzero(np.diff(self.counter) > 1)) if self.counter.size > 1 else 0
 
 
-def _concat_blocks(blocks: list[SampleBlock]) -> tuple[Any, Any, Any, Any, int]:
+
+@dataclass(frozen=True)
+class SampleArrays:
+    """Sample blocks of one sensor concatenated in order.
+
+    Attributes
+    ----------
+    counter : (n,) int64 array
+    time_s : (n,) float64 array
+        Node clock of each sample (s).
+    accel, gyro : (n, 3) float64 arrays or None
+        Specific force (m/s²) and angular rate (rad/s) in sensor axes; None when a block lacks them.
+    lost : int
+        Samples the decoder found missing (sum of the blocks' ``lost_before``).
+    """
+
+    counter: NDArray[np.int64]
+    time_s: NDArray[np.float64]
+    accel: NDArray[np.float64] | None
+    gyro: NDArray[np.float64] | None
+    lost: int
+
+
+def concat_blocks(blocks: Sequence[SampleBlock]) -> SampleArrays:
+    """Concatenate the blocks of one sensor (empty arrays, no accel / gyro, when there are none)."""
     counter = np.concatenate([b.counter for b in blocks]) if blocks else np.zeros(0, dtype=np.int64)
     time_s = np.concatenate([b.time_s for b in blocks]) if blocks else np.zeros(0)
     has_accel = bool(blocks) and all(b.accel is not None for b in blocks if len(b))
     has_gyro = bool(blocks) and all(b.gyro is not None for b in blocks if len(b))
     accel = np.concatenate([b.accel for b in blocks if b.accel is not None]).reshape(-1, 3) if has_accel else None
     gyro = np.concatenate([b.gyro for b in blocks if b.gyro is not None]).reshape(-1, 3) if has_gyro else None
-    lost = int(sum(b.lost_before for b in blocks))
-    return counter.astype(np.int64), time_s.astype(np.float64), accel, gyro, lost
+    return SampleArrays(counter=counter.astype(np.int64), time_s=time_s.astype(np.float64), accel=accel, gyro=gyro,
+                        lost=int(sum(b.lost_before for b in blocks)))
 
 
 @dataclass(frozen=True)
@@ -558,6 +238,11 @@ class Recording:
         for payload in self._frame_payloads:
             yield from decode_frames(payload)
 
+    @property
+    def block_sensors(self) -> tuple[str, ...]:
+        """Sensors with recorded sample blocks."""
+        return tuple(self._blocks)
+
     def sample_blocks(self, sensor: str) -> list[SampleBlock]:
         """The blocks of ``sensor`` exactly as recorded."""
         return list(self._blocks.get(sensor, []))
@@ -568,7 +253,8 @@ class Recording:
         return self.summary.end_s if self.summary.messages else 0.0
 
 
-def read_recording(source: str | os.PathLike[str] | IO[bytes]) -> Recording:
+
+def read_recording(source: McapSource) -> Recording:
     """Read an isobench recording (a truncated one up to its last complete chunk).
 
     Parameters
@@ -580,7 +266,8 @@ def read_recording(source: str | os.PathLike[str] | IO[bytes]) -> Recording:
     RecordingError
         Not MCAP, unreadable, or an MCAP file from another writer ("not an isobench recording").
     """
-    col, extent, name = _walk(source, keep_payloads=True)
+    col = read_mcap(source, keep_payloads=True)
+    name, extent = col.source, col.extent
     meta = col.metadata.get(METADATA_NAME, {})
     if KIND_KEY not in meta:
         assert col.header is not None
@@ -588,15 +275,7 @@ def read_recording(source: str | os.PathLike[str] | IO[bytes]) -> Recording:
             raise RecordingError(f"{name}: isobench recording truncated before its metadata "
                                  f"({extent.complete_end} of {extent.size} bytes readable)")
         raise RecordingError(f"{name}: not an isobench recording (no {KIND_KEY!r} metadata)")
-    chans = col.channel_summaries()
-    firsts = [c.first_s for c in chans if c.messages]
-    lasts = [c.last_s for c in chans if c.messages]
-    assert col.header is not None
-    summary = McapSummary(
-        source=name, profile=col.header.profile, library=col.header.library, extent=extent, channels=chans,
-        metadata=col.metadata, attachments=tuple((a.name, a.media_type, len(a.data)) for a in col.attachments),
-        chunk_compressions=dict(col.compressions),
-        start_s=min(firsts) if firsts else float("nan"), end_s=max(lasts) if lasts else float("nan"))
+    summary = col.summary()
     status: dict[str, list[dict[str, Any]]] = {}
     blocks: dict[str, list[SampleBlock]] = {}
     frames: list[bytes] = []
@@ -645,7 +324,8 @@ def _sensor_records(name: str, meta: dict[str, str], blocks: dict[str, list[Samp
     out: dict[str, SensorRecord] = {}
     for sensor in list(described) + [s for s in blocks if s not in described]:
         d = described.get(sensor, {})
-        counter, time_s, accel, gyro, lost = _concat_blocks(blocks.get(sensor, []))
+        arrays = concat_blocks(blocks.get(sensor, []))
+        counter, time_s, accel, gyro = arrays.counter, arrays.time_s, arrays.accel, arrays.gyro
         if not blocks.get(sensor):  # described but no samples (yet): empty arrays for its instruments
             accel = np.zeros((0, 3)) if d.get("accel", True) else None
             gyro = np.zeros((0, 3)) if d.get("gyro", False) else None
@@ -656,84 +336,7 @@ def _sensor_records(name: str, meta: dict[str, str], blocks: dict[str, list[Samp
         ori = np.asarray(d.get("orientation", np.full((3, 3), np.nan)), dtype=float).reshape(3, 3)
         out[sensor] = SensorRecord(name=sensor, platform=str(d.get("platform", "")), position_m=pos,
                                    orientation=ori, time_s=time_s, accel=accel, gyro=gyro, counter=counter,
-                                   lost=lost, sample_rate_hz=rate, blocks=len(blocks.get(sensor, [])))
+                                   lost=arrays.lost, sample_rate_hz=rate, blocks=len(blocks.get(sensor, [])))
     return out
 
 
-# ============================================================================ frames → blocks check
-@dataclass(frozen=True)
-class FrameCheck:
-    """Result of decoding the raw frames again and comparing with the recorded blocks.
-
-    Attributes
-    ----------
-    ok : bool
-        Every sensor's samples agree exactly (counter, time, accel, gyro, lost count).
-    frames : int
-        Raw frames decoded.
-    samples : dict of str to int
-        Samples compared per sensor.
-    mismatches : tuple of str
-        One line per disagreement.
-    """
-
-    ok: bool
-    frames: int
-    samples: dict[str, int]
-    mismatches: tuple[str, ...]
-
-
-FrameDecoder = Callable[[Iterable[can.Message]], Iterable[SampleBlock]]
-
-
-def verify_raw_frames(recording: Recording, decode: FrameDecoder) -> FrameCheck:
-    """Decode the recording's raw frames with ``decode`` and compare with the recorded sample blocks.
-
-    Parameters
-    ----------
-    recording : Recording
-    decode : callable
-        Takes an iterable of ``can.Message`` (the raw frames, in order) and returns the decoded
-        :class:`SampleBlock` s (any block boundaries) — the drivers' stream decoder.
-
-    Notes
-    -----
-    Comparison is exact (bitwise equal arrays) per sensor after concatenation.  For a truncated
-    recording, only the counters present in both are compared (raw frames and blocks of the lost
-    tail may end at different places).
-    """
-    count = 0
-
-    def frames() -> Iterator[can.Message]:
-        nonlocal count
-        for m in recording.raw_frames():
-            count += 1
-            yield m
-
-    decoded: dict[str, list[SampleBlock]] = defaultdict(list)
-    for block in decode(frames()):
-        decoded[block.sensor].append(block)
-    mismatches: list[str] = []
-    samples: dict[str, int] = {}
-    for sensor in sorted(set(decoded) | set(recording._blocks)):
-        a = _concat_blocks(decoded.get(sensor, []))
-        b = _concat_blocks(recording._blocks.get(sensor, []))
-        ca, cb = a[0], b[0]
-        if recording.truncated:
-            common = np.intersect1d(ca, cb)
-            ia, ib = np.searchsorted(ca, common), np.searchsorted(cb, common)
-        else:
-            if ca.size != cb.size or not np.array_equal(ca, cb):
-                mismatches.append(f"{sensor}: decoded {ca.size} samples, recorded {cb.size} (counters differ)")
-                continue
-            if a[4] != b[4]:
-                mismatches.append(f"{sensor}: decoded lost count {a[4]}, recorded {b[4]}")
-            ia = ib = np.arange(ca.size)
-        samples[sensor] = int(ia.size)
-        for label, x, y in (("time_s", a[1], b[1]), ("accel", a[2], b[2]), ("gyro", a[3], b[3])):
-            if (x is None) != (y is None):
-                mismatches.append(f"{sensor}: {label} present in only one of decoded / recorded")
-            elif x is not None and y is not None and not np.array_equal(x[ia], y[ib]):
-                bad = int(np.count_nonzero(np.any((x[ia] != y[ib]).reshape(ia.size, -1), axis=1)))
-                mismatches.append(f"{sensor}: {label} differs in {bad} samples")
-    return FrameCheck(ok=not mismatches, frames=count, samples=samples, mismatches=tuple(mismatches))
