@@ -38,7 +38,7 @@ from procedures.acceptance import analyse, judge_analysis
 from procedures.acceptance_report import write_report
 from procedures.campaign_results import read_analysis, write_analysis
 from procedures.procedure_file import Procedure, RunSpec, load_procedure
-from procedures.recording_analysis import frf_from_recordings, inner_band
+from bench.recording.analysis import frf_from_recordings, inner_band
 from procedures.test_record import RecordingRef, TestRecord, Verdict, read_record, sha256_file, write_record
 
 STATE_FILE = "campaign.json"

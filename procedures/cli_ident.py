@@ -68,7 +68,7 @@ def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = T
     if len(mcaps) != len(paths):
         bad = next(p for p in paths if p not in mcaps)
         raise InputError(f"{bad}: not an MCAP recording (mixing UFF and MCAP files is not supported)")
-    from procedures.recording_analysis import frf_from_recordings
+    from bench.recording.analysis import frf_from_recordings
 
     show = not quiet and sys.stderr.isatty()
     with tqdm(total=len(paths), desc="analysing recordings", disable=not show, file=sys.stderr) as bar:
@@ -83,7 +83,7 @@ def _spec(args: argparse.Namespace) -> IsolatorSpec:
         return load_isolator(args.isolator)
     mcaps = [f for f in args.files if _is_mcap(Path(f))]
     if mcaps:
-        from procedures.recording_analysis import recording_spec
+        from bench.recording.analysis import recording_spec
 
         return recording_spec(mcaps)
     return load_isolator()

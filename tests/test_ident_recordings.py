@@ -17,7 +17,7 @@ from ident.identification.updating import update_legs
 from ident.model.formulation import system_matrices
 from ident.model.modes import modal_analysis
 from procedures.cli import main
-from procedures.recording_analysis import frf_from_recordings, run_inputs
+from bench.recording.analysis import frf_from_recordings, run_inputs
 
 pytestmark = pytest.mark.slow
 

@@ -16,8 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from bench.errors import RecordingError
-from bench.recording import read_recording
-from bench.recording.reader import Recording
+from bench.recording.reader import Recording, read_recording
 from drivers.can.stream_codec import StreamCodec
 from drivers.errors import DriverError
 from ident.dof import DOF_NAMES
