@@ -31,6 +31,7 @@ from tqdm import tqdm
 from bench.config import load_bench_config
 from bench.errors import BenchError
 from bench.faults import parse_faults
+from bench.recording.analysis import frf_from_recordings, inner_band
 from bench.session import BenchSession, ExcitationRequest
 from ident.errors import InputError
 from ident.model.isolator_file import IsolatorSpec, load_isolator
@@ -38,7 +39,6 @@ from procedures.acceptance import analyse, judge_analysis
 from procedures.acceptance_report import write_report
 from procedures.campaign_results import read_analysis, write_analysis
 from procedures.procedure_file import Procedure, RunSpec, load_procedure
-from bench.recording.analysis import frf_from_recordings, inner_band
 from procedures.test_record import RecordingRef, TestRecord, Verdict, read_record, sha256_file, write_record
 
 STATE_FILE = "campaign.json"

@@ -85,6 +85,16 @@ def test_ack_nack_with_reasons(rig: Rig) -> None:
     assert exc.value.reason == "NOT_ENABLED"
 
 
+def test_a_command_without_a_handler_is_unknown(rig: Rig) -> None:
+    """Each simulated device answers from its own command table: the stage has no random drive, and a
+    number that names no command is unknown to every device."""
+    for client, command in ((rig.stage, "RANDOM"), (rig.stage, "PSD_POINT"), (rig.shaker, 11)):
+        with pytest.raises(CommandRejected) as exc:
+            client.command(command)  # type: ignore[arg-type]
+        assert exc.value.reason == "UNKNOWN_COMMAND"
+    assert rig.shaker.ping().command == "PING" and rig.stage.ping().command == "PING"
+
+
 def test_local_validation_never_reaches_the_bus(rig: Rig) -> None:
     sent = rig.net.frames_sent
     with pytest.raises(InvalidSetpoint):

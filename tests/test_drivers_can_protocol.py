@@ -91,6 +91,7 @@ def test_stream_codec_matches_cantools_frame_by_frame(gyro: bool) -> None:
     assert dec.crc_ok.all()
     for i in range(n):
         ref = msg.decode(bytes(data[i]), decode_choices=False)
+        assert isinstance(ref, dict)
         assert dec.counter[i] == ref["Counter"] and dec.timestamp_us[i] == ref["Timestamp"]
         assert dec.nsamples[i] == ref["NSamples"] and dec.flags[i] == ref["Flags"]
         assert dec.period_us[i] == pytest.approx(ref["Period"])
@@ -112,6 +113,7 @@ def test_stream_decoder_reads_any_payload_like_cantools(payload: bytes, gyro: bo
     codec = StreamCodec.for_node(2, gyro)
     dec = codec.decode(np.frombuffer(payload, dtype=np.uint8).reshape(1, 64))
     ref = codec.message.decode(payload, decode_choices=False)
+    assert isinstance(ref, dict)
     assert dec.counter[0] == ref["Counter"] and dec.flags[0] == ref["Flags"]
     assert dec.accel[0, -1, 2] == pytest.approx(ref[f"AccZ_{codec.samples_per_frame - 1}"], abs=1e-12)
     assert bool(dec.crc_ok[0]) == (ref["Crc"] == crc16(payload))
@@ -126,3 +128,18 @@ def test_encode_clips_and_flags_saturation() -> None:
     dec = codec.decode(codec.encode([0, 4], [0, 4000], 1000.0, acc, gy))
     assert dec.flags.tolist() == [2, 32]
     assert dec.accel[0, 2, 1] == pytest.approx(codec.accel_range)
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.sampled_from(sorted(m.frame_id for m in load_database().messages)), st.binary(max_size=64))
+def test_codec_decodes_any_payload_or_raises_protocol_error(frame_id: int, payload: bytes) -> None:
+    """Whatever the bytes on a DBC id, ``Codec.decode`` gives a frame or a ProtocolError, never another type
+    (the receive path counts ProtocolErrors as malformed frames and lets every other exception through)."""
+    c = Codec()
+    msg = can.Message(arbitration_id=frame_id, data=payload, is_fd=True, is_extended_id=False)
+    try:
+        frame = c.decode(msg)
+    except ProtocolError:
+        assert len(payload) < load_database().get_message_by_frame_id(frame_id).length
+    else:
+        assert frame.name == load_database().get_message_by_frame_id(frame_id).name

@@ -1,10 +1,12 @@
 """SensorStream: counters unwrapped, lost frames detected and counted (never interpolated), duplicated,
-late and corrupt frames counted, and nothing in the receive path raises."""
+late and corrupt frames counted, and nothing in the receive path raises because of a frame; a bug in a
+handler or listener does surface."""
 
 from __future__ import annotations
 
 import can
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -169,5 +171,85 @@ def test_random_frames_on_the_bus_never_raise_out_of_poll(frames: list[tuple[int
     assert net.handler_errors == 0 and stream.receive_errors == 0
     assert net.unhandled_frames >= sum(1 for fid, _ in frames if fid in (0x7FF, 0x555, 0x213))
     assert sh.decode_errors + sg.decode_errors <= len(frames)
+    tx.shutdown()
+    net.close()
+
+
+# --------------------------------------------------------------------------- malformed frames vs bugs
+def _bus_pair(name: str) -> tuple[can.BusABC, CanNetwork]:
+    channel = f"{name}-{np.random.default_rng().integers(1 << 30)}"
+    tx = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True)
+    return tx, CanNetwork(can.Bus(interface="virtual", channel=channel), owns_bus=True)
+
+
+def test_malformed_device_frame_is_counted_and_a_listener_bug_propagates() -> None:
+    """A status frame too short to decode is a decode error; a status listener's TypeError reaches the caller
+    of poll() (python-can Notifier semantics: an unhandled listener error is re-raised, not swallowed)."""
+    from drivers.can import ShakerController
+
+    tx, net = _bus_pair("bug")
+    sh = ShakerController(net)
+    status = net.codec.encode("SHAKER_STATUS", {"State": "RUNNING", "FrequencyHz": 10.0, "Amplitude": 0.5})
+    tx.send(can.Message(arbitration_id=status.arbitration_id, data=bytes(status.data[:5]), is_fd=True,
+                        is_extended_id=False))
+    assert net.poll(0.0) == 1
+    assert sh.decode_errors == 1 and sh.status == {} and net.handler_errors == 0
+    calls: list[float] = []
+
+    def buggy_listener(device: str, t: float, fields: dict[str, object]) -> None:
+        calls.append(t)
+        raise TypeError("a bug in a status listener")
+
+    sh.add_status_listener(buggy_listener)
+    tx.send(status)
+    with pytest.raises(TypeError, match="a bug in a status listener"):
+        net.poll(0.0)
+    assert len(calls) == 1 and sh.decode_errors == 1 and sh.status["state"] == "RUNNING"
+    tx.shutdown()
+    net.close()
+
+
+def test_malformed_stream_frame_is_counted_and_a_block_listener_bug_propagates() -> None:
+    msgs, _ = _frames(False, 3)
+    tx, net = _bus_pair("stream-bug")
+    stream = SensorStream(net, [SensorNode("s", NODE, False)], reorder_frames=0)
+    bad = bytearray(msgs[0].data)
+    bad[30] ^= 0x01
+    tx.send(can.Message(arbitration_id=msgs[0].arbitration_id, data=bad, is_fd=True, is_extended_id=False))
+    net.poll(0.0)
+    assert stream.stats["s"].corrupt_frames == 1 and stream.stats["s"].frames == 0
+
+    def buggy_listener(block: SampleBlock) -> None:
+        block.no_such_field  # type: ignore[attr-defined]  # noqa: B018 - the bug under test
+
+    stream.add_block_listener(buggy_listener)
+    tx.send(msgs[0])
+    with pytest.raises(AttributeError, match="no_such_field"):
+        net.poll(0.0)
+    assert stream.stats["s"].frames == 1 and stream.receive_errors == 0
+    tx.shutdown()
+    net.close()
+
+
+def test_network_counts_a_protocol_error_a_handler_lets_through_and_propagates_others() -> None:
+    from drivers.can.errors import ProtocolError
+
+    tx, net = _bus_pair("handler")
+
+    def lax(frames: list[can.Message], now: float) -> None:
+        raise ProtocolError("frame 0x123: cannot decode")
+
+    def buggy(frames: list[can.Message], now: float) -> None:
+        raise NameError("name 'undefined' is not defined")
+
+    net.subscribe([0x123], lax)
+    tx.send(can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False))
+    assert net.poll(0.0) == 1
+    assert net.handler_errors == 1 and net.last_handler_error == "ProtocolError: frame 0x123: cannot decode"
+    net.subscribe([0x124], buggy)
+    tx.send(can.Message(arbitration_id=0x124, data=bytes(8), is_extended_id=False))
+    with pytest.raises(NameError):
+        net.poll(0.0)
+    assert net.handler_errors == 1
     tx.shutdown()
     net.close()

@@ -11,13 +11,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bench.recording.analysis import frf_from_recordings, run_inputs
 from ident.identification.modal import estimate_modes
 from ident.identification.uff import read_uff
 from ident.identification.updating import update_legs
 from ident.model.formulation import system_matrices
 from ident.model.modes import modal_analysis
 from procedures.cli import main
-from bench.recording.analysis import frf_from_recordings, run_inputs
 
 pytestmark = pytest.mark.slow
 

@@ -14,7 +14,14 @@ from typing import Any
 
 import can
 
-from drivers.can.errors import CommandRejected, CommandTimeout, DeviceAlarm, DeviceClosed, HeartbeatLost
+from drivers.can.errors import (
+    CommandRejected,
+    CommandTimeout,
+    DeviceAlarm,
+    DeviceClosed,
+    HeartbeatLost,
+    ProtocolError,
+)
 from drivers.can.network import CanNetwork
 
 #: (device, bench time (s), fields) → None
@@ -122,6 +129,7 @@ class DeviceClient:
         self.heartbeat_state: str | None = None
         self.last_heartbeat_s: float | None = None
         self.alarms: list[Alarm] = []
+        #: Frames of this device that could not be decoded (wrong length, undecodable payload).
         self.decode_errors = 0
         self.closed = False
         self._status_listeners: list[StatusListener] = []
@@ -153,10 +161,12 @@ class DeviceClient:
 
     # ------------------------------------------------------------------ receive path
     def _on_frames(self, frames: list[can.Message], now: float) -> None:
+        # a malformed frame (Codec.decode raises ProtocolError) is counted and skipped; anything else a
+        # handler or a listener raises is a bug and propagates out of CanNetwork.poll
         for m in frames:
             try:
                 self._ids[m.arbitration_id](m, now)
-            except Exception:
+            except ProtocolError:
                 self.decode_errors += 1
 
     def _on_ack(self, m: can.Message, now: float) -> None:

@@ -5,6 +5,13 @@ frames.  :class:`CanNetwork` owns the reading: :meth:`CanNetwork.poll` drains th
 hands each client the frames of its ids, every tap (the recorder) the whole batch, then runs the poll
 hooks (the bench's safety watchdog).  Every frame sent goes through the send guards first (the bench's
 safety supervisor refuses setpoints beyond its limits there) and is shown to the taps.
+
+Errors on the receive path: a malformed frame (the :class:`~drivers.can.errors.ProtocolError` a
+decoder raises for a payload it cannot read) is counted and dropped, by the client or, when a handler
+lets one through, by :attr:`CanNetwork.handler_errors`.  Any other exception of a handler, a listener,
+a tap or a poll hook — a programming error — propagates out of :meth:`CanNetwork.poll`, as an unhandled
+listener error stops python-can's ``Notifier`` and is re-raised: the frames of that batch not yet
+dispatched are then not delivered.
 """
 
 from __future__ import annotations
@@ -15,7 +22,7 @@ from itertools import count
 import can
 
 from drivers.can.clock import Clock, MonotonicClock
-from drivers.can.errors import BusError, DeviceClosed
+from drivers.can.errors import BusError, DeviceClosed, ProtocolError
 from drivers.can.protocol import Codec
 
 #: (frames of the subscribed ids in arrival order, bench time of receipt (s)) → None
@@ -66,7 +73,7 @@ class CanNetwork:
         self.closed = False
         #: Frames received whose id no client subscribed to.
         self.unhandled_frames = 0
-        #: Exceptions raised by handlers (counted, never propagated out of the receive path).
+        #: Malformed frames (ProtocolError) that a handler let through (counted, never propagated).
         self.handler_errors = 0
         self.last_handler_error: str | None = None
         self.frames_received = 0
@@ -133,7 +140,8 @@ class CanNetwork:
     def poll(self, timeout_s: float = 0.0) -> int:
         """Receive what the bus has (waiting up to ``timeout_s`` for the first frame) and dispatch it.
 
-        Returns the number of frames received.  Never raises because of a frame's content.
+        Returns the number of frames received.  Never raises because of a frame's content; an
+        exception of a handler, listener, tap or hook other than a ProtocolError (a bug) propagates.
         """
         if self.closed:
             raise DeviceClosed("CAN network: used after close")
@@ -200,7 +208,7 @@ class CanNetwork:
         for h, frames in groups.values():
             try:
                 h(frames, now)
-            except Exception as exc:  # the receive path never raises because of frame content
+            except ProtocolError as exc:  # a malformed frame never stops the receive path: count it
                 self.handler_errors += 1
                 self.last_handler_error = f"{type(exc).__name__}: {exc}"
 

@@ -155,7 +155,7 @@ class Codec:
             raise ProtocolError(f"frame {msg.name}: {len(data)} bytes, expected {msg.length}")
         try:
             raw = msg.decode(data, decode_choices=True, allow_truncated=False)
-        except Exception as exc:  # cantools raises several types for a bad payload
+        except cantools.database.DecodeError as exc:  # cantools wraps bitstruct's unpacking errors in it
             raise ProtocolError(f"frame {msg.name}: cannot decode ({exc})") from None
         assert isinstance(raw, dict)
         return Frame(msg.name, {k: _plain(v) for k, v in raw.items()}, float(message.timestamp))

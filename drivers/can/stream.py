@@ -5,7 +5,8 @@ unwraps both (they are 32-bit on the wire), puts frames back in counter order wi
 window, and cuts a new block wherever samples are missing: a lost frame is detected and counted
 (``SampleBlock.lost_before``), never interpolated.  Duplicated, late (arrived after their place was
 passed) and corrupt frames (bad CRC, length or header) are counted and dropped.  Nothing in the
-receive path raises because of a frame's content.
+receive path raises because of a frame's content; an exception of a block listener propagates (see
+:mod:`drivers.can.network`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drivers.can.device import Ack, DeviceClient
+from drivers.can.errors import ProtocolError
 from drivers.can.network import CanNetwork
 from drivers.can.protocol import MAX_SENSOR_NODES
 from drivers.can.stream_codec import StreamCodec
@@ -262,6 +264,7 @@ class SensorStream:
         self.keep_blocks = keep_blocks
         self._blocks: list[SampleBlock] = []
         self._listeners: list[Callable[[SampleBlock], None]] = []
+        #: Batches of frames the stream codec refused (ProtocolError), counted as corrupt frames too.
         self.receive_errors = 0
         self.closed = False
         self._token = network.subscribe(self._by_id, self._on_frames)
@@ -331,10 +334,11 @@ class SensorStream:
                 continue
             try:
                 ns.ingest(payloads)
-                out.extend(ns.emit())
-            except Exception:  # never raise from the receive path: count and drop the batch
+            except ProtocolError:  # the stream codec refused the batch: count and drop it
                 self.receive_errors += 1
                 ns.stats.corrupt_frames += len(payloads)
+                continue
+            out.extend(ns.emit())
         return out
 
     def _deliver(self, blocks: list[SampleBlock]) -> None:
@@ -354,10 +358,7 @@ class SensorStream:
         """Deliver every frame still held in the reorder window."""
         blocks: list[SampleBlock] = []
         for ns in self._by_name.values():
-            try:
-                blocks.extend(ns.emit(final=True))
-            except Exception:
-                self.receive_errors += 1
+            blocks.extend(ns.emit(final=True))
         self._deliver(blocks)
         return blocks
 

@@ -40,9 +40,9 @@ class SenderBus(VirtualBus):
                 for msg in msgs:
                     bus_queue.put(msg)
                 continue
-            # Not Queue.put() per frame: that costs ~0.6 µs a frame (a lock and a notify each), 0.1 s of
-            # CPU per 200 s simulated sweep, against ~0.02 µs for one extend under the queue's own lock
-            # (queue.Queue's documented-in-source internals: deque ``queue``, ``not_empty``, ``unfinished_tasks``).
+            # Not Queue.put() per frame: ~0.6 µs a frame (a lock and a notify each), ~0.1 s of the ~4 s CPU of a
+            # 200 s simulated sweep that sits at its 50x target; one extend under the queue's own lock (its
+            # undocumented deque ``queue``, ``not_empty``, ``unfinished_tasks``) costs ~0.02 µs a frame.
             with bus_queue.not_empty:
                 bus_queue.queue.extend(msgs)
                 bus_queue.unfinished_tasks += len(msgs)
