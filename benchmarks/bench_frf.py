@@ -1,8 +1,8 @@
 """Random-excitation FRF estimation over a long recording against a bare numpy FFT pass.
 
-The estimator (:func:`ident.identification.frf.random_frf`: resampling of every sensor onto the uniform grid chunk
-by chunk, gyro-derived tilt removal, windowed FFT, per-line 6-DOF kinematics of both platforms and
-6×6 cross-spectral accumulation) is timed against ``numpy.fft.rfft`` of the same windowed segments of
+The estimator (:func:`ident.identification.frf.welch.random_frf`: resampling of every sensor onto the
+uniform grid chunk by chunk, gyro-derived tilt removal, windowed FFT, per-line 6-DOF kinematics of both
+platforms and 6×6 cross-spectral accumulation) is timed against ``numpy.fft.rfft`` of the same windowed segments of
 the same channels, nothing else.  Target: the estimator at least half as fast (ratio ≥ 0.5).  The
 estimator's FFT stage runs scipy.fft in single precision (about twice numpy's speed here); for
 transparency a second figure compares it with a bare pass of that same FFT (no target).  Peak
@@ -20,7 +20,7 @@ import scipy.fft as scipy_fft
 from numpy.lib.stride_tricks import sliding_window_view
 
 from benchmarks.framework import BenchmarkResult, best_time, rate_ratio
-from ident.identification.frf import random_frf
+from ident.identification.frf.welch import random_frf
 from ident.identification.signals import SensorSamples
 from ident.simulate import default_sensors
 

@@ -15,8 +15,9 @@ from ident.identification.comparison import (
     model_shapes_at_payload_centre,
     model_transmissibility_at_payload_centre,
 )
-from ident.identification.frf import MeasuredFRF
-from ident.identification.modal import ModalEstimate, cmif, estimate_modes
+from ident.identification.frf.types import MeasuredFRF
+from ident.identification.modal.estimate import ModalEstimate, estimate_modes
+from ident.identification.modal.peaks import cmif
 from ident.identification.updating import UpdateResult, update_legs
 from ident.linalg import ComplexArray, FloatArray
 from ident.model.formulation import FORMULATIONS

@@ -22,8 +22,8 @@ from ident.identification.comparison import (
     model_shapes_at_payload_centre,
     model_transmissibility_at_payload_centre,
 )
-from ident.identification.frf import MeasuredFRF
-from ident.identification.modal import ModalEstimate, estimate_modes, real_shape
+from ident.identification.frf.types import MeasuredFRF
+from ident.identification.modal.estimate import ModalEstimate, estimate_modes, real_shape
 from ident.identification.uff import read_uff, write_csv, write_uff
 from ident.identification.updating import BROKEN_BELOW, DEGRADED_BELOW, update_legs
 from ident.model.formulation import DEFAULT_FORMULATION, FORMULATIONS

@@ -22,15 +22,9 @@ from drivers.can.stream_codec import StreamCodec
 from drivers.errors import DriverError
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
-from ident.identification.frf import (
-    DrivePhase,
-    MeasuredFRF,
-    SineRunEstimate,
-    random_frf,
-    sine_run,
-    sweep_fft_run,
-    transmissibility_from_runs,
-)
+from ident.identification.frf.sine import sine_run, sweep_fft_run, transmissibility_from_runs
+from ident.identification.frf.types import DrivePhase, MeasuredFRF, SineRunEstimate
+from ident.identification.frf.welch import random_frf
 from ident.identification.signals import SensorSamples
 from ident.kinematics import Sensor
 from ident.model.isolator_file import IsolatorSpec, load_isolator, parse_isolator
@@ -224,9 +218,9 @@ def frf_from_recordings(paths: Sequence[str | Path], *, band_hz: tuple[float, fl
     """FRF matrix from one or more recordings.
 
     Sine runs (one per driven DOF) are tracked/locked-in (``sweep_method="tracking"``, tracking filter
-    ``bandwidth_hz``) or, for sweeps, transformed whole (``"fft"``, :func:`ident.identification.frf.sweep_fft_run`:
+    ``bandwidth_hz``) or, for sweeps, transformed whole (``"fft"``, :func:`ident.identification.frf.sine.sweep_fft_run`:
     exact, no sweep-rate lag) and combined by
-    :func:`ident.identification.frf.transmissibility_from_runs` (full 6×6 when all six axes are present).  A random
+    :func:`ident.identification.frf.sine.transmissibility_from_runs` (full 6×6 when all six axes are present).  A random
     run with axis ``multi`` gives H1-MIMO over all six base DOFs; single-axis random runs give one
     column each (``estimator`` H1, H2 or Hv), combined side by side.
     """

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ident.identification.comparison import model_transmissibility_at_payload_centre
-from ident.identification.frf import MeasuredFRF
+from ident.identification.frf.types import MeasuredFRF
 from ident.identification.uff import write_uff
 from procedures.cli import main
 

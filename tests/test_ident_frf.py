@@ -6,14 +6,10 @@ import numpy as np
 import pytest
 
 from ident.errors import InputError
-from ident.identification.frf import (
-    CrossSpectra,
-    DrivePhase,
-    random_frf,
-    sine_run,
-    transmissibility_from_runs,
-    uniform_chunks,
-)
+from ident.identification.frf.sine import sine_run, transmissibility_from_runs
+from ident.identification.frf.types import DrivePhase
+from ident.identification.frf.welch import CrossSpectra, random_frf
+from ident.identification.signals import uniform_chunks
 from ident.kinematics import PlatformKinematics
 from ident.model.formulation import system_matrices
 from ident.model.transmissibility import transmissibility_response

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from ident.errors import InputError
-from ident.identification.frf import DrivePhase, lockin_phasors, sweep_blocks
+from ident.identification.frf.sine import lockin_phasors, sweep_blocks
+from ident.identification.frf.types import DrivePhase
 from ident.identification.signals import SensorSamples
 from ident.kinematics import (
     PlatformKinematics,

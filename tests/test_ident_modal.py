@@ -6,9 +6,12 @@ import numpy as np
 import pytest
 
 from ident.dof import DOF_NAMES
-from ident.identification.frf import MeasuredFRF
-from ident.identification.modal import estimate_modes, lsfd, peak_picking, plscf
-from ident.identification.stabilization import mac_matrix
+from ident.identification.frf.types import MeasuredFRF
+from ident.identification.modal.estimate import estimate_modes
+from ident.identification.modal.lsfd import lsfd
+from ident.identification.modal.mac import mac_matrix
+from ident.identification.modal.peaks import peak_picking
+from ident.identification.modal.plscf import plscf
 from ident.model.formulation import system_matrices
 from ident.model.modes import modal_analysis
 from ident.model.transmissibility import transmissibility_response

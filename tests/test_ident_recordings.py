@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ident.identification.modal import estimate_modes
+from ident.identification.modal.estimate import estimate_modes
 from ident.identification.uff import read_uff
 from ident.identification.updating import update_legs
 from ident.model.formulation import system_matrices

@@ -10,7 +10,7 @@ import pytest
 import pyuff
 
 from ident.errors import InputError
-from ident.identification.frf import MeasuredFRF
+from ident.identification.frf.types import MeasuredFRF
 from ident.identification.uff import read_uff, write_csv, write_uff
 from ident.model.formulation import system_matrices
 from ident.model.transmissibility import transmissibility_response

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from ident.identification.comparison import compare_formulations, model_transmissibility_at_payload_centre
-from ident.identification.frf import MeasuredFRF
-from ident.identification.modal import estimate_modes
+from ident.identification.frf.types import MeasuredFRF
+from ident.identification.modal.estimate import estimate_modes
 from ident.identification.updating import update_legs
 
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ident.identification.comparison import model_transmissibility_at_payload_centre
-from ident.identification.frf import MeasuredFRF
+from ident.identification.frf.types import MeasuredFRF
 from ident.model.isolator_file import IsolatorSpec
 from procedures.acceptance import analyse, judge_analysis
 from procedures.acceptance_report import write_report

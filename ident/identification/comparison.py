@@ -13,8 +13,8 @@ Which formulation fits better is decided by two stated metrics, each computed fo
 
 ``frf_chi2``
     Mean over lines and elements of |H_meas − H_model|²/σ², σ the measurement noise of each line and
-    element estimated from the data (:func:`ident.identification.modal.noise_sigma`, dense lines only, ≥ 200): about 1
-    for a model that explains the data to within their noise.
+    element estimated from the data (:func:`ident.identification.modal.weights.noise_sigma`, dense
+    lines only, ≥ 200): about 1 for a model that explains the data to within their noise.
 
 The verdict ranks by ``frf_chi2`` when available, else ``frf_residual_db`` when an FRF is available
 (both use all the data), else ``freq_rms``; "by how much" is the ratio of the two formulations'
@@ -28,9 +28,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ident.dof import DOF_NAMES
-from ident.identification.frf import MeasuredFRF
-from ident.identification.modal import ModalEstimate, noise_sigma
-from ident.identification.stabilization import mac_matrix
+from ident.identification.frf.types import MeasuredFRF
+from ident.identification.modal.estimate import ModalEstimate
+from ident.identification.modal.mac import mac_matrix
+from ident.identification.modal.weights import noise_sigma
 from ident.kinematics import shift_matrix
 from ident.linalg import ComplexArray, FloatArray
 from ident.model.formulation import FORMULATIONS, system_matrices

@@ -17,7 +17,7 @@ import pyuff
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
-from ident.identification.frf import MeasuredFRF
+from ident.identification.frf.types import MeasuredFRF
 
 PAYLOAD_NODE = 1
 BASE_NODE = 2

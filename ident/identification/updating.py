@@ -28,7 +28,7 @@ import numpy as np
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
-from ident.identification.frf import MeasuredFRF
+from ident.identification.frf.types import MeasuredFRF
 from ident.kinematics import shift_matrix
 from ident.linalg import FloatArray
 from ident.model.formulation import DEFAULT_FORMULATION, system_matrices

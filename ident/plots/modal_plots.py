@@ -11,8 +11,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from ident.identification.frf import MeasuredFRF  # noqa: E402
-from ident.identification.modal import ModalEstimate, cmif  # noqa: E402
+from ident.identification.frf.types import MeasuredFRF  # noqa: E402
+from ident.identification.modal.estimate import ModalEstimate  # noqa: E402
+from ident.identification.modal.peaks import cmif  # noqa: E402
 from ident.linalg import ComplexArray, FloatArray  # noqa: E402
 
 _MARKERS = {"o": ("o", "0.7", "new"), "f": ("x", "tab:orange", "stable f"), "d": ("+", "tab:blue", "stable f, ζ"),

@@ -1,19 +1,33 @@
-"""Stabilization diagram data and the automatic selection of physical poles.
+"""pLSCF (PolyMAX) poles per model order, the stabilization diagram, the selection of physical poles.
 
-A pole of model order p is *stable* when order p − 1 holds a pole within ``freq_tol`` (relative) in
-natural frequency, ``damping_tol`` (relative) in damping ratio and with a participation-vector MAC
-above ``mac_tol``.  Physical poles are the clusters of stable poles that persist across at least
-``min_fraction`` of the orders; a cluster that holds m poles at a typical order is an m-fold (repeated)
-pole.
+Poles
+    Poly-reference least-squares complex frequency-domain estimator, right matrix-fraction model
+    H_o(ω) = β_o(z) α(z)⁻¹ per output row with real matrix coefficients on the z-domain basis
+    z = e^{iωΔt}, Δt = 1/(2 f_max); the normal equations are reduced to the denominator (β
+    eliminated), the highest coefficient is fixed to I, and the poles are the eigenvalues of the
+    companion matrix (λ = ln z / Δt, participation vectors from its eigenvectors).  Every order
+    p_min … p_max is solved from one set of normal equations (leading sub-blocks).  Poly-reference
+    means an m-fold repeated pole appears as m poles with independent participation vectors.
+Stability
+    A pole of model order p is *stable* when order p − 1 holds a pole within ``freq_tol`` (relative) in
+    natural frequency, ``damping_tol`` (relative) in damping ratio and with a participation-vector MAC
+    above ``mac_tol``.
+Selection
+    Physical poles are the clusters of stable poles that persist across at least ``min_fraction`` of
+    the orders; a cluster that holds m poles at a typical order is an m-fold (repeated) pole.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.cluster.hierarchy import fcluster, linkage
 
+from ident.errors import InputError
+from ident.identification.frf.types import MeasuredFRF
+from ident.identification.modal.mac import mac
 from ident.linalg import ComplexArray, FloatArray
 
 
@@ -68,20 +82,78 @@ class StabilizationDiagram:
     mac_tol: float
 
 
-def mac(a: ComplexArray, b: ComplexArray) -> float:
-    """Modal assurance criterion |aᴴb|² / (aᴴa bᴴb) of two vectors."""
-    num = abs(np.vdot(a, b)) ** 2
-    den = float(np.real(np.vdot(a, a) * np.vdot(b, b)))
-    return float(num / den) if den > 0 else 0.0
+
+def plscf(frf: MeasuredFRF, orders: Sequence[int], weights: FloatArray | None = None) -> list[OrderPoles]:
+    """pLSCF poles for each model order.
+
+    Parameters
+    ----------
+    frf
+        Measured FRFs (n_freq, n_out, n_in); all lines are used.
+    orders
+        Polynomial orders p (each gives p·n_in poles).
+    weights : (n_freq, n_out) array, optional
+        Per-line, per-output weights (e.g. 1/σ); default 1.
+
+    Returns
+    -------
+    list of OrderPoles (upper half plane, 0 < ω_d), one per order.
+    """
+    h = frf.matrix
+    nf, no, ni = h.shape
+    pmax = int(max(orders))
+    if min(orders) < 1:
+        raise InputError("pLSCF: orders must be ≥ 1")
+    if nf < pmax + 2:
+        raise InputError(f"pLSCF: {nf} frequency lines are too few for order {pmax}")
+    f = frf.frequencies_hz
+    dt = 1.0 / (2.0 * float(f.max()))
+    omega = 2 * np.pi * f
+    basis = np.exp(1j * omega[:, None] * dt * np.arange(pmax + 1)[None, :])  # (nf, p+1)
+    w = np.ones((nf, no)) if weights is None else np.asarray(weights, float)
+    n_a = (pmax + 1) * ni
+    rr = np.empty((no, pmax + 1, pmax + 1))
+    ss = np.empty((no, pmax + 1, n_a))
+    tt = np.empty((no, n_a, n_a))
+    for o in range(no):
+        x = w[:, o, None] * basis
+        y = -(x[:, :, None] * h[:, o, None, :]).reshape(nf, n_a)
+        rr[o] = np.real(np.conj(x).T @ x)
+        ss[o] = np.real(np.conj(x).T @ y)
+        tt[o] = np.real(np.conj(y).T @ y)
+    out: list[OrderPoles] = []
+    for p in orders:
+        na = (p + 1) * ni
+        mm = np.zeros((na, na))
+        for o in range(no):
+            r = rr[o, : p + 1, : p + 1]
+            s = ss[o, : p + 1, :na]
+            mm += tt[o, :na, :na] - s.T @ np.linalg.solve(r, s)
+        a_low = -np.linalg.solve(mm[: p * ni, : p * ni], mm[: p * ni, p * ni:])  # (p·ni, ni)
+        comp = np.zeros((p * ni, p * ni))
+        if p > 1:
+            comp[: (p - 1) * ni, ni:] = np.eye((p - 1) * ni)
+        comp[(p - 1) * ni:, :] = -np.hstack([a_low[r * ni:(r + 1) * ni] for r in range(p)])
+        zs, vecs = np.linalg.eig(comp)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lam = np.log(zs.astype(complex)) / dt
+        keep = np.isfinite(lam) & (lam.imag > 1e-9)
+        part = vecs[:ni, keep].T
+        part = part / np.maximum(np.linalg.norm(part, axis=1, keepdims=True), 1e-300)
+        lam_k = lam[keep]
+        order_idx = np.argsort(lam_k.imag)
+        out.append(OrderPoles(int(p), lam_k[order_idx], part[order_idx]))
+    return out
 
 
-def mac_matrix(a: ComplexArray, b: ComplexArray) -> FloatArray:
-    """MAC between the columns of a (n, k) and b (n, l), shape (k, l)."""
-    num = np.abs(np.conj(a).T @ b) ** 2
-    den = np.real(np.einsum("ik,ik->k", np.conj(a), a))[:, None] * np.real(np.einsum("il,il->l", np.conj(b), b))
-    return np.asarray(num / den, float)
-
-
+def stabilization_diagram(frf: MeasuredFRF, max_order: int = 24, min_order: int = 2,
+                          freq_tol: float = 0.01, damping_tol: float = 0.05, mac_tol: float = 0.95,
+                          weights: FloatArray | None = None) -> StabilizationDiagram:
+    """pLSCF over orders ``min_order`` … ``max_order`` with stability labels."""
+    orders = plscf(frf, list(range(min_order, max_order + 1)), weights)
+    labels = label_stability(orders, freq_tol, damping_tol, mac_tol)
+    band = (float(frf.frequencies_hz.min()), float(frf.frequencies_hz.max()))
+    return StabilizationDiagram(tuple(orders), tuple(labels), band, freq_tol, damping_tol, mac_tol)
 def label_stability(orders: list[OrderPoles], freq_tol: float, damping_tol: float, mac_tol: float
                     ) -> list[np.ndarray]:
     """Stability label of every pole against the previous order."""

@@ -1,0 +1,273 @@
+"""FRFs from sine excitation: tracking / lock-in demodulation, the whole-sweep transform, the matrix.
+
+* swept sine, tracking (:func:`sine_run`): blocks of at least ``1/bandwidth_hz`` s (and ``min_cycles``
+  drive cycles); on each block every channel is fitted by least squares to a cos φ(t) + b sin φ(t) +
+  c0 + c1 t with φ the instantaneous drive phase (:class:`~ident.identification.frf.types.DrivePhase`).
+* stepped sine (:func:`sine_run` with ``stepped``): the same lock-in over each dwell after settling.
+* swept sine, whole record (:func:`sweep_fft_run`): the ratio of the payload and base spectra of the
+  unwindowed record, exact for a sweep that starts and ends at rest.
+* :func:`transmissibility_from_runs`: the matrix from single-axis runs (full 6×6 with six runs).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from ident.dof import DOF_NAMES
+from ident.errors import InputError
+from ident.identification.frf.types import DrivePhase, MeasuredFRF, SineRunEstimate, reference_transforms
+from ident.identification.signals import SensorSamples, split_platforms, uniform_chunks
+from ident.kinematics import PlatformKinematics
+from ident.linalg import ComplexArray, FloatArray
+
+
+def sweep_blocks(drive: DrivePhase, bandwidth_hz: float = 1.0, min_cycles: float = 4.0,
+                 min_hz: float = 0.0, t_range: tuple[float, float] | None = None,
+                 overlap: float = 0.5) -> list[tuple[float, float]]:
+    """Analysis blocks (t0, t1) of a swept sine.
+
+    Each block lasts max(1/bandwidth_hz, min_cycles/f) seconds at the frequency f where it starts,
+    and consecutive blocks overlap by the fraction ``overlap``; blocks where the drive is below
+    ``min_hz`` (ramps, idle) are skipped.
+    """
+    if not 0 <= overlap < 1:
+        raise InputError("tracking filter: overlap must lie in [0, 1)")
+    if bandwidth_hz <= 0 or min_cycles <= 0:
+        raise InputError("tracking filter: bandwidth_hz and min_cycles must be positive")
+    t_lo, t_hi = t_range or (float(drive.time_s[0]), float(drive.time_s[-1]))
+    blocks = []
+    t = t_lo
+    threshold = max(min_hz, 1e-3)
+    while t < t_hi:
+        f = float(drive.frequency(np.array([t]))[0])
+        if f < threshold:  # idle or ramping from rest: skip to where the drive runs
+            ahead = np.flatnonzero((drive.time_s > t) & (drive.frequency_hz >= threshold))
+            if ahead.size == 0:
+                break
+            t = float(drive.time_s[ahead[0]])
+            continue
+        length = max(1.0 / bandwidth_hz, min_cycles / f)
+        if t + length > t_hi:
+            break
+        blocks.append((t, t + length))
+        t += length * (1 - overlap)
+    return blocks
+
+
+def dwell_blocks(drive: DrivePhase, settle_s: float, rtol: float = 1e-6) -> list[tuple[float, float]]:
+    """One block per stepped-sine dwell: where the frequency trace is constant, after ``settle_s``."""
+    f = drive.frequency_hz
+    t = drive.time_s
+    change = np.flatnonzero(np.abs(np.diff(f)) > rtol * np.maximum(np.abs(f[1:]), 1e-9)) + 1
+    starts = np.concatenate([[0], change])
+    ends = np.concatenate([change - 1, [f.size - 1]])
+    blocks = []
+    for a, b in zip(starts, ends, strict=True):
+        if f[a] <= 0:
+            continue
+        t0, t1 = float(t[a]) + settle_s, float(t[b])
+        if t1 - t0 >= 2.0 / f[a]:
+            blocks.append((t0, t1))
+    return blocks
+
+
+def lockin_phasors(samples: SensorSamples, drive: DrivePhase, blocks: Sequence[tuple[float, float]],
+                   min_samples: int = 8) -> ComplexArray:
+    """Complex amplitude Y of each channel on each block: y ≈ Re(Y e^{iφ}) + c0 + c1 (t − t_mid).
+
+    Returns
+    -------
+    (n_blocks, n_channels) complex array; NaN where a block holds fewer than ``min_samples`` samples.
+    """
+    t = np.asarray(samples.time_s, float)
+    y = samples.channels()
+    out = np.full((len(blocks), y.shape[1]), np.nan + 0j)
+    edges = np.searchsorted(t, np.asarray(blocks, float).reshape(-1, 2))
+    for k, (i0, i1) in enumerate(edges):
+        if i1 - i0 < min_samples:
+            continue
+        tt = t[i0:i1]
+        ph = drive.phase(tt)
+        tm = 0.5 * (tt[0] + tt[-1])
+        design = np.column_stack([np.cos(ph), np.sin(ph), np.ones_like(tt), tt - tm])
+        coef, *_ = np.linalg.lstsq(design, y[i0:i1], rcond=None)
+        out[k] = coef[0] - 1j * coef[1]
+    return out
+
+
+def _platform_twists(kin: PlatformKinematics, samples: Sequence[SensorSamples], drive: DrivePhase,
+                     blocks: Sequence[tuple[float, float]], freqs: FloatArray) -> ComplexArray:
+    phasors = np.hstack([lockin_phasors(s, drive, blocks) for s in samples])
+    return kin.acceleration_twist(2 * np.pi * freqs, np.nan_to_num(phasors)) * np.where(
+        np.all(np.isfinite(phasors), axis=1), 1.0, np.nan)[:, None]
+
+
+
+def sine_run(samples: Sequence[SensorSamples], drive: DrivePhase, axis: str, height: float, *,
+             stepped: bool = False, bandwidth_hz: float = 1.0, min_cycles: float = 4.0,
+             settle_s: float = 1.0, band_hz: tuple[float, float] | None = None,
+             reference_point: FloatArray | None = None) -> SineRunEstimate:
+    """Base and payload twist phasors of one swept- or stepped-sine run.
+
+    Parameters
+    ----------
+    samples
+        Every sensor of the run (base and payload).
+    drive
+        Drive phase (from the controller status trace or a reference channel).
+    axis
+        Driven DOF name.
+    height
+        Platform separation h (m): the base twist is moved from B to P0 = B + h e_z.
+    stepped
+        Lock-in over each dwell (after ``settle_s``) instead of tracking blocks.
+    bandwidth_hz, min_cycles
+        Tracking filter: block length max(1/bandwidth_hz, min_cycles/f).
+    band_hz
+        Keep blocks whose frequency lies in (lo, hi) (Hz).
+    reference_point
+        Model reference point in P (m); default the payload centre.
+    """
+    if axis not in DOF_NAMES:
+        raise InputError(f"axis: expected one of {', '.join(DOF_NAMES)}, got {axis!r}")
+    base_s, pay_s = split_platforms(samples)
+    kin_b = PlatformKinematics([s.sensor for s in base_s])
+    kin_p = PlatformKinematics([s.sensor for s in pay_s])
+    blocks = dwell_blocks(drive, settle_s) if stepped else sweep_blocks(drive, bandwidth_hz, min_cycles)
+    if not blocks:
+        raise InputError("sine run: no analysis block (recording too short or drive idle)")
+    starts = np.array([b[0] for b in blocks])
+    ends = np.array([b[1] for b in blocks])
+    freqs = (drive.phase(ends) - drive.phase(starts)) / (2 * np.pi * (ends - starts))
+    keep = freqs > 0
+    if band_hz is not None:
+        keep &= (freqs >= band_hz[0]) & (freqs <= band_hz[1])
+    blocks = [b for b, k in zip(blocks, keep, strict=True) if k]
+    freqs = freqs[keep]
+    if freqs.size == 0:
+        raise InputError("sine run: no analysis block inside the band")
+    kin_b.check(2 * np.pi * float(freqs.mean()))
+    kin_p.check(2 * np.pi * float(freqs.mean()))
+    base = _platform_twists(kin_b, base_s, drive, blocks, freqs)
+    pay = _platform_twists(kin_p, pay_s, drive, blocks, freqs)
+    t_b, t_p = reference_transforms(height, reference_point)
+    base = base @ t_b.T
+    pay = pay @ t_p.T
+    good = np.all(np.isfinite(base), axis=1) & np.all(np.isfinite(pay), axis=1)
+    return SineRunEstimate(freqs[good], base[good], pay[good], axis,
+                           "stepped-sine" if stepped else "swept-sine")
+
+
+def sweep_fft_run(samples: Sequence[SensorSamples], axis: str, height: float, *,
+                  band_hz: tuple[float, float], sample_rate_hz: float | None = None,
+                  reference_point: FloatArray | None = None, max_lines: int = 2000) -> SineRunEstimate:
+    """Base and payload twist spectra of a whole swept-sine record (broadband ratio, no tracking).
+
+    A sweep that starts and ends at rest is a transient: the Fourier transform of the whole record,
+    taken without a window, gives payload/base spectra whose ratio is the FRF exactly, free of the
+    sweep-rate lag that a tracking filter sees near lightly damped modes.  The per-line kinematics
+    (tilt term included) is exact here for the same reason.  Needs the whole record in memory
+    (unlike :func:`sine_run`); lines are thinned to at most ``max_lines`` inside ``band_hz`` by
+    averaging neighbouring lines of the spectra.
+    """
+    if axis not in DOF_NAMES:
+        raise InputError(f"axis: expected one of {', '.join(DOF_NAMES)}, got {axis!r}")
+    base_s, pay_s = split_platforms(samples)
+    fs = sample_rate_hz or min((s.time_s.size - 1) / (s.time_s[-1] - s.time_s[0]) for s in samples)
+    blocks = [b for b, _ in uniform_chunks(list(base_s) + list(pay_s), fs, chunk=1 << 62)]
+    data = np.vstack(blocks)
+    data = data - data[:1]  # the record starts at rest: remove the static (gravity) reading
+    spec = np.fft.rfft(data, axis=0)
+    freqs = np.fft.rfftfreq(data.shape[0], 1.0 / fs)
+    sel = np.flatnonzero((freqs >= band_hz[0]) & (freqs <= band_hz[1]) & (freqs > 0))
+    if sel.size < 4:
+        raise InputError("sweep: fewer than 4 spectral lines in the band (record too short)")
+    group = max(int(np.ceil(sel.size / max_lines)), 1)
+    n_keep = sel.size // group
+    sel = sel[: n_keep * group]
+    nb = sum(s.sensor.n_channels for s in base_s)
+    kin_b = PlatformKinematics([s.sensor for s in base_s])
+    kin_p = PlatformKinematics([s.sensor for s in pay_s])
+    omega = 2 * np.pi * freqs[sel]
+    base = np.einsum("fic,fc->fi", kin_b.solver(omega), spec[sel, :nb])
+    pay = np.einsum("fic,fc->fi", kin_p.solver(omega), spec[sel, nb:])
+    t_b, t_p = reference_transforms(height, reference_point)
+    base = base @ t_b.T
+    pay = pay @ t_p.T
+    if group > 1:  # average cross/auto products per group, keep ratios consistent
+        d = DOF_NAMES.index(axis)
+        ref = base[:, d]
+        w = np.conj(ref)
+        power = (np.abs(ref) ** 2).reshape(n_keep, group).sum(1)[:, None]
+        base = (base * w[:, None]).reshape(n_keep, group, 6).sum(1) / power
+        pay = (pay * w[:, None]).reshape(n_keep, group, 6).sum(1) / power
+        f_out = freqs[sel].reshape(n_keep, group).mean(1)
+    else:
+        f_out = freqs[sel]
+    return SineRunEstimate(f_out, base, pay, axis, "swept-sine-fft")
+
+
+def _interp_complex(x_new: FloatArray, x: FloatArray, y: ComplexArray) -> ComplexArray:
+    """Linear interpolation in log frequency of a complex array (n, …) along axis 0."""
+    order = np.argsort(x)
+    lx, lxn = np.log(x[order]), np.log(x_new)
+    flat = y[order].reshape(x.size, -1)
+    out = np.empty((x_new.size, flat.shape[1]), complex)
+    for j in range(flat.shape[1]):
+        out[:, j] = np.interp(lxn, lx, flat[:, j].real) + 1j * np.interp(lxn, lx, flat[:, j].imag)
+    return out.reshape((x_new.size,) + y.shape[1:])
+
+
+def transmissibility_from_runs(runs: Sequence[SineRunEstimate], frequencies_hz: FloatArray | None = None
+                               ) -> MeasuredFRF:
+    """Transmissibility from single-axis sine runs.
+
+    Each run's base and payload phasors are normalised by the driven base DOF and interpolated
+    (log frequency) onto a common grid.  With runs for all six DOFs the full matrix is
+    H = Q̃ P̃⁻¹ (columns of Q̃, P̃ = runs), which removes each run's cross-axis base motion (e.g. the
+    rotary stage turning about B rather than P0); with fewer runs the result holds one column per
+    run, H[:, :, run] = Q̃ (cross-axis base motion not removed).
+
+    Parameters
+    ----------
+    runs
+        At most one run per driven DOF.
+    frequencies_hz
+        Common grid (Hz); default: log-spaced over the range all runs cover, as many lines as the
+        densest run.
+    """
+    if not runs:
+        raise InputError("transmissibility: no sine run given")
+    axes = [r.axis for r in runs]
+    if len(set(axes)) != len(axes):
+        raise InputError(f"transmissibility: more than one run drives {max(axes, key=axes.count)}")
+    lo = max(float(r.frequencies_hz.min()) for r in runs)
+    hi = min(float(r.frequencies_hz.max()) for r in runs)
+    if not hi > lo:
+        raise InputError("transmissibility: the runs' frequency ranges do not overlap")
+    same = all(r.frequencies_hz.shape == runs[0].frequencies_hz.shape
+               and np.allclose(r.frequencies_hz, runs[0].frequencies_hz, rtol=1e-9) for r in runs)
+    if frequencies_hz is None and same:
+        grid = runs[0].frequencies_hz.copy()
+    elif frequencies_hz is None:
+        n = 2 * max(r.frequencies_hz.size for r in runs)
+        grid = np.logspace(np.log10(lo), np.log10(hi), n)
+    else:
+        grid = np.asarray(frequencies_hz, float)
+        grid = grid[(grid >= lo) & (grid <= hi)]
+    runs_sorted = sorted(runs, key=lambda r: DOF_NAMES.index(r.axis))
+    q = np.empty((grid.size, 6, len(runs)), complex)
+    p = np.empty((grid.size, 6, len(runs)), complex)
+    for j, r in enumerate(runs_sorted):
+        d = DOF_NAMES.index(r.axis)
+        ref = r.base[:, d : d + 1]
+        q[:, :, j] = _interp_complex(grid, r.frequencies_hz, r.payload / ref)
+        p[:, :, j] = _interp_complex(grid, r.frequencies_hz, r.base / ref)
+    method = runs_sorted[0].method
+    if len(runs) == 6:
+        h = np.linalg.solve(np.swapaxes(p, 1, 2), np.swapaxes(q, 1, 2))
+        return MeasuredFRF(grid, np.swapaxes(h, 1, 2), method=method)
+    return MeasuredFRF(grid, q, DOF_NAMES, tuple(r.axis for r in runs_sorted), method=method)
+
