@@ -70,8 +70,8 @@ def uniform_chunks(samples: Sequence[SensorSamples], sample_rate_hz: float, chun
     mask, False where some sensor's bracketing samples are more than 1.5 of its median sample period
     apart (a gap from frame loss, bridged by the interpolation).  Memory is bounded by one chunk.
     With ``channel_major`` the blocks are (total_channels, ≤ chunk) single-precision arrays instead
-    (what :meth:`ident.identification.frf.welch.CrossSpectra.add_channel_major` takes: sensor data have ≤ 16 significant bits, and the
-    FFT runs twice as fast).
+    (what :meth:`ident.identification.frf.welch.CrossSpectra.add_channel_major` takes: sensor data
+    have ≤ 16 significant bits, and the FFT runs twice as fast).
     """
     t0 = max(float(s.time_s[0]) for s in samples)
     t1 = min(float(s.time_s[-1]) for s in samples)
