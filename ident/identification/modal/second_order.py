@@ -9,6 +9,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import least_squares
+from scipy.sparse.linalg import LinearOperator
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
@@ -62,71 +64,74 @@ def _second_order_poles(d0: FloatArray, d1: FloatArray) -> tuple[ComplexArray, C
     return lam[keep], vec[:n, keep]
 
 
-def _levenberg_marquardt(d0: FloatArray, d1: FloatArray, h: ComplexArray, s: ComplexArray, w: FloatArray,
-                         max_iter: int = 100) -> tuple[FloatArray, FloatArray, FloatArray, float, int]:
-    """Weighted LM on D0, D1 with the analytic Jacobian, normal equations formed in closed form.
+class _WeightedResidual:
+    """r(x) = w (Ĥ(x) − H) as a real vector [Re; Im], and its Jacobian as a linear operator.
 
-    r = w (Ĥ − H) with Ĥ = A⁻¹ N, A = s² I + N, N = D1 s + D0; dĤ/dD0[a,b] = A⁻¹[:, a] G[b, :]
-    and dĤ/dD1[a,b] = s A⁻¹[:, a] G[b, :] with G = I − Ĥ.  Re(JᴴJ) and Re(Jᴴr) are contracted by
-    einsum without forming J.  Returns D0, D1, the Gauss–Newton Hessian Re(JᴴJ) (72, 72), the cost
-    Σ|r|²/2 and the number of real residuals.
+    x = [D0 (row-major), D1 (row-major)] (72,); Ĥ = A⁻¹ N with A = s² I + N, N = D1 s + D0.  The
+    derivatives dĤ/dD0[a,b] = A⁻¹[:, a] G[b, :] and dĤ/dD1[a,b] = s A⁻¹[:, a] G[b, :], G = I − Ĥ,
+    are applied per line (J v and Jᵀ u) without forming J, whose (2·n_freq·36, 72) size would make
+    each trust-region step's factorisation the dominant cost.  The model at the last x is cached:
+    ``least_squares`` asks for the residual and the Jacobian at the same point.
     """
-    n = d0.shape[0]
-    w2 = w**2
-    s_pow = [np.ones_like(s), s, np.abs(s) ** 2]
 
-    def evaluate(a0: FloatArray, a1: FloatArray) -> tuple[ComplexArray, ComplexArray, float]:
-        num = a1[None] * s[:, None, None] + a0[None]
-        den = (s**2)[:, None, None] * np.eye(n)[None] + num
-        ainv = np.linalg.inv(den)
+    def __init__(self, h: ComplexArray, s: ComplexArray, w: FloatArray) -> None:
+        self.h, self.s, self.w = h, s, w
+        self._key = b""
+        self._ainv = self._g = self._r = np.empty(0, complex)
+
+    def _update(self, x: FloatArray) -> None:
+        key = np.asarray(x, float).tobytes()
+        if key == self._key:
+            return
+        d0, d1 = x[:36].reshape(6, 6), x[36:].reshape(6, 6)
+        num = d1[None] * self.s[:, None, None] + d0[None]
+        ainv = np.linalg.inv((self.s**2)[:, None, None] * np.eye(6)[None] + num)
         hh = ainv @ num
-        r = w * (hh - h)
-        return ainv, hh, float(np.sum(np.abs(r) ** 2) / 2)
+        self._key, self._ainv, self._g, self._r = key, ainv, np.eye(6)[None] - hh, self.w * (hh - self.h)
 
-    def normal(ainv: ComplexArray, hh: ComplexArray) -> tuple[FloatArray, FloatArray]:
-        g = np.eye(n)[None] - hh
-        r = w * (hh - h)
-        jtj = np.empty((2 * n * n, 2 * n * n))
-        blocks = {}
-        for k, sp in enumerate(s_pow):
-            t = np.einsum("fij,fia,fic->facj", w2 * sp[:, None, None], np.conj(ainv), ainv)
-            blocks[k] = np.einsum("facj,fbj,fdj->abcd", t, np.conj(g), g).reshape(n * n, n * n)
-        # Block (D1, D0) carries conj(s): its real part uses conj of block with s.
-        jtj[: n * n, : n * n] = np.real(blocks[0])
-        jtj[: n * n, n * n:] = np.real(blocks[1])
-        jtj[n * n:, n * n:] = np.real(blocks[2])
-        jtj[n * n:, : n * n] = jtj[: n * n, n * n:].T
-        jr0 = np.einsum("fia,fbj,fij->ab", np.conj(ainv), np.conj(g), w * r)
-        jr1 = np.einsum("fia,fbj,fij->ab", np.conj(ainv) * np.conj(s)[:, None, None], np.conj(g), w * r)
-        return jtj, np.concatenate([np.real(jr0).ravel(), np.real(jr1).ravel()])
+    def residual(self, x: FloatArray) -> FloatArray:
+        """(2·n_freq·36,) real residual."""
+        self._update(x)
+        r = self._r.ravel()
+        return np.concatenate([r.real, r.imag])
 
-    ainv, hh, cost = evaluate(d0, d1)
-    mu = 1e-3
-    jtj, grad = normal(ainv, hh)
-    for _ in range(max_iter):
-        damp = jtj + mu * np.diag(np.diag(jtj))
-        step = -np.linalg.solve(damp, grad)
-        n0, n1 = d0 + step[: n * n].reshape(n, n), d1 + step[n * n:].reshape(n, n)
-        ainv_n, hh_n, cost_n = evaluate(n0, n1)
-        if np.isfinite(cost_n) and cost_n < cost:
-            converged = (cost - cost_n) < 1e-12 * cost
-            d0, d1, ainv, hh, cost = n0, n1, ainv_n, hh_n, cost_n
-            jtj, grad = normal(ainv, hh)
-            mu = max(mu / 3, 1e-12)
-            if converged:
-                break
-        else:
-            mu *= 4
-            if mu > 1e12:
-                break
-    return d0, d1, jtj, cost, 2 * h.size
+    def jacobian(self, x: FloatArray) -> LinearOperator:
+        """(2·n_freq·36, 72) Jacobian at x, as matrix-free products."""
+        self._update(x)
+        ainv, g, s, w = self._ainv, self._g, self.s, self.w
+        ainv_h, g_h = np.conj(np.swapaxes(ainv, 1, 2)), np.conj(np.swapaxes(g, 1, 2))
+        nf = s.size
+
+        def matvec(v: FloatArray) -> FloatArray:
+            v = np.asarray(v, float).ravel()
+            p = v[:36].reshape(6, 6)[None] + s[:, None, None] * v[36:].reshape(6, 6)[None]
+            d = (w * (ainv @ p @ g)).ravel()
+            return np.concatenate([d.real, d.imag])
+
+        def rmatvec(u: FloatArray) -> FloatArray:
+            u = np.asarray(u, float).ravel()
+            m = u.size // 2
+            t = ainv_h @ (w * (u[:m] + 1j * u[m:]).reshape(nf, 6, 6)) @ g_h
+            return np.concatenate([np.real(t.sum(axis=0)).ravel(),
+                                   np.real(np.einsum("f,fab->ab", np.conj(s), t)).ravel()])
+
+        return LinearOperator((2 * self.h.size, 72), matvec=matvec, rmatvec=rmatvec, dtype=float)
+
+
+def _gauss_newton_hessian(jac: LinearOperator) -> FloatArray:
+    """JᵀJ (n_par, n_par) from the operator's products with the unit vectors."""
+    eye = np.eye(jac.shape[1])
+    return np.column_stack([jac.rmatvec(jac.matvec(e)) for e in eye])
 
 
 def second_order_fit(frf: MeasuredFRF, weights: FloatArray | None = None) -> SecondOrderFit:
     """Fit D0, D1 to a full 6×6 transmissibility: linear start, then weighted nonlinear least squares.
 
     The linear start solves −ω² H = (iω D1 + D0)(I − H) in least squares; the refinement
-    minimises Σ |w (H − Ĥ)|² over the 72 entries (w from :func:`default_weights`).
+    minimises Σ |w (H − Ĥ)|² over the 72 entries of D0 and D1 (w from
+    :func:`~ident.identification.modal.weights.default_weights`) with ``scipy.optimize.least_squares``
+    (trust-region reflective, matrix-free Jacobian).  The pole covariance is the Gauss–Newton
+    σ² (JᵀJ)⁻¹, σ² the residual variance, propagated through numerical derivatives of the poles.
     """
 
     if frf.matrix.shape[1:] != (6, 6) or frf.outputs != DOF_NAMES or frf.inputs != DOF_NAMES:
@@ -144,11 +149,19 @@ def second_order_fit(frf: MeasuredFRF, weights: FloatArray | None = None) -> Sec
     x, *_ = np.linalg.lstsq(np.vstack([a.real, a.imag]), np.vstack([b.real, b.imag]), rcond=None)
     d0, d1 = x[:n].T, x[n:].T
     w = default_weights(frf) if weights is None else np.asarray(weights, float)
-    d0, d1, hess, cost, n_res = _levenberg_marquardt(d0, d1, h, s, w)
+    problem = _WeightedResidual(h, s, w)
+    x0 = np.concatenate([d0.ravel(), d1.ravel()])
+    # Parameters scaled by the Jacobian's column norms at the start (D0 ~ ω², D1 ~ ω); the inner
+    # LSMR solves tightly enough that the steps are those of the exact trust-region subproblem.
+    scale = 1.0 / np.maximum(np.sqrt(np.diag(_gauss_newton_hessian(problem.jacobian(x0)))), 1e-300)
+    sol = least_squares(problem.residual, x0, problem.jacobian, method="trf", tr_solver="lsmr",
+                        x_scale=scale, tr_options={"atol": 1e-12, "btol": 1e-12})
+    x = sol.x
+    d0, d1 = x[:36].reshape(n, n), x[36:].reshape(n, n)
+    hess = _gauss_newton_hessian(problem.jacobian(x))
     lam, shapes = _second_order_poles(d0, d1)
     # Pole covariance: numerical derivative of the poles w.r.t. the parameters, propagated.
-    x = np.concatenate([d0.ravel(), d1.ravel()])
-    sigma2 = 2 * cost / max(n_res - x.size, 1)
+    sigma2 = 2 * float(sol.cost) / max(sol.fun.size - x.size, 1)
     try:
         cov = np.linalg.pinv(hess) * sigma2
         dl = np.empty((lam.size, x.size), complex)
