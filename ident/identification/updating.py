@@ -1,9 +1,9 @@
 """Model updating: each leg's stiffness and damping fitted to a measured transmissibility matrix.
 
 Parameters are log-ratios to the nominal leg values, x = [ln(k_i/k_i⁰) …, ln(c_i/c_i⁰) …], bounded to
-[ln 10⁻³, ln 3].  Residuals (bounded Levenberg–Marquardt with the analytic Jacobian; the problem is
-small and dense, and scipy.optimize.least_squares' trust-region SVDs cost 30× more here) are, for every
-measured element and line, the log-magnitude and phase differences ln|Ĥ'/H'| and arg(Ĥ'/H') of the
+[ln 10⁻³, ln 3], and fitted by ``scipy.optimize.least_squares`` (trust-region reflective within the
+bounds, analytic Jacobian, Jacobian-scaled parameters).  Residuals are, for every measured element and
+line, the log-magnitude and phase differences ln|Ĥ'/H'| and arg(Ĥ'/H') of the
 regularised Ĥ' = Ĥ + ε_j e^{i arg H}, H' = H + ε_j e^{i arg H}, ε_j = 1 % of the largest |H| in input
 column j: exact log-magnitude/phase residuals for the significant elements, absolute errors over ε_j
 for elements that are zero by symmetry (pure noise), which therefore do not drive the fit.
@@ -21,14 +21,15 @@ mirror-image legs when only a subset of the matrix is measured.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.optimize import least_squares
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
 from ident.identification.frf.types import MeasuredFRF
+from ident.identification.json_values import nan_to_none
 from ident.kinematics import shift_matrix
 from ident.linalg import FloatArray
 from ident.model.formulation import DEFAULT_FORMULATION, system_matrices
@@ -50,7 +51,8 @@ class LegVerdict:
     stiffness_ratio, damping_ratio_to_nominal : float
         k/k⁰ and c/c⁰.
     stiffness_ratio_std, damping_ratio_std : float
-        Standard deviations from the Gauss–Newton covariance.
+        Standard deviations from the Gauss–Newton covariance; ``damping_ratio_std`` is NaN when the
+        dampers were not fitted (c/c⁰ is then the assumed 1, not a measurement).
     state : {"nominal", "degraded", "broken"}
     degradation_percent : float
         (1 − k/k⁰)·100, 0 for a nominal leg.
@@ -65,11 +67,12 @@ class LegVerdict:
     degradation_percent: float
 
     def to_json(self) -> dict[str, object]:
-        """Plain dict."""
-        return {"leg": self.leg, "stiffness_ratio": self.stiffness_ratio,
-                "damping_ratio_to_nominal": self.damping_ratio_to_nominal, "state": self.state,
-                "stiffness_ratio_std": self.stiffness_ratio_std, "damping_ratio_std": self.damping_ratio_std,
-                "degradation_percent": self.degradation_percent}
+        """Plain dict (unknown numbers as None)."""
+        return nan_to_none({"leg": self.leg, "stiffness_ratio": self.stiffness_ratio,
+                            "damping_ratio_to_nominal": self.damping_ratio_to_nominal, "state": self.state,
+                            "stiffness_ratio_std": self.stiffness_ratio_std,
+                            "damping_ratio_std": self.damping_ratio_std,
+                            "degradation_percent": self.degradation_percent})
 
 
 @dataclass(frozen=True)
@@ -122,13 +125,13 @@ class UpdateResult:
     thresholds: dict[str, float]
 
     def to_json(self) -> dict[str, object]:
-        """``{"legs": [...], ...}``."""
+        """``{"legs": [...], ...}`` (unknown numbers as None)."""
         ident = self.identifiability
-        return {"legs": [leg.to_json() for leg in self.legs], "formulation": self.formulation,
-                "residual_rms": self.residual_rms, "thresholds": self.thresholds,
-                "identifiability": {"condition": ident.condition,
-                                    "singular_values": ident.singular_values.tolist(),
-                                    "correlated_pairs": [list(p) for p in ident.correlated_pairs]}}
+        return nan_to_none({"legs": [leg.to_json() for leg in self.legs], "formulation": self.formulation,
+                            "residual_rms": self.residual_rms, "thresholds": self.thresholds,
+                            "identifiability": {"condition": ident.condition,
+                                                "singular_values": ident.singular_values.tolist(),
+                                                "correlated_pairs": [list(p) for p in ident.correlated_pairs]}})
 
 
 def leg_state(ratio: float) -> str:
@@ -163,52 +166,6 @@ def _model_and_jacobian(isolator: Isolator, k: FloatArray, c: FloatArray, formul
     dk = np.einsum("fin,fnj->fijn", u[:, out_idx], v[:, :, in_idx])
     dc = 1j * w[..., None] * dk
     return h[:, out_idx][:, :, in_idx], dk, dc
-
-
-@dataclass(frozen=True)
-class _Solution:
-    x: FloatArray
-    fun: FloatArray
-    jac: FloatArray
-    iterations: int
-
-
-def _bounded_lm(fun: Callable[[FloatArray], FloatArray], jac: Callable[[FloatArray], FloatArray],
-                x0: FloatArray, lo: float, hi: float, max_iter: int = 200) -> _Solution:
-    """Levenberg–Marquardt with the parameters clipped to [lo, hi] (projected steps).
-
-    A small dense problem (one parameter per leg and property), so the normal equations are formed
-    directly; stops when the cost falls by less than 1e-12 relatively or the step is below 1e-9.
-    """
-    x = np.clip(np.asarray(x0, float), lo, hi)
-    r = fun(x)
-    cost = float(r @ r)
-    j = jac(x)
-    mu = 1e-3
-    it = 0
-    for it in range(1, max_iter + 1):  # noqa: B007
-        jtj = j.T @ j
-        g = j.T @ r
-        # Active set: parameters held at a bound by the gradient stay there.
-        free = ~(((x <= lo) & (g > 0)) | ((x >= hi) & (g < 0)))
-        step = np.zeros_like(x)
-        sub = jtj[np.ix_(free, free)]
-        step[free] = -np.linalg.solve(sub + mu * np.diag(np.diag(sub) + 1e-12), g[free])
-        x_new = np.clip(x + step, lo, hi)
-        r_new = fun(x_new)
-        cost_new = float(r_new @ r_new)
-        if cost_new < cost:
-            done = cost - cost_new < 1e-12 * cost or np.max(np.abs(x_new - x)) < 1e-9
-            x, r, cost = x_new, r_new, cost_new
-            j = jac(x)
-            mu = max(mu / 3, 1e-9)
-            if done:
-                break
-        else:
-            mu *= 4
-            if mu > 1e10:
-                break
-    return _Solution(x, r, j, it)
 
 
 def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT_FORMULATION,
@@ -253,15 +210,25 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
         c = c0 * np.exp(x[n:]) if fit_damping else c0
         return k, c
 
+    cache: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def evaluate(x: FloatArray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Model and derivatives at x; ``least_squares`` asks for the residual and Jacobian at one x."""
+        key = x.tobytes()
+        if key not in cache:
+            cache.clear()
+            k, c = params(x)
+            cache[key] = _model_and_jacobian(nominal, k, c, formulation, freqs, out_idx, in_idx)
+        return cache[key]
+
     def fun(x: FloatArray) -> FloatArray:
-        k, c = params(x)
-        model, _, _ = _model_and_jacobian(nominal, k, c, formulation, freqs, out_idx, in_idx)
+        model, _, _ = evaluate(x)
         r = np.log((model + floor) / h_reg) * norm  # ln|·| + i arg(·)
         return np.concatenate([r.real.ravel(), r.imag.ravel()])
 
     def jacobian(x: FloatArray) -> FloatArray:
         k, c = params(x)
-        model, dk, dc = _model_and_jacobian(nominal, k, c, formulation, freqs, out_idx, in_idx)
+        model, dk, dc = evaluate(x)
         rel = [dk * k[None, None, None, :]]  # d/d ln k
         if fit_damping:
             rel.append(dc * c[None, None, None, :])
@@ -271,7 +238,7 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
 
     n_par = 2 * n if fit_damping else n
     x0 = np.zeros(n_par)
-    sol = _bounded_lm(fun, jacobian, x0, *LOG_BOUNDS)
+    sol = least_squares(fun, x0, jacobian, bounds=LOG_BOUNDS, method="trf", x_scale="jac")
     k, c = params(sol.x)
     jac = sol.jac
     sv = np.linalg.svd(jac, compute_uv=False)
@@ -292,7 +259,7 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
         legs.append(LegVerdict(
             leg=i + 1, stiffness_ratio=ratio, damping_ratio_to_nominal=c_ratio,
             stiffness_ratio_std=float(ratio * sd[i]), damping_ratio_std=float(c_ratio * sd[n + i]) if fit_damping
-            else 0.0, state=state, degradation_percent=0.0 if state == "nominal" else (1 - ratio) * 100))
+            else float("nan"), state=state, degradation_percent=0.0 if state == "nominal" else (1 - ratio) * 100))
     updated = Isolator(nominal.layout, k, c, nominal.mass, None, nominal.name)
     rms = float(np.sqrt(np.mean((sol.fun / norm) ** 2)))
     return UpdateResult(tuple(legs), updated, formulation, ident, rms,

@@ -14,6 +14,7 @@ from scipy.optimize import linear_sum_assignment
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
 from ident.identification.frf.types import MeasuredFRF
+from ident.identification.json_values import nan_to_none
 from ident.identification.modal.lsfd import LsfdFit, lsfd, refine_poles
 from ident.identification.modal.peaks import PeakEstimate, peak_picking
 from ident.identification.modal.plscf import (
@@ -43,13 +44,16 @@ class IdentifiedMode:
     shape : (n_out,) complex array
         Mode shape over the output DOFs, dominant entry 1.
     std_damped_hz, std_undamped_hz, std_damping : float
-        Standard deviation over the stable orders.
+        Standard deviations from the Gauss–Newton covariance of the fit that gave the pole (the
+        structured second-order fit, or the pole refinement); NaN when not estimated (``refine=False``).
     std_shape : (n_out,) array
-        Standard deviation of |shape| entries over the stable orders.
+        Standard deviation of |shape| entries over the stable orders (LSFD repeated at each order's
+        pole); NaN when not estimated (structured fit, or a pole stable in one order only).
     multiplicity : int
         Number of coincident poles in its cluster (2 for a repeated pair).
     n_orders : int
-        Orders in which the pole was stable.
+        Orders in which the pole was stable in the pLSCF diagram (structured fit: those of the pLSCF
+        cluster within 5 % of the pole, 0 when there is none).
     """
 
     dof: str
@@ -66,11 +70,12 @@ class IdentifiedMode:
     n_orders: int
 
     def to_json(self) -> dict[str, object]:
-        """Plain dict (shape as magnitudes signed by the real part's sign relative to the dominant)."""
-        return {"dof": self.dof, "damped_hz": self.damped_hz, "undamped_hz": self.undamped_hz,
-                "damping_ratio": self.damping_ratio, "shape": real_shape(self.shape).tolist(),
-                "std_damped_hz": self.std_damped_hz, "std_damping": self.std_damping,
-                "multiplicity": self.multiplicity}
+        """Plain dict (shape as magnitudes signed by the real part's sign relative to the dominant;
+        unknown numbers as None)."""
+        return nan_to_none({"dof": self.dof, "damped_hz": self.damped_hz, "undamped_hz": self.undamped_hz,
+                            "damping_ratio": self.damping_ratio, "shape": real_shape(self.shape).tolist(),
+                            "std_damped_hz": self.std_damped_hz, "std_damping": self.std_damping,
+                            "multiplicity": self.multiplicity})
 
 
 def real_shape(shape: ComplexArray) -> FloatArray:
@@ -78,6 +83,7 @@ def real_shape(shape: ComplexArray) -> FloatArray:
     dom = int(np.argmax(np.abs(shape)))
     rel = shape / shape[dom]
     return np.asarray(np.abs(rel) * np.sign(np.where(np.abs(rel.real) > 0, rel.real, 1.0)), float)
+
 
 @dataclass(frozen=True)
 class ModalEstimate:
@@ -88,12 +94,17 @@ class ModalEstimate:
     modes : tuple of IdentifiedMode
         Ascending in damped frequency.
     diagram : StabilizationDiagram
+        pLSCF poles of every order with their stability labels.
     clusters : tuple of PoleCluster
+        The physical poles selected from the diagram.
     fit : LsfdFit
-        The LSFD fit at the representative poles.
+        LSFD residues at the final poles.
     frf : MeasuredFRF
         The data (band-limited) the estimate was made from.
     peaks : tuple of PeakEstimate
+        CMIF peak-picking cross-check.
+    structured : SecondOrderFit or None
+        The structured second-order fit when it gave the modes (full 6×6 matrix, ``refine``).
     """
 
     modes: tuple[IdentifiedMode, ...]
@@ -118,7 +129,7 @@ class ModalEstimate:
         return self.fit.synthesize(self.frf.frequencies_hz)
 
     def to_json(self) -> dict[str, object]:
-        """``{"modes": [...]}`` ascending."""
+        """``{"modes": [...]}`` ascending (unknown numbers as None)."""
         return {"modes": [m.to_json() for m in self.modes]}
 
 
@@ -185,6 +196,10 @@ def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = No
                    mac_tol: float = 0.95, refine: bool = True) -> ModalEstimate:
     """Identify the modes in ``frf``.
 
+    pLSCF stabilization diagram and physical poles first; then, for a full 6×6 transmissibility
+    (``refine``), the structured second-order fit gives the modes, otherwise the pLSCF poles (refined
+    when ``refine``) with LSFD shapes — see :mod:`ident.identification.modal`.
+
     Parameters
     ----------
     frf
@@ -202,7 +217,10 @@ def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = No
     freq_tol, damping_tol, mac_tol
         Stability tolerances.
     refine
-        Refine the selected poles by weighted nonlinear least squares (:func:`refine_poles`).
+        Full 6×6 matrix: take the modes from the structured second-order fit
+        (:func:`~ident.identification.modal.second_order.second_order_fit`); otherwise refine the
+        selected poles by weighted nonlinear least squares
+        (:func:`~ident.identification.modal.lsfd.refine_poles`).  False: pLSCF poles as selected.
     """
     data = frf.band(*band_hz) if band_hz is not None else frf
     norms = np.linalg.norm(data.matrix, axis=2)
@@ -235,8 +253,8 @@ def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = No
         groups = [g for gi, g in enumerate(groups) if gi not in bad]
         if not groups:
             raise InputError("modal: no physical pole left after refinement")
-    std_re = refined.std_real if refined is not None else np.zeros(len(groups))
-    std_im = refined.std_imag if refined is not None else np.zeros(len(groups))
+    std_re = refined.std_real if refined is not None else np.full(len(groups), np.nan)
+    std_im = refined.std_imag if refined is not None else np.full(len(groups), np.nan)
     fit = lsfd(data, new)
     pole_of = np.empty(lams.size, int)
     for gi, g in enumerate(groups):
@@ -288,7 +306,7 @@ def _structured_estimate(data: MeasuredFRF, diagram: StabilizationDiagram, clust
             dof=labels[k], damped_hz=lk.imag / (2 * np.pi), undamped_hz=wn / (2 * np.pi),
             damping_ratio=-lk.real / wn, eigenvalue=lk, shape=shapes[k],
             std_damped_hz=float(so.std_imag[k] / (2 * np.pi)), std_undamped_hz=float(d_fn),
-            std_damping=float(d_z), std_shape=np.zeros(6),
+            std_damping=float(d_z), std_shape=np.full(6, np.nan),
             multiplicity=int(np.count_nonzero(np.abs(lam - lk) < 0.1 * abs(lk.real))),
             n_orders=n_orders[j] if dist[j] < 0.05 else 0))
     modes.sort(key=lambda m: m.damped_hz)
@@ -305,4 +323,4 @@ def _shape_spread(frf: MeasuredFRF, groups: list[list[int]], cluster: PoleCluste
         u = np.linalg.svd(fit.residues[0])[0]
         best = max(range(min(u.shape[1], len(lam_o))), key=lambda j: abs(np.vdot(u[:, j], shape)))
         mags.append(np.abs(_normalise(u[:, best])))
-    return np.std(np.array(mags), axis=0) if len(mags) > 1 else np.zeros(shape.size)
+    return np.std(np.array(mags), axis=0) if len(mags) > 1 else np.full(shape.size, np.nan)
