@@ -16,27 +16,16 @@ from ident.identification.comparison import (
     model_transmissibility_at_payload_centre,
 )
 from ident.identification.frf.types import MeasuredFRF
-from ident.identification.modal.estimate import ModalEstimate, estimate_modes
+from ident.identification.modal.estimate import estimate_modes
 from ident.identification.modal.peaks import cmif
 from ident.identification.updating import UpdateResult, update_legs
 from ident.linalg import ComplexArray, FloatArray
 from ident.model.formulation import FORMULATIONS
 from ident.model.isolator_file import IsolatorSpec
 from ident.model.line_of_sight import line_of_sight_report
-from procedures.campaign_results import BandMargin, CampaignAnalysis, LegRow, ModeRow, StabilizationPoints
+from procedures.campaign_results import BandMargin, CampaignAnalysis, LegRow, ModeRow
 from procedures.measurements import Measurement, judge, relative_band
 from procedures.procedure_file import AcceptanceLimits
-
-
-def _stabilization(est: ModalEstimate) -> StabilizationPoints:
-    order, fd, zeta, label = [], [], [], []
-    for op, lab in zip(est.diagram.orders, est.diagram.labels, strict=True):
-        order += [op.order] * op.eigenvalues.size
-        fd += (op.eigenvalues.imag / (2 * np.pi)).tolist()
-        zeta += op.damping.tolist()
-        label += [str(x) for x in lab]
-    lo, hi = est.diagram.band_hz
-    return StabilizationPoints(tuple(order), tuple(fd), tuple(zeta), tuple(label), (float(lo), float(hi)))
 
 
 def _line_of_sight(spec: IsolatorSpec, update: UpdateResult, formulation: str) -> tuple[BandMargin, ...]:
@@ -132,7 +121,7 @@ def analyse(frf: MeasuredFRF, spec: IsolatorSpec, formulation: str,
         legs=tuple(LegRow(v.leg, v.stiffness_ratio, v.stiffness_ratio_std, v.damping_ratio_to_nominal, v.state)
                    for v in update.legs),
         line_of_sight=_line_of_sight(spec, update, formulation),
-        stabilization=_stabilization(est),
+        stabilization=est.diagram.points(),
         identifiability={"condition": ident.condition,
                          "correlated_pairs": [list(p) for p in ident.correlated_pairs],
                          "residual_rms": update.residual_rms},

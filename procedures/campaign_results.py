@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from ident.identification.modal.plscf import StabilizationPoints
 from ident.linalg import ComplexArray, FloatArray
 
 
@@ -73,17 +74,6 @@ class BandMargin:
     def margin_urad(self) -> float:
         """Tolerance minus the largest peak rotation (µrad)."""
         return self.tolerance_urad - max(self.peak_rotation_urad)
-
-
-@dataclass(frozen=True)
-class StabilizationPoints:
-    """Flattened stabilization diagram: one entry per pole per order."""
-
-    order: tuple[int, ...]
-    damped_hz: tuple[float, ...]
-    damping: tuple[float, ...]
-    label: tuple[str, ...]
-    band_hz: tuple[float, float]
 
 
 @dataclass(frozen=True)

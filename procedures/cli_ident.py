@@ -10,7 +10,7 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from tqdm import tqdm
@@ -28,6 +28,9 @@ from ident.identification.uff import read_uff, write_csv, write_uff
 from ident.identification.updating import BROKEN_BELOW, DEGRADED_BELOW, update_legs
 from ident.model.formulation import DEFAULT_FORMULATION, FORMULATIONS
 from ident.model.isolator_file import IsolatorSpec, load_isolator
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -89,6 +92,17 @@ def _spec(args: argparse.Namespace) -> IsolatorSpec:
     return load_isolator()
 
 
+def _save(fig: Figure, path: Path) -> None:
+    """Write a plot (PNG), creating its folder."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def _diagonal(frf: MeasuredFRF) -> list[tuple[int, int]]:
+    """(output, input) indices of the elements whose output DOF is the input DOF."""
+    return [(frf.outputs.index(d), j) for j, d in enumerate(frf.inputs) if d in frf.outputs]
+
+
 def _label_weights(spec: IsolatorSpec) -> np.ndarray:
     return np.diag(spec.isolator.mass.mass_matrix(np.zeros(3))).copy()
 
@@ -105,10 +119,15 @@ def run_modal(args: argparse.Namespace) -> int:
     """``isobench ident modal``."""
     est, frf, spec = _estimate(args)
     if args.plot:
-        from ident.plots.modal_plots import plot_stabilization, plot_synthesis
+        from ident.identification.modal.peaks import cmif
+        from ident.plots.modal_plots import plot_frf_overlay, plot_stabilization
 
-        plot_stabilization(est, Path(args.plot) / "stabilization.png")
-        plot_synthesis(est, Path(args.plot) / "synthesis.png")
+        data = est.frf
+        _save(plot_stabilization(est.diagram.points(), data.frequencies_hz, cmif(data),
+                                 [(m.dof, m.damped_hz) for m in est.modes]), Path(args.plot) / "stabilization.png")
+        _save(plot_frf_overlay(data.frequencies_hz, {"measured": data.matrix, "synthesized": est.synthesized()},
+                               data.outputs, data.inputs, _diagonal(data), "measured vs synthesized transmissibility",
+                               phase=True), Path(args.plot) / "synthesis.png")
     if args.json:
         print(json.dumps(est.to_json()))
         return 0
@@ -155,21 +174,20 @@ def run_compare(args: argparse.Namespace) -> int:
     est, frf, spec = _estimate(args)
     cmp = compare_formulations(est, spec.isolator, frf)
     if args.plot:
-        from ident.plots.modal_plots import plot_mac, plot_overlay
+        from ident.plots.modal_plots import plot_frf_overlay, plot_mac
 
         out = Path(args.plot)
         for form, fres in cmp.results.items():
-            plot_mac(fres.mac, [m.dof for m in est.modes], DOF_NAMES, out / f"mac_{form}.png",
-                     f"MAC: identified vs {form} model")
+            _save(plot_mac(fres.mac, [m.dof for m in est.modes], DOF_NAMES, f"MAC: identified vs {form} model"),
+                  out / f"mac_{form}.png")
         curves = {"measured": frf.matrix}
         oi = [DOF_NAMES.index(d) for d in frf.outputs]
         ii = [DOF_NAMES.index(d) for d in frf.inputs]
         for form in FORMULATIONS:
             h = model_transmissibility_at_payload_centre(spec.isolator, form, frf.frequencies_hz)
             curves[form] = h[:, oi][:, :, ii]
-        elements = [(frf.outputs.index(d), j) for j, d in enumerate(frf.inputs) if d in frf.outputs]
-        plot_overlay(frf.frequencies_hz, curves, frf.outputs, frf.inputs, out / "frf_overlay.png", elements,
-                     "measured vs model transmissibility")
+        _save(plot_frf_overlay(frf.frequencies_hz, curves, frf.outputs, frf.inputs, _diagonal(frf),
+                               "measured vs model transmissibility", phase=True), out / "frf_overlay.png")
     if args.json:
         print(json.dumps(cmp.to_json()))
     else:
@@ -212,7 +230,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add ``ident`` and its sub-commands."""
     ident = sub.add_parser("ident", help="identification: FRFs, modal parameters, model comparison, updating")
     isub = ident.add_subparsers(dest="ident_command", required=True)
-    md = isub.add_parser("modal", help="modal parameters (pLSCF + stabilization + LSFD)")
+    md = isub.add_parser("modal", help="modal parameters (pLSCF stabilization diagram; full 6×6: structured"
+                                       " second-order fit, else LSFD)")
     _common(md)
     md.add_argument("--json", action="store_true")
     md.add_argument("--plot", metavar="DIR", help="write stabilization.png and synthesis.png there")

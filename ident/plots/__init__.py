@@ -1,1 +1,1 @@
-"""Plots of identification results (matplotlib, Agg backend); each function writes one figure file."""
+"""Plots of model and identification results: each function returns a ``matplotlib.figure.Figure``."""

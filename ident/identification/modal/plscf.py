@@ -81,6 +81,43 @@ class StabilizationDiagram:
     damping_tol: float
     mac_tol: float
 
+    def points(self) -> StabilizationPoints:
+        """The diagram flattened to plain numbers (what is plotted and stored)."""
+        order: list[int] = []
+        fd: list[float] = []
+        zeta: list[float] = []
+        label: list[str] = []
+        for op, lab in zip(self.orders, self.labels, strict=True):
+            order += [op.order] * op.eigenvalues.size
+            fd += (op.eigenvalues.imag / (2 * np.pi)).tolist()
+            zeta += op.damping.tolist()
+            label += [str(x) for x in lab]
+        lo, hi = self.band_hz
+        return StabilizationPoints(tuple(order), tuple(fd), tuple(zeta), tuple(label), (float(lo), float(hi)))
+
+
+@dataclass(frozen=True)
+class StabilizationPoints:
+    """Flattened stabilization diagram: one entry per pole per order (serialisable, plottable).
+
+    Attributes
+    ----------
+    order : tuple of int
+        Model order of each pole.
+    damped_hz, damping : tuple of float
+        Im λ/2π (Hz) and −Re λ/|λ| of each pole.
+    label : tuple of str
+        Stability label of each pole (see :class:`StabilizationDiagram`).
+    band_hz : (lo, hi)
+        Analysis band (Hz).
+    """
+
+    order: tuple[int, ...]
+    damped_hz: tuple[float, ...]
+    damping: tuple[float, ...]
+    label: tuple[str, ...]
+    band_hz: tuple[float, float]
+
 
 
 def plscf(frf: MeasuredFRF, orders: Sequence[int], weights: FloatArray | None = None) -> list[OrderPoles]:
