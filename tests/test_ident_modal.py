@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -96,3 +98,56 @@ def test_peak_picking_cross_check(paper_spec) -> None:  # type: ignore[no-untype
     # A transmissibility peak sits below f_d and the half-power width is that of |(k + icω)/(k − mω² + icω)|.
     assert abs(peaks[0].frequency_hz / tz.damped_hz - 1) < 0.05
     assert abs(peaks[0].damping_ratio / tz.damping_ratio - 1) < 0.3
+
+
+def test_full_matrix_modes_come_from_the_structured_fit(paper_spec) -> None:  # type: ignore[no-untyped-def]
+    """Full 6×6: the reported poles are the second-order fit's; pLSCF gives the diagram and n_orders."""
+    sm = system_matrices(paper_spec.isolator, "rigid-body")
+    f = np.linspace(0.5, 60.0, 400)
+    frf = MeasuredFRF(f, _noisy(transmissibility_response(sm, f).matrix, 0.01, 4))
+    est = estimate_modes(frf, max_order=16)
+    assert est.structured is not None
+    fitted = est.structured.eigenvalues
+    for m in est.modes:
+        assert np.min(np.abs(fitted - m.eigenvalue)) == 0.0  # the fit's own pole, not a pLSCF pole
+        assert np.all(np.isnan(m.std_shape))  # no shape spread is estimated: unknown, not 0
+        assert m.std_damped_hz > 0
+    # The pLSCF diagram confirms every mode but the heavily damped Rz (ζ = 0.85), which it cannot see.
+    assert all(m.n_orders > 0 for m in est.modes if m.dof != "Rz")
+    js = json.dumps(est.to_json(), allow_nan=False)
+    assert '"std_damping": null' not in js
+
+
+def test_unknown_uncertainties_are_nan_and_null_in_json(paper_spec) -> None:  # type: ignore[no-untyped-def]
+    """Without refinement the pole standard deviations are not estimated: NaN, null in JSON, never 0."""
+    sm = system_matrices(paper_spec.isolator, "rigid-body")
+    f = np.linspace(0.5, 60.0, 600)
+    frf = MeasuredFRF(f, _noisy(transmissibility_response(sm, f).matrix, 0.01, 5))
+    est = estimate_modes(frf, refine=False)
+    assert est.structured is None
+    for m in est.modes:
+        assert np.isnan(m.std_damped_hz) and np.isnan(m.std_undamped_hz) and np.isnan(m.std_damping)
+    modes = json.loads(json.dumps(est.to_json(), allow_nan=False))["modes"]
+    assert all(m["std_damped_hz"] is None and m["std_damping"] is None for m in modes)
+    assert all(isinstance(m["damped_hz"], float) for m in modes)
+
+
+def test_second_order_jacobian_operator_matches_finite_differences(paper_spec) -> None:  # type: ignore[no-untyped-def]
+    """The matrix-free Jacobian of the structured fit: J v against a central difference, and Jᵀ its adjoint."""
+    from ident.identification.modal.second_order import _WeightedResidual
+
+    sm = system_matrices(paper_spec.isolator, "rigid-body")
+    f = np.linspace(0.5, 40.0, 50)
+    h = transmissibility_response(sm, f).matrix
+    rng = np.random.default_rng(0)
+    prob = _WeightedResidual(h, 2j * np.pi * f, 1.0 + rng.random(h.shape))
+    mm = sm.mass
+    x = np.concatenate([np.linalg.solve(mm, sm.stiffness).ravel(), np.linalg.solve(mm, sm.damping).ravel()])
+    x = x * (1 + 0.05 * rng.standard_normal(72))
+    v = rng.standard_normal(72) * np.abs(x) * 1e-6
+    jac = prob.jacobian(x)
+    fd = (prob.residual(x + v) - prob.residual(x - v)) / 2
+    jv = jac.matvec(v)
+    assert np.linalg.norm(fd - jv) < 1e-6 * np.linalg.norm(jv)
+    u = rng.standard_normal(jv.size)
+    assert abs(jv @ u - v @ jac.rmatvec(u)) < 1e-12 * np.linalg.norm(jv) * np.linalg.norm(u)

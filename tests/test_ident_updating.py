@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -83,3 +85,25 @@ def test_comparison_picks_the_generating_formulation(paper_spec, truth: str) -> 
     assert np.all(np.max(own.mac, axis=1) > 0.99)
     text = cmp.table()
     assert "better: " + truth in text and "rel. error" in text
+
+
+def test_unfitted_damping_has_unknown_uncertainty(paper_spec) -> None:  # type: ignore[no-untyped-def]
+    """Dampers held at nominal are an assumption: their standard deviation is NaN (null in JSON), not 0."""
+    h = _noisy(model_transmissibility_at_payload_centre(paper_spec.isolator, "rigid-body", F), 13)
+    res = update_legs(MeasuredFRF(F, h), paper_spec.isolator, fit_damping=False)
+    assert all(v.damping_ratio_to_nominal == 1.0 and np.isnan(v.damping_ratio_std) for v in res.legs)
+    assert all(v.stiffness_ratio_std > 0 for v in res.legs)
+    legs = json.loads(json.dumps(res.to_json(), allow_nan=False))["legs"]
+    assert all(leg["damping_ratio_std"] is None and leg["stiffness_ratio_std"] > 0 for leg in legs)
+    fitted = update_legs(MeasuredFRF(F, h), paper_spec.isolator)
+    assert all(v.damping_ratio_std > 0 for v in fitted.legs)
+
+
+def test_bounded_fit_stops_at_the_bound_for_a_missing_leg(paper_spec) -> None:  # type: ignore[no-untyped-def]
+    """A leg with no stiffness at all: the fit stays inside [10⁻³, 3] k⁰ and says broken."""
+    iso = paper_spec.isolator.with_broken_leg(4)
+    h = _noisy(model_transmissibility_at_payload_centre(iso, "rigid-body", F), 14)
+    res = update_legs(MeasuredFRF(F, h), paper_spec.isolator)
+    assert [v.state for v in res.legs] == ["nominal"] * 3 + ["broken"] + ["nominal"] * 4
+    assert 1e-3 * (1 - 1e-9) <= res.legs[3].stiffness_ratio < 0.01
+    assert all(abs(v.stiffness_ratio - 1) < 0.03 for v in res.legs if v.leg != 4)
