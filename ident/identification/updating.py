@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
+from threadpoolctl import threadpool_limits
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
@@ -238,7 +239,10 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
 
     n_par = 2 * n if fit_damping else n
     x0 = np.zeros(n_par)
-    sol = least_squares(fun, x0, jacobian, bounds=LOG_BOUNDS, method="trf", x_scale="jac")
+    # One BLAS thread: the factorisations of this tall, 16-column Jacobian gain nothing from threads,
+    # whose hand-offs cost several times the work on a loaded machine.
+    with threadpool_limits(limits=1, user_api="blas"):
+        sol = least_squares(fun, x0, jacobian, bounds=LOG_BOUNDS, method="trf", x_scale="jac")
     k, c = params(sol.x)
     jac = sol.jac
     sv = np.linalg.svd(jac, compute_uv=False)

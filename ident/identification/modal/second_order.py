@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import least_squares
 from scipy.sparse.linalg import LinearOperator
+from threadpoolctl import threadpool_limits
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
@@ -154,8 +155,10 @@ def second_order_fit(frf: MeasuredFRF, weights: FloatArray | None = None) -> Sec
     # Parameters scaled by the Jacobian's column norms at the start (D0 ~ ω², D1 ~ ω); the inner
     # LSMR solves tightly enough that the steps are those of the exact trust-region subproblem.
     scale = 1.0 / np.maximum(np.sqrt(np.diag(_gauss_newton_hessian(problem.jacobian(x0)))), 1e-300)
-    sol = least_squares(problem.residual, x0, problem.jacobian, method="trf", tr_solver="lsmr",
-                        x_scale=scale, tr_options={"atol": 1e-12, "btol": 1e-12})
+    # One BLAS thread: LSMR's vector products are short, and threads' hand-offs cost more than they give.
+    with threadpool_limits(limits=1, user_api="blas"):
+        sol = least_squares(problem.residual, x0, problem.jacobian, method="trf", tr_solver="lsmr",
+                            x_scale=scale, tr_options={"atol": 1e-12, "btol": 1e-12})
     x = sol.x
     d0, d1 = x[:36].reshape(n, n), x[36:].reshape(n, n)
     hess = _gauss_newton_hessian(problem.jacobian(x))
