@@ -29,6 +29,7 @@ import numpy as np
 
 from ident.dof import DOF_NAMES
 from ident.identification.frf.types import MeasuredFRF
+from ident.identification.json_values import nan_to_none
 from ident.identification.modal.estimate import ModalEstimate
 from ident.identification.modal.mac import mac_matrix
 from ident.identification.modal.weights import noise_sigma
@@ -128,8 +129,8 @@ class ModelComparison:
         return "\n".join(lines)
 
     def to_json(self) -> dict[str, object]:
-        """Plain dict."""
-        return {
+        """Plain dict (unknown numbers, e.g. a mode not identified, as None)."""
+        return nan_to_none({
             "better": self.better, "metric": self.metric, "factor": self.factor,
             "formulations": {
                 name: {"freq_rms": r.freq_rms, "frf_residual_db": r.frf_residual_db, "frf_chi2": r.frf_chi2,
@@ -137,7 +138,7 @@ class ModelComparison:
                        "rows": [{"dof": x.dof, "model_hz": x.model_hz, "measured_hz": x.measured_hz,
                                  "relative_error": x.relative_error, "model_damping": x.model_damping,
                                  "measured_damping": x.measured_damping} for x in r.rows]}
-                for name, r in self.results.items()}}
+                for name, r in self.results.items()}})
 
 
 def model_transmissibility_at_payload_centre(isolator: Isolator, formulation: str,
