@@ -152,8 +152,9 @@ def second_order_fit(frf: MeasuredFRF, weights: FloatArray | None = None) -> Sec
     w = default_weights(frf) if weights is None else np.asarray(weights, float)
     problem = _WeightedResidual(h, s, w)
     x0 = np.concatenate([d0.ravel(), d1.ravel()])
-    # Parameters scaled by the Jacobian's column norms at the start (D0 ~ ω², D1 ~ ω); the inner
-    # LSMR solves tightly enough that the steps are those of the exact trust-region subproblem.
+    # Parameters scaled by the Jacobian's column norms at the start (D0 ~ ω², D1 ~ ω).  LSMR's
+    # tolerances are tight (1e-12): looser ones stop the outer iteration ~1e-7 (relative) short in
+    # the poles, tight ones reach the dense solver's optimum to ~1e-9.
     scale = 1.0 / np.maximum(np.sqrt(np.diag(_gauss_newton_hessian(problem.jacobian(x0)))), 1e-300)
     # One BLAS thread: LSMR's vector products are short, and threads' hand-offs cost more than they give.
     with threadpool_limits(limits=1, user_api="blas"):
