@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from bench.recording.analysis import frf_from_recordings, run_inputs
-from ident.identification.modal import estimate_modes
+from ident.identification.modal.estimate import estimate_modes
 from ident.identification.uff import read_uff
 from ident.identification.updating import update_legs
 from ident.model.formulation import system_matrices
