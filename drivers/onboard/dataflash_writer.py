@@ -50,10 +50,13 @@ class DataFlashWriter:
         give units and multipliers).
     units
         Write UNIT / MULT / FMTU records (as ArduPilot does; they tell readers the instance column).
+    start_us
+        ``TimeUS`` of those records: when logging started (µs since boot).  Readers count times from
+        the first timestamped record, so data records should not be older.
     """
 
     def __init__(self, target: str | Path | BinaryIO, formats: Sequence[DataFlashFormat] = (IMU,),
-                 units: bool = True) -> None:
+                 units: bool = True, start_us: int = 0) -> None:
         self._own = isinstance(target, str | Path)
         if isinstance(target, str | Path):
             try:
@@ -81,11 +84,11 @@ class DataFlashWriter:
                 if c not in UNIT_LABELS and c not in MULTIPLIERS:
                     raise TelemetryConfigError(f"DataFlash writer: unit or multiplier id {c!r} not known")
             if used_u:
-                self.write_rows("UNIT", {"Id": [ord(c) for c in used_u], "Label": [UNIT_LABELS[c] for c in used_u]})
+                self.write_rows("UNIT", {"TimeUS": start_us, "Id": [ord(c) for c in used_u], "Label": [UNIT_LABELS[c] for c in used_u]})
             if used_m:
-                self.write_rows("MULT", {"Id": [ord(c) for c in used_m], "Mult": [MULTIPLIERS[c] for c in used_m]})
+                self.write_rows("MULT", {"TimeUS": start_us, "Id": [ord(c) for c in used_m], "Mult": [MULTIPLIERS[c] for c in used_m]})
             if with_units:
-                self.write_rows("FMTU", {"FmtType": [f.type_id for f in with_units],
+                self.write_rows("FMTU", {"TimeUS": start_us, "FmtType": [f.type_id for f in with_units],
                                          "UnitIds": [f.units for f in with_units],
                                          "MultIds": [f.multipliers for f in with_units]})
 

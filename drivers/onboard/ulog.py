@@ -8,7 +8,6 @@ that wrote the log) and ``imu_id`` = the accelerometer topic's multi-instance.
 
 from __future__ import annotations
 
-import contextlib
 import difflib
 import io
 from collections.abc import Sequence
@@ -24,6 +23,7 @@ from drivers.mavlink.tlog import TelemetryLog
 from drivers.onboard.counts import onboard_counts
 from drivers.onboard.mapping import OnboardImu, SensorSource, check_streams
 from drivers.onboard.pairing import pair_by_time
+from drivers.onboard.quiet import captured_output
 
 AUTOPILOT_COMPONENT = 1  # MAV_COMP_ID_AUTOPILOT1: the onboard logger's component
 PX4_INVALID_RELATIVE = -(2**31)  # PX4's RELATIVE_TIMESTAMP_INVALID
@@ -108,9 +108,8 @@ def read_ulog(source: str | Path | bytes, streams: Sequence[OnboardImu] | None =
             raise TelemetryError(f"{name}: cannot read ({exc.strerror})") from None
     from pyulog import ULog, ULogException
 
-    chatter = io.StringIO()  # pyulog prints its warnings; keep them off the caller's stdout
     try:
-        with contextlib.redirect_stdout(chatter), handle:
+        with captured_output(), handle:  # pyulog prints warnings on stdout
             ulog = ULog(handle, topics)
     except ULogException as exc:
         raise TelemetryError(f"{name}: not a readable PX4 ULog ({exc})") from None
