@@ -42,7 +42,7 @@ def _index(path: str) -> Any:
     """pymavlink's ``DFReader_binary`` on ``path`` without its clock search."""
     from pymavlink.DFReader import DFReader_binary
 
-    class _Indexed(DFReader_binary):  # type: ignore[misc]
+    class _Indexed(DFReader_binary):
         def init_clock(self) -> None:  # TimeUS is used as it is
             self._rewind(keep_messages=True)
 
@@ -153,7 +153,7 @@ class _Log:
                                            f"(columns: {', '.join(tab.chars)})")
         zero = int(round(t0_us * 1e-6 / src.time_scale_s))
         t = (tab.integer(src.time_field)[mask] - zero).astype(np.float64) * src.time_scale_s
-        lt = (tab.integer(TIME_COLUMN)[mask] - t0_us) * 1e-6 if TIME_COLUMN in tab.chars else t
+        lt = (tab.integer(TIME_COLUMN)[mask] - t0_us).astype(np.float64) * 1e-6 if TIME_COLUMN in tab.chars else t
         v = np.column_stack([tab.column(f)[mask] for f in src.fields]) * src.scale
         return t, lt, v
 

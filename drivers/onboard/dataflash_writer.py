@@ -84,9 +84,11 @@ class DataFlashWriter:
                 if c not in UNIT_LABELS and c not in MULTIPLIERS:
                     raise TelemetryConfigError(f"DataFlash writer: unit or multiplier id {c!r} not known")
             if used_u:
-                self.write_rows("UNIT", {"TimeUS": start_us, "Id": [ord(c) for c in used_u], "Label": [UNIT_LABELS[c] for c in used_u]})
+                self.write_rows("UNIT", {"TimeUS": start_us, "Id": [ord(c) for c in used_u],
+                                         "Label": [UNIT_LABELS[c] for c in used_u]})
             if used_m:
-                self.write_rows("MULT", {"TimeUS": start_us, "Id": [ord(c) for c in used_m], "Mult": [MULTIPLIERS[c] for c in used_m]})
+                self.write_rows("MULT", {"TimeUS": start_us, "Id": [ord(c) for c in used_m],
+                                         "Mult": [MULTIPLIERS[c] for c in used_m]})
             if with_units:
                 self.write_rows("FMTU", {"TimeUS": start_us, "FmtType": [f.type_id for f in with_units],
                                          "UnitIds": [f.units for f in with_units],
@@ -117,7 +119,8 @@ class DataFlashWriter:
             if key not in fmt.columns:
                 raise TelemetryConfigError(f"DataFlash writer: {name} has no column {key!r}")
         values = {k: np.asarray(v) for k, v in columns.items()}
-        sizes = {v.shape[0] for k, v in values.items() if v.ndim > (1 if fmt.format[fmt.columns.index(k)] == "a" else 0)}
+        sizes = {v.shape[0] for k, v in values.items()
+                 if v.ndim > (1 if fmt.format[fmt.columns.index(k)] == "a" else 0)}
         if len(sizes) > 1:
             raise TelemetryConfigError(f"DataFlash writer: {name} columns of different lengths {sorted(sizes)}")
         n = sizes.pop() if sizes else 1
@@ -187,7 +190,8 @@ def imu_block(instance: int, time_s: ArrayLike, accel: ArrayLike, gyro: ArrayLik
     g = np.asarray(gyro, dtype=np.float64)
     if a.shape != (t.size, 3) or g.shape != (t.size, 3):
         raise TelemetryConfigError(f"IMU block: expected (n, 3) accel and gyro for {t.size} times")
-    out = {"TimeUS": (start_us + np.rint(t * 1e6)).astype(np.uint64), "I": np.full(t.size, instance, np.uint8)}
+    out: dict[str, np.ndarray] = {"TimeUS": (start_us + np.rint(t * 1e6)).astype(np.uint64),
+                                  "I": np.full(t.size, instance, np.uint8)}
     for i, ax in enumerate("XYZ"):
         out[f"Acc{ax}"] = a[:, i]
         out[f"Gyr{ax}"] = g[:, i]

@@ -10,11 +10,13 @@ replay applies to every stream alike.
 
 from __future__ import annotations
 
+import dataclasses
 import difflib
 import math
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from drivers.mavlink.errors import TelemetryConfigError
 
@@ -189,14 +191,32 @@ def _fields3(where: str, key: str, value: object) -> tuple[str, str, str]:
     return (value[0], value[1], value[2])
 
 
+def _integer(at: str, key: str, value: object) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise TelemetryConfigError(f"{at}: {key} must be an integer, got {value!r}")
+    return value
+
+
+def _number(at: str, key: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise TelemetryConfigError(f"{at}: {key} must be a number, got {value!r}")
+    return float(value)
+
+
+def _text(at: str, key: str, value: object) -> str:
+    if not isinstance(value, str):
+        raise TelemetryConfigError(f"{at}: {key} must be a string, got {value!r}")
+    return value
+
+
 def onboard_imu_from_table(name: str, table: Mapping[str, object], where: str = "") -> OnboardImu:
-    """Build a stream from a configuration table (a flight TOML's ``[imu.<name>.onboard]``, say).
+    """Build a stream from a configuration table (a flight TOML's ``[imu.<name>.ulog]``, say).
 
     Either ``preset`` (``px4_sensor_combined``, ``px4_sensor_accel_gyro``, ``ardupilot_imu``,
-    ``ardupilot_batch``) with an optional ``instance``, or explicit ``topic`` and ``accel_fields``,
-    ``gyro_fields`` (``gyro_topic`` / ``gyro_instance`` when the gyro is in other records), and optionally
-    ``time_field``, ``time_scale_s``, ``instance_field``, ``accel_scale``, ``gyro_scale``.  With a preset,
-    the explicit keys override the preset's values.
+    ``ardupilot_batch``) with an optional ``instance``, or an explicit ``topic`` with ``accel_fields`` and
+    ``gyro_fields`` (``gyro_topic`` / ``gyro_instance`` when the gyro is in other records).  Optional in
+    both cases, overriding the preset: ``time_field``, ``time_scale_s``, ``instance_field`` ("" for none),
+    ``accel_scale``, ``gyro_scale``, and (with a topic) the field lists.
 
     Raises
     ------
@@ -207,44 +227,40 @@ def onboard_imu_from_table(name: str, table: Mapping[str, object], where: str = 
     for key in table:
         if key not in _TABLE_KEYS:
             raise _unknown_key(at, key, _TABLE_KEYS)
-    instance = table.get("instance", 0)
-    if isinstance(instance, bool) or not isinstance(instance, int):
-        raise TelemetryConfigError(f"{at}: instance must be an integer, got {instance!r}")
-    preset = table.get("preset")
+    instance = _integer(at, "instance", table.get("instance", 0))
     try:
+        preset = table.get("preset")
         if preset is not None:
             if not isinstance(preset, str) or preset not in PRESETS:
-                raise _unknown_key(f"{at}: preset", str(preset), tuple(PRESETS))
+                raise _unknown_key(at, f"preset {preset!r}", tuple(PRESETS))
             base = PRESETS[preset](name, instance)
-            acc, gyr = base.accel, base.gyro
-        elif "topic" not in table:
-            raise TelemetryConfigError(f"{at}: give a preset or a topic")
+        elif "topic" in table:
+            topic = _text(at, "topic", table["topic"])
+            base = OnboardImu(name, SensorSource(topic, _fields3(at, "accel_fields", table.get("accel_fields")),
+                                                 instance),
+                              SensorSource(_text(at, "gyro_topic", table.get("gyro_topic", topic)),
+                                           _fields3(at, "gyro_fields", table.get("gyro_fields")),
+                                           _integer(at, "gyro_instance", table.get("gyro_instance", instance))))
         else:
-            acc = gyr = None
-        topic = table.get("topic", acc.topic if acc else "")
-        gtopic = table.get("gyro_topic", gyr.topic if gyr and "topic" not in table else topic)
-        if not isinstance(topic, str) or not isinstance(gtopic, str):
-            raise TelemetryConfigError(f"{at}: topic must be a string")
-        afields = _fields3(at, "accel_fields", table.get("accel_fields", acc.fields if acc else None))
-        gfields = _fields3(at, "gyro_fields", table.get("gyro_fields", gyr.fields if gyr else None))
-        ginst = table.get("gyro_instance", instance)
-        if isinstance(ginst, bool) or not isinstance(ginst, int):
-            raise TelemetryConfigError(f"{at}: gyro_instance must be an integer, got {ginst!r}")
-        tfield = table.get("time_field", acc.time_field if acc else "timestamp")
-        ifield = table.get("instance_field", acc.instance_field if acc else None)
-        if ifield == "":
-            ifield = None
-        tscale = table.get("time_scale_s", 1e-6)
-        ascale = table.get("accel_scale", 1.0)
-        gscale = table.get("gyro_scale", 1.0)
-        for key, v in (("time_scale_s", tscale), ("accel_scale", ascale), ("gyro_scale", gscale)):
-            if isinstance(v, bool) or not isinstance(v, int | float):
-                raise TelemetryConfigError(f"{at}: {key} must be a number, got {v!r}")
-        if not isinstance(tfield, str) or not (ifield is None or isinstance(ifield, str)):
-            raise TelemetryConfigError(f"{at}: time_field and instance_field must be strings")
-        offset = acc.time_offset_field if acc and topic == acc.topic else None
-        accel = SensorSource(topic, afields, instance, tfield, float(tscale), float(ascale), ifield, offset)  # type: ignore[arg-type]
-        gyro = SensorSource(gtopic, gfields, ginst, tfield, float(tscale), float(gscale), ifield)  # type: ignore[arg-type]
+            raise TelemetryConfigError(f"{at}: give a preset or a topic")
+        common: dict[str, Any] = {}
+        if "time_field" in table:
+            common["time_field"] = _text(at, "time_field", table["time_field"])
+        if "time_scale_s" in table:
+            common["time_scale_s"] = _number(at, "time_scale_s", table["time_scale_s"])
+        if "instance_field" in table:
+            common["instance_field"] = _text(at, "instance_field", table["instance_field"]) or None
+        accel = dataclasses.replace(base.accel, **common)
+        gyro = dataclasses.replace(base.gyro, **common)
+        if preset is not None:
+            if "accel_fields" in table:
+                accel = dataclasses.replace(accel, fields=_fields3(at, "accel_fields", table["accel_fields"]))
+            if "gyro_fields" in table:
+                gyro = dataclasses.replace(gyro, fields=_fields3(at, "gyro_fields", table["gyro_fields"]))
+        if "accel_scale" in table:
+            accel = dataclasses.replace(accel, scale=_number(at, "accel_scale", table["accel_scale"]))
+        if "gyro_scale" in table:
+            gyro = dataclasses.replace(gyro, scale=_number(at, "gyro_scale", table["gyro_scale"]))
         return OnboardImu(name, accel, gyro)
     except TelemetryConfigError as exc:
         msg = str(exc)

@@ -12,7 +12,7 @@ import difflib
 import io
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, BinaryIO
 
 import numpy as np
 from numpy.typing import NDArray
@@ -96,7 +96,8 @@ def read_ulog(source: str | Path | bytes, streams: Sequence[OnboardImu] | None =
     imus = check_streams(default_px4_streams() if streams is None else streams)
     topics = sorted({s.accel.topic for s in imus} | {s.gyro.topic for s in imus})
     if isinstance(source, bytes | bytearray):
-        name, size, handle = "<bytes>", len(source), io.BytesIO(bytes(source))
+        name, size = "<bytes>", len(source)
+        handle: BinaryIO = io.BytesIO(bytes(source))
     else:
         name = str(source)
         try:

@@ -1,0 +1,70 @@
+"""One entry point for every flight log: the format is detected from the content, then read."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from drivers.mavlink.tlog import TelemetryLog, TelemetrySelection, read_tlog
+from drivers.onboard.dataflash import default_ardupilot_streams, read_dataflash
+from drivers.onboard.detect import LogFormat, detect_format
+from drivers.onboard.mapping import OnboardImu, check_streams
+from drivers.onboard.ulog import default_px4_streams, read_ulog
+
+
+@dataclass(frozen=True)
+class OnboardSelection:
+    """The streams to read from each onboard format (a flight configuration gives both).
+
+    Defaults: PX4 ``sensor_combined`` instance 0 = base, 1 = payload; ArduPilot ``IMU`` instance 0 =
+    base, 1 = payload (the tlog convention's id 0 / id 1).
+    """
+
+    ulog: tuple[OnboardImu, ...] = field(default_factory=default_px4_streams)
+    dataflash: tuple[OnboardImu, ...] = field(default_factory=default_ardupilot_streams)
+
+    def __post_init__(self) -> None:
+        check_streams(self.ulog)
+        check_streams(self.dataflash)
+
+
+def read_flight_log(source: str | Path | bytes, selection: TelemetrySelection | None = None,
+                    onboard: OnboardSelection | None = None) -> tuple[LogFormat, TelemetryLog]:
+    """Detect the format of ``source`` and read it.
+
+    Parameters
+    ----------
+    source
+        A .tlog, PX4 ULog or ArduPilot DataFlash file (or the bytes of a tlog or ULog).
+    selection
+        What to decode from a tlog (default: DESIGN.md §6's convention).
+    onboard
+        What to read from onboard logs (default :class:`OnboardSelection`).
+
+    Returns
+    -------
+    (format, log)
+        ``"tlog"``, ``"ulog"`` or ``"dataflash"``, and the log with the streams by role.
+
+    Raises
+    ------
+    drivers.onboard.detect.NotAFlightLog
+        Not one of the three formats (one line naming the file).
+    TelemetryError
+        The file cannot be read.
+    """
+    fmt = detect_format(source)
+    sel = onboard or OnboardSelection()
+    if fmt == "ulog":
+        return fmt, read_ulog(source, sel.ulog)
+    if fmt == "dataflash":
+        if isinstance(source, bytes | bytearray):
+            raise TypeError("DataFlash logs are read from a file (pymavlink maps it)")
+        return fmt, read_dataflash(source, sel.dataflash)
+    return fmt, read_tlog(source, selection)
+
+
+def streams_for(fmt: LogFormat, onboard: OnboardSelection) -> Sequence[OnboardImu]:
+    """The onboard streams ``onboard`` names for ``fmt`` (empty for a tlog)."""
+    return onboard.ulog if fmt == "ulog" else onboard.dataflash if fmt == "dataflash" else ()
