@@ -7,7 +7,7 @@ from drivers.onboard.airframe import FRD_TO_ISOLATOR, AirframeMotion, airframe_m
 from drivers.onboard.counts import OnboardCounts
 from drivers.onboard.dataflash import default_ardupilot_streams, read_dataflash
 from drivers.onboard.dataflash_format import ACC, GYR, IMU, DataFlashFormat
-from drivers.onboard.dataflash_writer import DataFlashWriter, imu_block
+from drivers.onboard.dataflash_writer import DataFlashWriter, imu_block, write_imu_log
 from drivers.onboard.detect import NOT_A_LOG, LogFormat, NotAFlightLog, detect_format
 from drivers.onboard.mapping import OnboardImu, SensorSource, check_streams, onboard_imu_from_table
 from drivers.onboard.read import OnboardSelection, read_flight_log
@@ -18,5 +18,5 @@ __all__ = [
     "LogFormat", "NotAFlightLog", "OnboardCounts", "OnboardImu", "OnboardSelection", "SensorSource",
     "airframe_motion", "airframe_motion_from_ulog", "check_streams", "default_ardupilot_streams",
     "default_px4_streams", "detect_format", "imu_block", "onboard_imu_from_table", "read_dataflash",
-    "read_flight_log", "read_ulog",
+    "read_flight_log", "read_ulog", "write_imu_log",
 ]

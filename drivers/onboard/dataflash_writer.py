@@ -196,3 +196,26 @@ def imu_block(instance: int, time_s: ArrayLike, accel: ArrayLike, gyro: ArrayLik
         out[f"Acc{ax}"] = a[:, i]
         out[f"Gyr{ax}"] = g[:, i]
     return out
+
+
+def write_imu_log(target: str | Path | BinaryIO, imus: Mapping[int, tuple[ArrayLike, ArrayLike, ArrayLike]],
+                  start_us: int = 0) -> int:
+    """Write a DataFlash log of ArduPilot ``IMU`` records, the instances interleaved by time.
+
+    Parameters
+    ----------
+    target
+        File path or binary stream.
+    imus
+        Instance → (time_s (n,) s since ``start_us``, accel (n, 3) m/s², gyro (n, 3) rad/s).
+    start_us
+        Boot time (µs) at which logging starts: the UNIT / MULT / FMTU records' ``TimeUS``.
+
+    Returns
+    -------
+    int
+        Records written, FMT and unit records included.
+    """
+    with DataFlashWriter(target, (IMU,), start_us=start_us) as w:
+        w.write_merged("IMU", [imu_block(k, t, a, g, start_us) for k, (t, a, g) in sorted(imus.items())])
+        return w.records

@@ -179,10 +179,10 @@ def check_streams(streams: Sequence[OnboardImu]) -> tuple[OnboardImu, ...]:
     return tuple(streams)
 
 
-def _unknown_key(where: str, key: str, known: Sequence[str]) -> TelemetryConfigError:
+def _unknown_key(where: str, key: str, known: Sequence[str], what: str = "key") -> TelemetryConfigError:
     near = difflib.get_close_matches(key, known, n=1)
     hint = f" (did you mean {near[0]!r}?)" if near else f" (expected one of {', '.join(known)})"
-    return TelemetryConfigError(f"{where}: unknown key {key!r}{hint}")
+    return TelemetryConfigError(f"{where}: unknown {what} {key!r}{hint}")
 
 
 def _fields3(where: str, key: str, value: object) -> tuple[str, str, str]:
@@ -232,7 +232,7 @@ def onboard_imu_from_table(name: str, table: Mapping[str, object], where: str = 
         preset = table.get("preset")
         if preset is not None:
             if not isinstance(preset, str) or preset not in PRESETS:
-                raise _unknown_key(at, f"preset {preset!r}", tuple(PRESETS))
+                raise _unknown_key(at, str(preset), tuple(PRESETS), "preset")
             base = PRESETS[preset](name, instance)
         elif "topic" in table:
             topic = _text(at, "topic", table["topic"])
