@@ -72,7 +72,8 @@ class _Log:
 
     def __init__(self, reader: Any, raw: NDArray[np.uint8], name: str) -> None:
         self.reader, self.raw, self.name = reader, raw, name
-        self._tables: dict[int, _Table] = {}
+        self._tables: dict[tuple[int, tuple[str, int] | None], _Table] = {}
+        self._offsets: dict[int, NDArray[np.int64]] = {}
 
     def dtype(self, type_id: int) -> np.dtype[Any]:
         fmt = self.reader.formats[type_id]
@@ -87,21 +88,32 @@ class _Log:
 
     def offsets(self, type_id: int) -> NDArray[np.int64]:
         """Offsets of the complete records of ``type_id``."""
-        offs = np.asarray(self.reader.offsets[type_id], dtype=np.int64)
-        return offs[offs + self.reader.formats[type_id].len <= self.raw.size]
+        if type_id not in self._offsets:
+            offs = np.asarray(self.reader.offsets[type_id], dtype=np.int64)
+            self._offsets[type_id] = offs[offs + self.reader.formats[type_id].len <= self.raw.size]
+        return self._offsets[type_id]
 
-    def table(self, type_id: int) -> _Table:
-        if type_id not in self._tables:
+    def _gather(self, offs: NDArray[np.int64], dt: np.dtype[Any]) -> NDArray[Any]:
+        """Records (bodies at ``offs``, header skipped) decoded as ``dt``."""
+        if not offs.size:
+            return np.zeros(0, dtype=dt)
+        body = np.lib.stride_tricks.sliding_window_view(self.raw, dt.itemsize)[offs + 3]  # a copy
+        return np.ascontiguousarray(body).view(dt).reshape(-1)
+
+    def table(self, type_id: int, instance: tuple[str, int] | None = None) -> _Table:
+        """Records of ``type_id`` (only those whose column ``instance[0]`` equals ``instance[1]``)."""
+        key = (type_id, instance)
+        if key not in self._tables:
             dt = self.dtype(type_id)
-            offs = self.offsets(type_id) + 3
-            if offs.size:
-                body = np.lib.stride_tricks.sliding_window_view(self.raw, dt.itemsize)[offs]  # a copy
-                rows = np.ascontiguousarray(body).view(dt).reshape(-1)
-            else:
-                rows = np.zeros(0, dtype=dt)
+            offs = self.offsets(type_id)
+            if instance is not None:
+                code, pos = dt.fields[instance[0]][:2]  # type: ignore[index]
+                field = np.dtype(code)
+                col = self._gather(offs + pos, field)
+                offs = offs[col == instance[1]]
             fmt = self.reader.formats[type_id]
-            self._tables[type_id] = _Table(rows, dict(zip(fmt.columns, fmt.format, strict=True)))
-        return self._tables[type_id]
+            self._tables[key] = _Table(self._gather(offs, dt), dict(zip(fmt.columns, fmt.format, strict=True)))
+        return self._tables[key]
 
     def time_at(self, type_id: int, offset: int) -> int:
         dt = self.dtype(type_id)
@@ -125,36 +137,37 @@ class _Log:
             return None
         return self.time_at(first[1], first[0]), self.time_at(last[1], last[0])
 
-    def select(self, src: SensorSource) -> tuple[_Table, NDArray[np.bool_]] | None:
-        """Records of ``src`` (table and row mask), or None when the log has none of that message."""
+    def select(self, src: SensorSource) -> _Table | None:
+        """The records of ``src`` (its instance only), or None when the log has none of that message."""
         ids = self.reader.name_to_id
         tid = ids.get(src.topic)
         if tid is not None and src.instance_field and src.instance_field in self.reader.formats[tid].columns:
-            tab = self.table(tid)
-            return tab, tab.integer(src.instance_field) == src.instance
+            return self.table(tid, (src.instance_field, src.instance))
         # old logs: IMU, IMU2, IMU3 (ACC1, ACC2, …) with no instance column
         names = ([src.topic] if src.instance == 0 else []) + [f"{src.topic}{src.instance + 1}"]
         for n in names:
             if n in ids:
-                tab = self.table(ids[n])
-                return tab, np.ones(tab.rows.size, dtype=bool)
+                return self.table(ids[n])
         return None
 
     def vectors(self, src: SensorSource, t0_us: int) -> tuple[NDArray[np.float64], NDArray[np.float64],
                                                              NDArray[np.float64]] | None:
         """(sample time s, log time s, values (n, 3)) of ``src``, or None when absent."""
-        hit = self.select(src)
-        if hit is None:
+        tab = self.select(src)
+        if tab is None:
             return None
-        tab, mask = hit
         for f in (src.time_field, *src.fields):
             if f not in tab.chars:
                 raise TelemetryConfigError(f"{self.name}: DataFlash message {src.topic} has no column {f!r} "
                                            f"(columns: {', '.join(tab.chars)})")
         zero = int(round(t0_us * 1e-6 / src.time_scale_s))
-        t = (tab.integer(src.time_field)[mask] - zero).astype(np.float64) * src.time_scale_s
-        lt = (tab.integer(TIME_COLUMN)[mask] - t0_us).astype(np.float64) * 1e-6 if TIME_COLUMN in tab.chars else t
-        v = np.column_stack([tab.column(f)[mask] for f in src.fields]) * src.scale
+        t = (tab.integer(src.time_field) - zero).astype(np.float64) * src.time_scale_s
+        lt = (tab.integer(TIME_COLUMN) - t0_us).astype(np.float64) * 1e-6 if TIME_COLUMN in tab.chars else t
+        v = np.empty((t.size, 3))
+        for i, f in enumerate(src.fields):
+            v[:, i] = tab.column(f)
+        if src.scale != 1.0:
+            v *= src.scale
         return t, lt, v
 
 
