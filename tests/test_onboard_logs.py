@@ -29,6 +29,7 @@ from drivers.onboard import (
     OnboardImu,
     OnboardSelection,
     SensorSource,
+    add_imu_instance,
     airframe_motion,
     airframe_motion_from_ulog,
     check_streams,
@@ -412,3 +413,27 @@ def test_dataflash_replay_names_the_broken_leg(tmp_path: Path) -> None:
     fmt, tl = read_flight_log(tlog, flight.selection)
     b = analyse_log(tl, flight, with_tracks=False)
     assert fmt == "tlog" and b.result is not None and b.result.final.leg == 3
+
+
+def test_real_ulog_with_an_added_payload_instance(shared_data: Path, tmp_path: Path) -> None:
+    path = ulog_path(shared_data, "sample_px4_events.ulg")
+    base = read_ulog(path).streams["base"]
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    pay_acc, pay_gyr = 0.7 * base.accel @ rot.T, base.gyro @ rot.T
+    out = tmp_path / "with_payload.ulg"
+    assert add_imu_instance(path, out, base.time_s, pay_acc, pay_gyr) == len(base)
+    fmt, log = read_flight_log(out)  # default: sensor_combined[0] = base, [1] = payload
+    assert fmt == "ulog" and log.missing(("base", "payload")) == ()
+    np.testing.assert_array_equal(log.streams["base"].accel, base.accel)
+    p = log.streams["payload"]
+    np.testing.assert_array_equal(p.time_s, base.time_s)
+    np.testing.assert_array_equal(p.accel, pay_acc.astype(np.float32).astype(np.float64))
+    np.testing.assert_array_equal(p.gyro, pay_gyr.astype(np.float32).astype(np.float64))
+    assert p.imu_id == 1
+    before, after = ULog(str(path)), ULog(str(out))  # every other topic survives the copy
+    assert {(d.name, d.multi_id): len(d.data["timestamp"]) for d in after.data_list} == {
+        **{(d.name, d.multi_id): len(d.data["timestamp"]) for d in before.data_list}, ("sensor_combined", 1): len(base)}
+    with pytest.raises(TelemetryConfigError, match=r"already has sensor_combined\[1\]"):
+        add_imu_instance(out, tmp_path / "again.ulg", base.time_s, pay_acc, pay_gyr)
+    with pytest.raises(TelemetryConfigError, match="no vehicle_imu_payload topic"):
+        add_imu_instance(path, tmp_path / "x.ulg", base.time_s, pay_acc, pay_gyr, topic="vehicle_imu_payload")

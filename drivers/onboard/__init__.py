@@ -12,11 +12,12 @@ from drivers.onboard.detect import NOT_A_LOG, LogFormat, NotAFlightLog, detect_f
 from drivers.onboard.mapping import OnboardImu, SensorSource, check_streams, onboard_imu_from_table
 from drivers.onboard.read import OnboardSelection, read_flight_log
 from drivers.onboard.ulog import default_px4_streams, read_ulog
+from drivers.onboard.ulog_writer import add_imu_instance
 
 __all__ = [
     "ACC", "FRD_TO_ISOLATOR", "GYR", "IMU", "NOT_A_LOG", "AirframeMotion", "DataFlashFormat", "DataFlashWriter",
     "LogFormat", "NotAFlightLog", "OnboardCounts", "OnboardImu", "OnboardSelection", "SensorSource",
-    "airframe_motion", "airframe_motion_from_ulog", "check_streams", "default_ardupilot_streams",
+    "add_imu_instance", "airframe_motion", "airframe_motion_from_ulog", "check_streams", "default_ardupilot_streams",
     "default_px4_streams", "detect_format", "imu_block", "onboard_imu_from_table", "read_dataflash",
     "read_flight_log", "read_ulog", "write_imu_log",
 ]
