@@ -221,7 +221,8 @@ def test_dataflash_old_names_and_batch_messages(tmp_path: Path) -> None:
     assert np.all(s.accel[:, 1] == 1.0) and np.all(s.gyro[:, 2] == 1.0)
 
 
-def test_dataflash_damage_is_counted(written_bin: tuple[Path, dict], tmp_path: Path) -> None:
+def test_dataflash_damage_is_counted(written_bin: tuple[Path, dict], tmp_path: Path,
+                                     capfd: pytest.CaptureFixture[str]) -> None:
     path, _ = written_bin
     raw = path.read_bytes()
     at = len(raw) - 1000 * IMU.length
@@ -238,6 +239,7 @@ def test_dataflash_damage_is_counted(written_bin: tuple[Path, dict], tmp_path: P
     # pymavlink's indexer stops at a record type no FMT defined: the rest counts as bad bytes
     u = logs["unknown"]
     assert u.unknown_messages == 1 and u.sources["IMU"] == 3800 and u.bad_bytes == 23 + 1000 * IMU.length
+    assert capfd.readouterr() == ("", "")  # pymavlink's "bad header" lines (one per byte) are kept off the console
     empty = tmp_path / "empty.bin"
     empty.write_bytes(b"")
     with pytest.raises(TelemetryError, match="empty file"):

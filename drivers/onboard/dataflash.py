@@ -12,6 +12,7 @@ accelerometer's instance.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,7 +24,7 @@ from numpy.typing import NDArray
 from drivers.mavlink.errors import TelemetryConfigError, TelemetryError
 from drivers.mavlink.streams import ImuStream, build_stream
 from drivers.mavlink.tlog import TelemetryLog
-from drivers.onboard.counts import onboard_counts
+from drivers.onboard.counts import OnboardCounts, onboard_counts
 from drivers.onboard.dataflash_format import FMT_TYPE, HEAD, record_dtype, scale_of
 from drivers.onboard.mapping import OnboardImu, SensorSource, check_streams
 from drivers.onboard.pairing import pair_by_time
@@ -229,13 +230,13 @@ def read_dataflash(source: str | Path, streams: Sequence[OnboardImu] | None = No
     try:
         return _read(reader, imus, name, size)
     finally:
-        reader.close()
+        with contextlib.suppress(BufferError):  # a view kept alive by a traceback: the mmap closes when freed
+            reader.close()
 
 
 def _read(reader: Any, imus: tuple[OnboardImu, ...], name: str, size: int) -> TelemetryLog:
-    raw = np.frombuffer(reader.data_map, dtype=np.uint8)
+    log = _Log(reader, np.frombuffer(reader.data_map, dtype=np.uint8), name)
     try:
-        log = _Log(reader, raw, name)
         span = log.time_span_us()
         t0 = span[0] if span else 0
         out: dict[str, ImuStream] = {}
@@ -243,34 +244,37 @@ def _read(reader: Any, imus: tuple[OnboardImu, ...], name: str, size: int) -> Te
             s = _stream(log, imu, t0)
             if s is not None and len(s):
                 out[imu.name] = s
-        sources: dict[str, int] = {}
-        good = unknown = 0
-        truncated = False
-        for tid, offs in enumerate(reader.offsets):
-            if not offs:
-                continue
-            fmt = reader.formats.get(tid)
-            if fmt is None:
-                unknown += len(offs)
-                continue
-            complete = log.offsets(tid).size
-            truncated = truncated or complete < len(offs)
-            sources[fmt.name] = sources.get(fmt.name, 0) + complete
-            good += complete * fmt.len
-        records = sum(sources.values())
-        bad = size - good
-        last = max((o[-1] for o in reader.offsets if o), default=0)
-        end = last + reader.formats[raw[last + 2]].len if records and last + 3 <= size else 0
-        tail = size - last if records else size
-        stop = reader.data_map.find(HEAD, end) if end + 3 <= size else -1
-        if 0 <= stop <= size - 3 and int(raw[stop + 2]) not in reader.formats:
-            unknown += 1  # pymavlink's indexer stops at a record type no FMT defined: the rest is bad bytes
-        counts = onboard_counts("dataflash", records, size, dict(sorted(sources.items())), bad_bytes=bad,
-                                unknown=unknown, truncated=truncated, corrupt=bad > (tail if truncated else 0))
+        counts = _counts(log, size)
         duration = (span[1] - span[0]) * 1e-6 if span else 0.0
         return TelemetryLog(source=name, start_unix_s=float("nan"), duration_s=duration, counts=counts,
                             streams=out)
     finally:
-        del raw  # no view of the mmap may outlive the reader
-        if "log" in locals():
-            del log
+        log.raw = np.zeros(0, dtype=np.uint8)  # no view of the mmap may outlive the reader
+
+
+def _counts(log: _Log, size: int) -> OnboardCounts:
+    reader = log.reader
+    sources: dict[str, int] = {}
+    good = unknown = 0
+    truncated = False
+    for tid, offs in enumerate(reader.offsets):
+        if not offs:
+            continue
+        fmt = reader.formats.get(tid)
+        if fmt is None:
+            unknown += len(offs)
+            continue
+        complete = log.offsets(tid).size
+        truncated = truncated or complete < len(offs)
+        sources[fmt.name] = sources.get(fmt.name, 0) + complete
+        good += complete * fmt.len
+    records = sum(sources.values())
+    last = max((o[-1] for o in reader.offsets if o), default=0)
+    end = last + reader.formats[int(log.raw[last + 2])].len if records and last + 3 <= size else 0
+    stop = reader.data_map.find(HEAD, end) if end + 3 <= size else -1
+    if 0 <= stop <= size - 3 and int(log.raw[stop + 2]) not in reader.formats:
+        unknown += 1  # pymavlink's indexer stops at a record type no FMT defined: the rest is bad bytes
+    bad = size - good
+    tail = size - last if records else size
+    return onboard_counts("dataflash", records, size, dict(sorted(sources.items())), bad_bytes=bad, unknown=unknown,
+                          truncated=truncated, corrupt=bad > (tail if truncated else 0))
