@@ -439,3 +439,25 @@ def test_real_ulog_with_an_added_payload_instance(shared_data: Path, tmp_path: P
         add_imu_instance(out, tmp_path / "again.ulg", base.time_s, pay_acc, pay_gyr)
     with pytest.raises(TelemetryConfigError, match="no vehicle_imu_payload topic"):
         add_imu_instance(path, tmp_path / "x.ulg", base.time_s, pay_acc, pay_gyr, topic="vehicle_imu_payload")
+
+
+def test_ulog_replay_names_the_broken_leg(shared_data: Path, tmp_path: Path) -> None:
+    """A simulated flight's two IMUs added to a real ULog as sensor_combined instances 1 and 2."""
+    from bench.sim.flight import FlightFault, FlightSimConfig, simulate_flight
+    from procedures.health import analyse_log, load_flight
+
+    flight = load_flight()
+    sim = simulate_flight(flight.spec, FlightSimConfig(duration_s=14.0, seed=52, faults=(FlightFault(5, 0.0, 5.0),)))
+    t0 = float(min(sim.base.stamp_s[0], sim.payload.stamp_s[0])) - 2.0  # the flight starts 2 s into the log
+    one, two = tmp_path / "one.ulg", tmp_path / "two.ulg"
+    add_imu_instance(ulog_path(shared_data, "sample_px4_events.ulg"), one, sim.base.stamp_s - t0, sim.base.accel,
+                     sim.base.gyro, instance=1)
+    add_imu_instance(one, two, sim.payload.stamp_s - t0, sim.payload.accel, sim.payload.gyro, instance=2)
+    onboard = OnboardSelection(ulog=(OnboardImu.px4_sensor_combined("base", 1),
+                                     OnboardImu.px4_sensor_combined("payload", 2)))
+    fmt, log = read_flight_log(two, onboard=onboard)
+    assert fmt == "ulog" and len(log.streams["payload"]) == sim.payload.time_s.size
+    a = analyse_log(log, flight, with_tracks=False)
+    assert a.result is not None and (a.result.final.state, a.result.final.leg) == ("leg_broken", 5)
+    first = next(e for e in a.result.events if e.state != "intact")
+    assert first.leg == 5 and 7.0 <= first.t_s <= 12.0  # fault at 5 s of the flight = 7 s of the log
