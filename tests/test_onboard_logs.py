@@ -31,7 +31,7 @@ from drivers.onboard import (
     SensorSource,
     add_imu_instance,
     airframe_motion,
-    airframe_motion_from_ulog,
+    airframe_motion_from_log,
     check_streams,
     detect_format,
     imu_block,
@@ -342,7 +342,7 @@ def test_airframe_motion_from_real_ulogs(shared_data: Path, name: str) -> None:
     ref = ULog(str(path), ["sensor_combined"]).get_dataset("sensor_combined").data
     z_frd = ref["accelerometer_m_s2[2]"].astype(np.float64)
     for rate in (None, 200.0, 100.0, 50.0):
-        m = airframe_motion_from_ulog(path, rate)
+        m = airframe_motion_from_log(path, rate)
         expect = 250.0 if rate is None else rate
         assert m.rate_hz == expect and m.native_rate_hz == 250.0
         np.testing.assert_allclose(np.diff(m.time_s), 1.0 / expect, rtol=1e-9)
@@ -461,3 +461,15 @@ def test_ulog_replay_names_the_broken_leg(shared_data: Path, tmp_path: Path) -> 
     assert a.result is not None and (a.result.final.state, a.result.final.leg) == ("leg_broken", 5)
     first = next(e for e in a.result.events if e.state != "intact")
     assert first.leg == 5 and 7.0 <= first.t_s <= 12.0  # fault at 5 s of the flight = 7 s of the log
+
+
+def test_airframe_motion_from_a_dataflash_log_and_not_from_a_tlog(written_bin: tuple[Path, dict],
+                                                                   shared_data: Path) -> None:
+    path, imus = written_bin
+    m = airframe_motion_from_log(path)
+    t, acc, gyr = imus[0]
+    assert m.rate_hz == 400.0 and len(m) == t.size
+    np.testing.assert_allclose(m.specific_force, acc.astype(np.float32) * [1.0, -1.0, -1.0], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(m.angular_rate, gyr.astype(np.float32) * [1.0, -1.0, -1.0], rtol=0, atol=1e-9)
+    with pytest.raises(TelemetryError, match="a MAVLink tlog; the airframe motion comes from an onboard log"):
+        airframe_motion_from_log(shared_data / "mavlink" / "small.tlog")

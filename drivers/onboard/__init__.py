@@ -3,7 +3,7 @@ IMU streams as a MAVLink .tlog; format detection from the content; a DataFlash w
 motion from a log for simulated flights.
 """
 
-from drivers.onboard.airframe import FRD_TO_ISOLATOR, AirframeMotion, airframe_motion, airframe_motion_from_ulog
+from drivers.onboard.airframe import FRD_TO_ISOLATOR, AirframeMotion, airframe_motion, airframe_motion_from_log
 from drivers.onboard.counts import OnboardCounts
 from drivers.onboard.dataflash import default_ardupilot_streams, read_dataflash
 from drivers.onboard.dataflash_format import ACC, GYR, IMU, DataFlashFormat
@@ -17,7 +17,7 @@ from drivers.onboard.ulog_writer import add_imu_instance
 __all__ = [
     "ACC", "FRD_TO_ISOLATOR", "GYR", "IMU", "NOT_A_LOG", "AirframeMotion", "DataFlashFormat", "DataFlashWriter",
     "LogFormat", "NotAFlightLog", "OnboardCounts", "OnboardImu", "OnboardSelection", "SensorSource",
-    "add_imu_instance", "airframe_motion", "airframe_motion_from_ulog", "check_streams", "default_ardupilot_streams",
+    "add_imu_instance", "airframe_motion", "airframe_motion_from_log", "check_streams", "default_ardupilot_streams",
     "default_px4_streams", "detect_format", "imu_block", "onboard_imu_from_table", "read_dataflash",
     "read_flight_log", "read_ulog", "write_imu_log",
 ]

@@ -1,4 +1,4 @@
-"""The airframe's measured motion, from a flight log's IMU, as base-platform input for simulated flights.
+"""The airframe's measured motion, from an onboard log's IMU, as base-platform input for simulated flights.
 
 ``health simulate --base-from LOG`` drives the bench plant with a real airframe's vibration.  This
 module extracts it: specific force and angular rate on a uniform time grid, in the isolator's axes.
@@ -8,8 +8,9 @@ Assumptions (every one of them stated, none hidden)
       isolator's mounting plate: the platform's motion *is* the IMU's.  An IMU at a lever arm r from the
       platform centre would see ω̇ × r + ω × (ω × r) more; that difference is ignored.
     * Axes: PX4's body frame is FRD (x forward, y right, z down), and its accelerometer reads specific
-      force, −9.81 m/s² on z at rest.  The isolator frame (DESIGN.md §6) is X, Y, Z with Z up, where the
-      base IMU reads +9.81 m/s² on Z at rest.  With X forward, the conversion is a half turn about x:
+      force, −9.81 m/s² on z at rest (ArduPilot's IMU messages use the same body frame and sign).
+      The isolator frame (DESIGN.md §6) is X, Y, Z with Z up, where the base IMU reads +9.81 m/s² on
+      Z at rest.  With X forward, the conversion is a half turn about x:
       v_iso = R v_FRD with R = diag(1, −1, −1) (:data:`FRD_TO_ISOLATOR`, right-handed, det +1), applied
       to specific force and angular rate alike.  Another mounting passes its own rotation.
     * Gravity stays in the specific force (it is what an IMU on the platform measures); biases are not
@@ -39,6 +40,8 @@ from scipy.signal import resample_poly
 
 from drivers.mavlink.errors import TelemetryError
 from drivers.mavlink.streams import ImuStream
+from drivers.onboard.dataflash import read_dataflash
+from drivers.onboard.detect import detect_format
 from drivers.onboard.mapping import OnboardImu
 from drivers.onboard.ulog import read_ulog
 
@@ -147,17 +150,36 @@ def airframe_motion(stream: ImuStream, rate_hz: float | None = None,
                           bridged_s=float(sum(g.duration_s for g in stream.gaps)))
 
 
-def airframe_motion_from_ulog(path: str | Path, rate_hz: float | None = None, imu: OnboardImu | None = None,
-                              rotation: NDArray[np.float64] = FRD_TO_ISOLATOR) -> AirframeMotion:
-    """The airframe motion of a PX4 ULog (default ``sensor_combined`` instance 0, FRD → Z up).
+def airframe_motion_from_log(path: str | Path, rate_hz: float | None = None, imu: OnboardImu | None = None,
+                             rotation: NDArray[np.float64] = FRD_TO_ISOLATOR) -> AirframeMotion:
+    """The airframe motion of an onboard log: a PX4 ULog or an ArduPilot DataFlash log (told apart by content).
+
+    Parameters
+    ----------
+    path
+        The log.
+    rate_hz
+        Rate of the output grid (Hz); default the IMU's nominal rate.
+    imu
+        Which IMU; default PX4 ``sensor_combined`` instance 0, or ArduPilot ``IMU`` instance 0.  Both
+        autopilots log in the body frame FRD, hence the default rotation.
+    rotation : (3, 3) array
+        Sensor → isolator axes (default FRD → Z up).
 
     Raises
     ------
     TelemetryError
-        The log cannot be read or lacks the topic.
+        The log cannot be read, is a tlog (no full-rate airframe IMU travels there) or lacks the IMU.
     """
-    stream_imu = imu or OnboardImu.px4_sensor_combined("airframe", 0)
-    log = read_ulog(path, [stream_imu])
+    fmt = detect_format(path)
+    if fmt == "ulog":
+        stream_imu = imu or OnboardImu.px4_sensor_combined("airframe", 0)
+        log = read_ulog(path, [stream_imu])
+    elif fmt == "dataflash":
+        stream_imu = imu or OnboardImu.ardupilot_imu("airframe", 0)
+        log = read_dataflash(path, [stream_imu])
+    else:
+        raise TelemetryError(f"{path}: a MAVLink tlog; the airframe motion comes from an onboard log (ULog, DataFlash)")
     s = log.streams.get(stream_imu.name)
     if s is None:
         raise TelemetryError(f"{path}: no {stream_imu.accel.label} samples for the airframe motion")

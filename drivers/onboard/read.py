@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -64,7 +63,3 @@ def read_flight_log(source: str | Path | bytes, selection: TelemetrySelection | 
         return fmt, read_dataflash(source, sel.dataflash)
     return fmt, read_tlog(source, selection)
 
-
-def streams_for(fmt: LogFormat, onboard: OnboardSelection) -> Sequence[OnboardImu]:
-    """The onboard streams ``onboard`` names for ``fmt`` (empty for a tlog)."""
-    return onboard.ulog if fmt == "ulog" else onboard.dataflash if fmt == "dataflash" else ()
