@@ -36,7 +36,6 @@ from pathlib import Path
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.signal import resample_poly
 
 from drivers.mavlink.errors import TelemetryError
 from drivers.mavlink.streams import ImuStream
@@ -141,6 +140,8 @@ def airframe_motion(stream: ImuStream, rate_hz: float | None = None,
             raise TelemetryError(f"{name}: airframe motion rate must be positive, got {rate_hz!r}")
         ratio = Fraction(rate_hz / f0).limit_denominator(1000)
         if ratio != 1:
+            from scipy.signal import resample_poly  # imported here: replays need no scipy.signal start-up
+
             acc = resample_poly(acc, ratio.numerator, ratio.denominator, axis=0, padtype="line")
             gyr = resample_poly(gyr, ratio.numerator, ratio.denominator, axis=0, padtype="line")
             rate = f0 * ratio.numerator / ratio.denominator
