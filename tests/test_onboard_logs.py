@@ -390,11 +390,12 @@ def test_airframe_resampling_keeps_the_band_and_removes_what_would_alias() -> No
 
 
 def test_dataflash_replay_names_the_broken_leg(tmp_path: Path) -> None:
-    from bench.sim.flight import FlightFault, FlightSimConfig, simulate_flight, write_flight_tlog
+    from bench.faults import LegFault
+    from bench.sim.flight import FlightSimConfig, simulate_flight, write_flight_tlog
     from procedures.health import analyse_log, load_flight
 
     flight = load_flight()
-    fault = FlightFault(3, 0.0, 5.0)
+    fault = LegFault.stiffness_fault(3, 0.0, 5.0)
     sim = simulate_flight(flight.spec, FlightSimConfig(duration_s=14.0, seed=31, faults=(fault,)))
     bin_path = tmp_path / "flight.bin"
     t0 = float(min(sim.base.stamp_s[0], sim.payload.stamp_s[0]))
@@ -443,11 +444,13 @@ def test_real_ulog_with_an_added_payload_instance(shared_data: Path, tmp_path: P
 
 def test_ulog_replay_names_the_broken_leg(shared_data: Path, tmp_path: Path) -> None:
     """A simulated flight's two IMUs added to a real ULog as sensor_combined instances 1 and 2."""
-    from bench.sim.flight import FlightFault, FlightSimConfig, simulate_flight
+    from bench.faults import LegFault
+    from bench.sim.flight import FlightSimConfig, simulate_flight
     from procedures.health import analyse_log, load_flight
 
     flight = load_flight()
-    sim = simulate_flight(flight.spec, FlightSimConfig(duration_s=14.0, seed=52, faults=(FlightFault(5, 0.0, 5.0),)))
+    sim = simulate_flight(flight.spec, FlightSimConfig(duration_s=14.0, seed=52,
+                                                       faults=(LegFault.stiffness_fault(5, 0.0, 5.0),)))
     t0 = float(min(sim.base.stamp_s[0], sim.payload.stamp_s[0])) - 2.0  # the flight starts 2 s into the log
     one, two = tmp_path / "one.ulg", tmp_path / "two.ulg"
     add_imu_instance(ulog_path(shared_data, "sample_px4_events.ulg"), one, sim.base.stamp_s - t0, sim.base.accel,
