@@ -38,7 +38,8 @@ def _pymavlink_loop(path: Path) -> int:
 
 def _intact_alarms(seed: int) -> tuple[int, float]:
     from bench.sim.flight import FlightSimConfig, simulate_flight
-    from procedures.health import diagnose_arrays, load_flight
+    from procedures.flight_file import load_flight
+    from procedures.flight_replay import diagnose_arrays
 
     flight = load_flight()
     sim = simulate_flight(flight.spec, FlightSimConfig(duration_s=INTACT_FLIGHT_S, seed=90_000 + seed))
@@ -49,7 +50,8 @@ def _intact_alarms(seed: int) -> tuple[int, float]:
 def run() -> list[BenchmarkResult]:
     from bench.sim.flight import FlightSimConfig, simulate_flight, write_flight_tlog
     from drivers.mavlink import read_tlog
-    from procedures.health import load_flight, replay_file
+    from procedures.flight_file import load_flight
+    from procedures.flight_replay import replay_file
 
     flight = load_flight()
     results: list[BenchmarkResult] = []

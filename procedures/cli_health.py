@@ -72,7 +72,8 @@ def _workers(n: int) -> int:
 
 
 def _replay(args: argparse.Namespace) -> list[dict[str, Any]]:
-    from procedures.health import progress_printer, replay_many, write_fleet_index
+    from procedures.flight_replay import progress_printer, replay_many
+    from procedures.health_report import write_fleet_index
 
     summaries = replay_many(args.logs, args.flight, workers=_workers(args.workers), dask_address=args.dask,
                             report_dir=args.report, progress=progress_printer(args.quiet))
@@ -130,7 +131,8 @@ def cmd_fleet(args: argparse.Namespace) -> int:
 
 def cmd_live(args: argparse.Namespace) -> int:
     """``isobench health live``."""
-    from procedures.health import live_monitor, load_flight
+    from procedures.flight_file import load_flight
+    from procedures.flight_live import live_monitor
 
     flight = load_flight(args.flight)
 
@@ -150,7 +152,7 @@ def cmd_live(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     """``isobench health simulate``."""
     from bench.sim.flight import FlightSimConfig, ImuModel, parse_faults, simulate_flight, write_flight_tlog
-    from procedures.health import load_flight
+    from procedures.flight_file import load_flight
 
     flight = load_flight(args.flight)
     faults = parse_faults(args.fault)

@@ -1,4 +1,9 @@
-"""Self-contained HTML report of an acceptance test: verdict, tables, embedded PNG plots."""
+"""HTML building blocks of the reports (page, tables, figures) and the acceptance-test report.
+
+The acceptance report (:func:`render_report`) is one self-contained file with every PNG embedded; the
+health reports (:mod:`procedures.health_report`) use the same page, tables and figures with PNG files
+next to the page.
+"""
 
 from __future__ import annotations
 
@@ -11,12 +16,20 @@ from procedures.test_record import TestRecord
 
 
 @dataclass(frozen=True)
+class Link:
+    """A table cell that links to ``href`` (a relative URL)."""
+
+    text: str
+    href: str
+
+
+@dataclass(frozen=True)
 class Table:
-    """A titled table for the report: ``rows`` of already formatted cells."""
+    """A titled table for the report: ``rows`` of already formatted cells (text or links)."""
 
     title: str
     header: tuple[str, ...]
-    rows: tuple[tuple[str, ...], ...]
+    rows: tuple[tuple[str | Link, ...], ...]
     css_class: str = ""
 
 
@@ -45,21 +58,47 @@ dl.meta dt { font-weight: bold; }
 """
 
 
-def _table_html(t: Table) -> str:
+def _cell_html(c: str | Link) -> str:
+    if isinstance(c, Link):
+        return f'<td><a href="{html.escape(c.href)}">{html.escape(c.text)}</a></td>'
+    return f"<td>{html.escape(c)}</td>"
+
+
+def table_html(t: Table) -> str:
+    """``<h2>`` title and the table; rows holding a "FAIL" cell are marked ``class="fail"``."""
     head = "".join(f"<th>{html.escape(h)}</th>" for h in t.header)
     body = []
     for row in t.rows:
         cls = ' class="fail"' if "FAIL" in row else ""
-        body.append(f"<tr{cls}>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>")
+        body.append(f"<tr{cls}>" + "".join(_cell_html(c) for c in row) + "</tr>")
     css = f' class="{html.escape(t.css_class)}"' if t.css_class else ""
     return (f"<h2>{html.escape(t.title)}</h2>\n<table{css}><thead><tr>{head}</tr></thead>"
             f"<tbody>{''.join(body)}</tbody></table>")
 
 
-def _figure_html(f: Figure) -> str:
+def figure_html(f: Figure) -> str:
+    """The figure with its PNG embedded (base64 data URL)."""
     data = base64.b64encode(f.png).decode("ascii")
     return (f"<figure><figcaption><h2>{html.escape(f.title)}</h2></figcaption>"
             f'<img alt="{html.escape(f.alt)}" src="data:image/png;base64,{data}"></figure>')
+
+
+def image_file_html(src: str, title: str) -> str:
+    """A figure showing the image file ``src`` (a URL relative to the page)."""
+    return (f"<figure><figcaption><h2>{html.escape(title)}</h2></figcaption>"
+            f'<img alt="{html.escape(title)}" src="{html.escape(src)}"></figure>')
+
+
+def preformatted_html(title: str, text: str) -> str:
+    """``<h2>`` title and ``text`` verbatim (escaped) in a ``<pre>``."""
+    return f"<h2>{html.escape(title)}</h2><pre>{html.escape(text)}</pre>"
+
+
+def page_html(title: str, body: Sequence[str]) -> str:
+    """A whole HTML document: ``title`` in the head, the report style, the ``body`` parts in order."""
+    return "\n".join(["<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
+                      f"<title>{html.escape(title)}</title>", f"<style>{_STYLE}</style></head><body>",
+                      *body, "</body></html>"])
 
 
 def render_report(record: TestRecord, tables: Sequence[Table], figures: Sequence[Figure]) -> str:
@@ -91,23 +130,18 @@ def render_report(record: TestRecord, tables: Sequence[Table], figures: Sequence
         "All measurements", ("measurement", "value", "low", "high", "units", "model", "outcome"),
         tuple((m.name, _num(m.value), _num(m.low), _num(m.high), m.units, _num(m.expected), m.outcome)
               for m in record.measurements), "measurements")
-    parts = [
-        "<!DOCTYPE html>", '<html lang="en"><head><meta charset="utf-8">',
-        f"<title>isobench acceptance {html.escape(record.serial)}: {record.verdict}</title>",
-        f"<style>{_STYLE}</style></head><body>",
+    return page_html(f"isobench acceptance {record.serial}: {record.verdict}", [
         f"<h1>Acceptance test — {html.escape(record.isolator)} serial {html.escape(record.serial)}</h1>",
         f'<p><span class="verdict {record.verdict}" id="verdict">{record.verdict}</span> '
         f'<span id="summary">{html.escape(summary)}</span></p>',
         f'<dl class="meta">{meta_html}</dl>',
-        *(_table_html(t) for t in tables),
-        *(_figure_html(f) for f in figures),
-        _table_html(measurements),
+        *(table_html(t) for t in tables),
+        *(figure_html(f) for f in figures),
+        table_html(measurements),
         "<h2>Recordings</h2><ul>" + "".join(
             f"<li>{html.escape(r.run)}: {html.escape(r.path)} <code>sha256 {r.sha256}</code></li>"
             for r in record.recordings) + "</ul>",
-        "</body></html>",
-    ]
-    return "\n".join(parts)
+    ])
 
 
 def _num(x: float | None) -> str:

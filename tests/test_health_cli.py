@@ -16,7 +16,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mav2
 
 from drivers.mavlink.framing import scan_tlog
 from procedures.cli import main
-from procedures.health import NO_STREAM, load_flight, replay_many
+from procedures.flight_file import load_flight
+from procedures.flight_replay import NO_STREAM, replay_many
 
 REPO = Path(__file__).resolve().parent.parent
 

@@ -11,7 +11,8 @@ from bench.sim.flight import FlightFault, FlightSimConfig, simulate_flight, writ
 from ident.health.diagnosis import HealthResult
 from ident.model.formulation import system_matrices
 from ident.model.modes import modal_analysis
-from procedures.health import FlightConfig, diagnose_arrays, load_flight, replay_file
+from procedures.flight_file import FlightConfig, load_flight
+from procedures.flight_replay import diagnose_arrays, replay_file
 
 FAULT_AT = 5.0
 SEEDS = (0, 1, 2)

@@ -132,7 +132,8 @@ def test_alignment_and_kinematics_with_offset_rotated_imus(paper_spec: IsolatorS
 def test_long_flights_in_pieces_equal_one_piece(paper_spec: IsolatorSpec, monkeypatch: pytest.MonkeyPatch) -> None:
     import ident.health.diagnosis as diag
     from bench.sim.flight import FlightFault
-    from procedures.health import diagnose_arrays, load_flight
+    from procedures.flight_file import load_flight
+    from procedures.flight_replay import diagnose_arrays
 
     flight = load_flight()
     sim = simulate_flight(paper_spec, FlightSimConfig(duration_s=90, seed=3, faults=(FlightFault(4, 0.5, 60.0),)))

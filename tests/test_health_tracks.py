@@ -15,7 +15,8 @@ from ident.health.tracks import frequency_tracks
 from ident.model.formulation import system_matrices
 from ident.model.isolator_file import IsolatorSpec
 from ident.model.modes import modal_analysis
-from procedures.health import NO_STREAM, analyse_log, load_flight
+from procedures.flight_file import load_flight
+from procedures.flight_replay import NO_STREAM, analyse_log
 
 
 def channels(spec: IsolatorSpec, cfg: FlightSimConfig):  # type: ignore[no-untyped-def]

@@ -36,10 +36,10 @@ from typing import BinaryIO
 import numpy as np
 from numpy.typing import NDArray
 from scipy.signal import resample_poly
+from threadpoolctl import threadpool_limits
 
 from bench.errors import BenchError
 from drivers.mavlink.writer import TlogWriter
-from ident.health.blas import single_threaded_blas
 from ident.health.model import foh_discretise, modal_recursion, relative_model
 from ident.linalg import FloatArray
 from ident.model.formulation import system_matrices
@@ -350,7 +350,7 @@ def simulate_flight(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isola
     FlightSpecError
         Bad rates, fault legs or duration; a description without ``[random_vibration]``.
     """
-    with single_threaded_blas():
+    with threadpool_limits(limits=1, user_api="blas"):
         return _simulate(spec, config, isolator)
 
 

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from ident.errors import GeometricallyUnstable, InputError
 from ident.health.bank import (
@@ -18,7 +19,6 @@ from ident.health.bank import (
     stacked_regressors,
     steady_filter,
 )
-from ident.health.blas import single_threaded_blas
 from ident.health.motion import MotionChannels
 from ident.health.posterior import SwitchingPrior, forward
 from ident.linalg import FloatArray
@@ -162,7 +162,8 @@ class HypothesisBank:
         """(n, h) log-likelihood of every sample under every hypothesis."""
         out = np.empty((motion.time_s.size, len(self.filters)))
         u, y = motion.base_input, motion.payload_output
-        with single_threaded_blas():
+        # small matrices times long sample arrays: BLAS threads cost more than they gain
+        with threadpool_limits(limits=1, user_api="blas"):
             reg = stacked_regressors(u, y) if u.shape[0] >= 2 else None
             for j, f in enumerate(self.filters):
                 out[:, j] = fast_log_likelihoods(f, u, y, reg, self.config.robust_dof)

@@ -1,24 +1,28 @@
-"""Figures of a health replay: IMU spectrograms, frequency tracks, hypothesis probabilities (matplotlib, Agg)."""
+"""Figures of a health replay: IMU spectrograms, frequency tracks, hypothesis probabilities.
+
+Each function takes the data and returns a :class:`matplotlib.figure.Figure` built without pyplot, so
+no backend is chosen or switched (the module is safe in a notebook); the caller shows or saves it
+(``fig.savefig(path)``).
+"""
 
 from __future__ import annotations
 
-from pathlib import Path
+import numpy as np
+from matplotlib.figure import Figure
+from scipy.signal import spectrogram
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from scipy.signal import spectrogram  # noqa: E402
-
-from ident.health.diagnosis import HealthResult  # noqa: E402
-from ident.health.motion import AlignedImus  # noqa: E402
-from ident.health.tracks import FrequencyTracks  # noqa: E402
+from ident.health.diagnosis import HealthResult
+from ident.health.motion import AlignedImus
+from ident.health.tracks import FrequencyTracks
 
 
-def spectrogram_figure(imus: AlignedImus, path: Path, max_points: int = 2_000_000) -> Path:
-    """Spectrogram (sum of the three axes' PSDs, dB re 1 (m/s²)²/Hz) of the base and payload IMUs."""
-    fig, axes = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
+def spectrogram_figure(imus: AlignedImus, max_points: int = 2_000_000) -> Figure:
+    """Spectrogram (sum of the three axes' PSDs, dB re 1 (m/s²)²/Hz) of the base and payload IMUs.
+
+    At most the first ``max_points`` samples are shown.
+    """
+    fig = Figure(figsize=(10, 6.5), layout="tight")
+    axes = fig.subplots(2, 1, sharex=True)
     n = min(imus.time_s.size, max_points)
     fs = imus.rate_hz
     nper = int(min(256, max(16, n // 8)))
@@ -32,15 +36,13 @@ def spectrogram_figure(imus: AlignedImus, path: Path, max_points: int = 2_000_00
         ax.set_title(f"{name}: specific force, all axes")
         fig.colorbar(img, ax=ax, label="dB re 1 (m/s²)²/Hz")
     axes[1].set_xlabel("time since the log's first message (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return fig
 
 
-def tracks_figure(tracks: FrequencyTracks, path: Path) -> Path:
+def tracks_figure(tracks: FrequencyTracks) -> Figure:
     """Identified modal frequencies (dots) with their Kalman-smoothed tracks, and leg stiffness fractions."""
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 7), sharex=True)
+    fig = Figure(figsize=(10, 7), layout="tight")
+    ax1, ax2 = fig.subplots(2, 1, sharex=True)
     for j, dof in enumerate(tracks.dofs):
         line, = ax1.plot(tracks.time_s, tracks.frequency_smoothed_hz[:, j], label=dof)
         ax1.plot(tracks.time_s, tracks.frequency_hz[:, j], ".", color=line.get_color(), alpha=0.4, ms=3)
@@ -56,15 +58,13 @@ def tracks_figure(tracks: FrequencyTracks, path: Path) -> Path:
     ax2.set_xlabel("time since the log's first message (s)")
     ax2.set_title("identified leg stiffness")
     ax2.legend(ncol=8, fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return fig
 
 
-def probability_figure(result: HealthResult, path: Path, top: int = 6) -> Path:
-    """Posterior probability of the hypotheses that were ever among the most probable (others grey)."""
-    fig, ax = plt.subplots(figsize=(10, 4))
+def probability_figure(result: HealthResult, top: int = 6) -> Figure:
+    """Posterior probability of the hypotheses that were ever among the ``top`` most probable (others grey)."""
+    fig = Figure(figsize=(10, 4), layout="tight")
+    ax = fig.subplots()
     post = result.posterior
     if post.size:
         peak = post.max(axis=0)
@@ -83,7 +83,4 @@ def probability_figure(result: HealthResult, path: Path, top: int = 6) -> Path:
     ax.set_xlabel("time since the log's first message (s)")
     ax.set_ylabel("probability")
     ax.set_title("hypothesis probabilities (dashed: state changes)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
+    return fig

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 from filterpy.kalman import KalmanFilter
 from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
 
 from ident.dof import DOF_NAMES
-from ident.health.blas import single_threaded_blas
 from ident.health.motion import MotionChannels
 from ident.linalg import FloatArray
 from ident.model.formulation import SystemMatrices, system_matrices
@@ -155,7 +155,8 @@ def frequency_tracks(motion: MotionChannels, isolator: Isolator, formulation: st
     drift
         Relative random-walk step of every track per window (smoother's process noise).
     """
-    with single_threaded_blas():
+    # small matrices times long sample arrays: BLAS threads cost more than they gain
+    with threadpool_limits(limits=1, user_api="blas"):
         return _tracks(motion, isolator, formulation, window_s, hop_s, band_hz, segment_s, drift)
 
 

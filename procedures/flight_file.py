@@ -1,0 +1,160 @@
+"""Flight configuration files: telemetry convention, IMU geometry and diagnosis settings of a flight.
+
+A flight configuration (TOML, ``procedures/flights/default.toml`` by default) names the isolator file and
+formulation, the telemetry convention (system id, IMU message and fields, which component / IMU id is the
+base and which the payload), each IMU's position and axes, and the diagnosis settings.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from drivers.mavlink import ImuMessageSpec, StreamSource, TelemetrySelection
+from ident.errors import InputError
+from ident.health.bank import NoiseModel
+from ident.health.diagnosis import HealthConfig
+from ident.health.motion import ImuGeometry
+from ident.health.posterior import SwitchingPrior
+from ident.model.formulation import check_formulation
+from ident.model.isolator_file import IsolatorSpec, load_isolator
+from ident.toml_fields import Fields, load_toml
+
+ROLES = ("base", "payload")
+
+
+def default_flight_path() -> Path:
+    """``procedures/flights/default.toml``."""
+    return Path(__file__).resolve().parent / "flights" / "default.toml"
+
+
+@dataclass(frozen=True)
+class TrackSettings:
+    """Window settings of the frequency tracks (s, s, Hz)."""
+
+    window_s: float = 4.0
+    hop_s: float = 2.0
+    band_hz: tuple[float, float] = (3.0, 35.0)
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """A parsed flight configuration.
+
+    Attributes
+    ----------
+    source : str
+    spec : IsolatorSpec
+    formulation : str
+    selection : TelemetrySelection
+    geometry : dict of role → ImuGeometry
+    health : HealthConfig
+    tracks : TrackSettings
+    severity : int
+        MAV_SEVERITY of the STATUSTEXT sent in live mode.
+    """
+
+    source: str
+    spec: IsolatorSpec
+    formulation: str
+    selection: TelemetrySelection
+    geometry: dict[str, ImuGeometry]
+    health: HealthConfig
+    tracks: TrackSettings
+    severity: int = 4
+
+
+def _band(f: Fields, key: str, default: tuple[float, float]) -> tuple[float, float]:
+    v = f.vector(key, 2, default=list(default))
+    if not 0 < v[0] < v[1]:
+        raise f.error(key, f"expected [low, high] with 0 < low < high, got {list(v)}")
+    return float(v[0]), float(v[1])
+
+
+def _axes(f: Fields) -> np.ndarray:
+    if not f.has("axes"):
+        return np.eye(3)
+    rows = f.matrix("axes", 3)
+    if rows.shape != (3, 3):
+        raise f.error("axes", "expected three axes [x, y, z], each 3 numbers")
+    r = rows.T  # columns are the sensor axes
+    if not np.allclose(r.T @ r, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0:
+        raise f.error("axes", "the three axes must be orthonormal and right-handed")
+    return r
+
+
+def load_flight(path: str | Path | None = None) -> FlightConfig:
+    """Read a flight configuration (default ``procedures/flights/default.toml``).
+
+    Raises
+    ------
+    InputError
+        One line naming the file and field.
+    """
+    p = default_flight_path() if path is None else Path(path)
+    root = Fields(load_toml(p), str(p))
+    root.reject_unknown(("name", "description", "isolator", "telemetry", "imu", "diagnosis", "tracks", "live"))
+    iso = root.table("isolator", {})
+    iso_file = iso.string("file", "")
+    spec = load_isolator((p.parent / iso_file) if iso_file else None)
+    formulation = iso.string("formulation", "rigid-body", choices=("rigid-body", "paper"))
+    tel = root.table("telemetry", {})
+    id_field = tel.string("id_field", "id")
+    fields3 = {}
+    for key, default in (("accel_fields", ["xacc", "yacc", "zacc"]), ("gyro_fields", ["xgyro", "ygyro", "zgyro"])):
+        names = tel.strings(key, default)
+        if len(names) != 3:
+            raise tel.error(key, f"expected three field names, got {len(names)}")
+        fields3[key] = (names[0], names[1], names[2])
+    message = ImuMessageSpec(
+        message=tel.string("message", "HIGHRES_IMU"), time_field=tel.string("time_field", "time_usec"),
+        time_scale_s=tel.number("time_scale_s", 1e-6, positive=True),
+        accel_fields=fields3["accel_fields"], accel_scale=tel.number("accel_scale", 1.0),
+        gyro_fields=fields3["gyro_fields"], gyro_scale=tel.number("gyro_scale", 1.0),
+        id_field=id_field or None)
+    try:
+        message.layout()
+    except Exception as exc:  # pymavlink does not know the message / field
+        raise tel.error("message", str(exc)) from None
+    imu = root.table("imu", {})
+    streams: dict[str, StreamSource] = {}
+    geometry: dict[str, ImuGeometry] = {}
+    for role, default_id in (("base", 0), ("payload", 1)):
+        t = imu.table(role, {})
+        streams[role] = StreamSource(component_id=t.integer("component_id", 154, minimum=0),
+                                     imu_id=t.integer("imu_id", default_id, minimum=0))
+        geometry[role] = ImuGeometry(position_m=t.vector("position_m", 3, default=[0.0, 0.0, 0.0]),
+                                     orientation=_axes(t))
+    if streams["base"] == streams["payload"]:
+        raise imu.error("payload", "base and payload IMU name the same component and IMU id")
+    d = root.table("diagnosis", {})
+    frac = d.number("degraded_fraction", 0.5, minimum=0.0, maximum=1.0)
+    noise = NoiseModel(input_sigma=d.vector("input_sigma", 6, default=[0.03] * 3 + [0.15] * 3),
+                       output_sigma=d.vector("output_sigma", 6, default=[0.03] * 3 + [0.0015] * 3))
+    if np.any(noise.input_sigma <= 0) or np.any(noise.output_sigma <= 0):
+        raise d.error("input_sigma", "every noise value must be positive")
+    try:
+        prior = SwitchingPrior(switch_probability=d.number("switch_probability", 1e-6),
+                               initial_intact=d.number("initial_intact", 0.999),
+                               tempering=d.number("tempering", 0.2),
+                               max_block_evidence=d.number("max_block_evidence", 6.0))
+    except InputError as exc:
+        raise d.error("switch_probability", str(exc)) from None
+    health = HealthConfig(formulation=check_formulation(formulation),
+                          degraded_fraction=frac if 0 < frac < 1 else None,
+                          block_s=d.number("block_s", 0.25, positive=True), band_hz=_band(d, "band_hz", (2.0, 40.0)),
+                          noise=noise, prior=prior, settle_s=d.number("settle_s", 1.0, minimum=0.0),
+                          gap_settle_s=d.number("gap_settle_s", 0.05, minimum=0.0),
+                          robust_dof=d.number("robust_dof", 4.0, minimum=0.0) or None)
+    tr = root.table("tracks", {})
+    tracks = TrackSettings(window_s=tr.number("window_s", 4.0, positive=True), hop_s=tr.number("hop_s", 2.0,
+                                                                                               positive=True),
+                           band_hz=_band(tr, "band_hz", (3.0, 35.0)))
+    live = root.table("live", {})
+    return FlightConfig(source=str(p), spec=spec, formulation=formulation,
+                        selection=TelemetrySelection(system_id=tel.integer("system_id", 1, minimum=0),
+                                                     message=message, streams=streams),
+                        geometry=geometry, health=health, tracks=tracks,
+                        severity=live.integer("statustext_severity", 4, minimum=0))

@@ -1,0 +1,145 @@
+"""Live health monitoring of UDP MAVLink telemetry: state changes printed and sent back as STATUSTEXT."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from drivers.mavlink import UdpTelemetry
+from ident.errors import InputError
+from ident.health.diagnosis import HealthMonitor
+from ident.health.motion import align_imus, motion_channels
+from ident.model.formulation import system_matrices
+from procedures.flight_file import ROLES, FlightConfig, load_flight
+from procedures.flight_replay import bank_for
+
+
+@dataclass
+class _Buffer:
+    time: list[np.ndarray] = dataclasses.field(default_factory=list)
+    accel: list[np.ndarray] = dataclasses.field(default_factory=list)
+    gyro: list[np.ndarray] = dataclasses.field(default_factory=list)
+
+    def add(self, t: np.ndarray, a: np.ndarray, g: np.ndarray) -> None:
+        self.time.append(t)
+        self.accel.append(a)
+        self.gyro.append(g)
+
+    def window(self, start: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        t = np.concatenate(self.time) if self.time else np.zeros(0)
+        a = np.concatenate(self.accel) if self.accel else np.zeros((0, 3))
+        g = np.concatenate(self.gyro) if self.gyro else np.zeros((0, 3))
+        keep = t >= start
+        self.time, self.accel, self.gyro = [t[keep]], [a[keep]], [g[keep]]
+        return t[keep], a[keep], g[keep]
+
+    @property
+    def last(self) -> float:
+        return float(self.time[-1][-1]) if self.time and self.time[-1].size else -np.inf
+
+
+@dataclass(frozen=True)
+class LiveSummary:
+    """What a live session saw: events, counts of frames, the final state."""
+
+    events: list[dict[str, object]]
+    frames: int
+    crc_failures: int
+    foreign_system: int
+    samples: dict[str, int]
+    final: dict[str, object]
+
+
+def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: float | None = None,
+                 idle_timeout_s: float | None = None, window_s: float = 12.0, update_s: float = 1.0,
+                 reply_to: str | None = None, emit: Callable[[dict[str, object]], None] | None = None,
+                 ready: Callable[[tuple[str, int]], None] | None = None) -> LiveSummary:
+    """Monitor live telemetry on UDP ``address``; print state changes and send a STATUSTEXT for each.
+
+    The diagnosis runs every ``update_s`` of new data on the trailing ``window_s`` of samples; evidence
+    accumulates block by block across updates (:class:`ident.health.diagnosis.HealthMonitor`).
+
+    Parameters
+    ----------
+    duration_s
+        Stop after this long (wall clock); None runs until interrupted or idle.
+    idle_timeout_s
+        Stop when nothing arrived for this long (once something has arrived).
+    emit
+        Called with each event's JSON (default: print one JSON line to stdout).
+    ready
+        Called with the bound address once listening.
+    """
+    fl = flight or load_flight()
+    say = emit or (lambda ev: print(json.dumps(ev), flush=True))
+    buffers = {r: _Buffer() for r in ROLES}
+    offsets: dict[str, float] = {}
+    monitor: HealthMonitor | None = None
+    events: list[dict[str, object]] = []
+    frames = crc = foreign = 0
+    samples = dict.fromkeys(ROLES, 0)
+    sm = system_matrices(fl.spec.isolator, fl.formulation)
+    start = time.monotonic()
+    last_data = start
+    next_update = -np.inf
+    with UdpTelemetry(address, fl.selection, reply_to=reply_to) as link:
+        if ready:
+            ready(link.address)
+        while True:
+            now = time.monotonic()
+            if duration_s is not None and now - start >= duration_s:
+                break
+            if idle_timeout_s is not None and frames and now - last_data >= idle_timeout_s:
+                break
+            batch = link.poll(timeout_s=0.05)
+            if batch.counts.frames:
+                last_data = time.monotonic()
+            frames += batch.counts.frames
+            crc += batch.counts.crc_failures
+            foreign += batch.counts.foreign_system
+            for role, s in batch.streams.items():
+                if role not in offsets:
+                    offsets[role] = s.clock_offset_s
+                off = offsets["base"] if role == "payload" and "base" in offsets and \
+                    fl.selection.streams["payload"].component_id == fl.selection.streams["base"].component_id \
+                    else offsets[role]
+                buffers[role].add(s.time_s + off, s.accel, s.gyro)
+                samples[role] += len(s)
+            newest = min(buffers[r].last for r in ROLES)
+            if not np.isfinite(newest) or newest < next_update:
+                continue
+            next_update = newest + update_s
+            tb, ab, gb = buffers["base"].window(newest - window_s)
+            tp, ap, gp = buffers["payload"].window(newest - window_s)
+            try:
+                aligned = align_imus(tb, ab, gb, tp, ap, gp)
+            except InputError:
+                continue
+            if aligned.time_s[-1] - aligned.time_s[0] < 2.0 * fl.health.settle_s + fl.health.block_s:
+                continue
+            motion = motion_channels(aligned, fl.geometry["base"], fl.geometry["payload"],
+                                     fl.spec.isolator.layout.height, sm.reference_point, fl.health.band_hz)
+            if monitor is None:
+                monitor = HealthMonitor(bank_for(fl, aligned.rate_hz), origin_s=float(aligned.time_s[0]))
+            for ev in monitor.update(motion):
+                item = ev.to_json()
+                events.append(item)
+                say(item)
+                what = "intact" if ev.state == "intact" else (
+                    f"leg {ev.leg} {'broken' if ev.state == 'leg_broken' else 'degraded'}")
+                try:
+                    link.send_statustext(f"isobench: {what} p={ev.probability:.2f}", fl.severity)
+                except Exception as exc:  # noqa: BLE001 - a lost STATUSTEXT must not stop monitoring
+                    print(f"isobench: warning: STATUSTEXT not sent ({exc})", file=sys.stderr)
+    final: dict[str, object] = {"state": "unknown", "leg": None}
+    if monitor is not None and monitor.best is not None:
+        h = monitor.best
+        final = {"state": h.state, "leg": h.leg}
+    return LiveSummary(events=events, frames=frames, crc_failures=crc, foreign_system=foreign, samples=samples,
+                       final=final)

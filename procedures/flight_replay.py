@@ -1,0 +1,255 @@
+"""Health replays of recorded flights: one log → diagnosis, many logs on processes or a dask cluster.
+
+:func:`replay_file` reads a ``.tlog`` and diagnoses it; :func:`replay_many` does that for a fleet (in this
+process, on local worker processes or on dask.distributed), writing the per-flight HTML reports of
+:mod:`procedures.health_report` when asked; :func:`diagnose_arrays` diagnoses a simulated flight straight
+from its arrays.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from drivers.mavlink import ImuStream, TelemetryLog, read_tlog
+from ident.errors import InputError
+from ident.health.diagnosis import HealthResult, HypothesisBank, diagnose
+from ident.health.motion import AlignedImus, MotionChannels, align_imus, motion_channels
+from ident.health.tracks import FrequencyTracks, frequency_tracks
+from ident.model.formulation import system_matrices
+from procedures.flight_file import ROLES, FlightConfig, load_flight
+
+NO_STREAM = "no base/payload IMU stream"
+
+
+_BANKS: dict[tuple[int, float], tuple[FlightConfig, HypothesisBank]] = {}
+
+
+def bank_for(flight: FlightConfig, rate_hz: float) -> HypothesisBank:
+    """The hypothesis bank of ``flight`` at ``rate_hz`` (cached per process and configuration object).
+
+    A bank is reused when the rate agrees to 1e-6 relative; otherwise one is built for that rate.
+    """
+    key = (id(flight), round(rate_hz, 3))
+    hit = _BANKS.get(key)
+    if hit is not None and hit[0] is flight and abs(hit[1].dt * rate_hz - 1) <= 1e-6:
+        return hit[1]
+    bank = HypothesisBank(flight.spec.isolator, flight.health, 1.0 / rate_hz)
+    if len(_BANKS) > 16:
+        _BANKS.clear()
+    _BANKS[key] = (flight, bank)
+    return bank
+
+
+@dataclass(frozen=True)
+class FlightAnalysis:
+    """Everything one replay produced (the report's material).
+
+    Attributes
+    ----------
+    file : str
+    log : TelemetryLog
+    finding : str
+        One plain sentence.
+    aligned : AlignedImus or None
+    motion : MotionChannels or None
+    result : HealthResult or None
+    tracks : FrequencyTracks or None
+    """
+
+    file: str
+    log: TelemetryLog
+    finding: str
+    aligned: AlignedImus | None = None
+    motion: MotionChannels | None = None
+    result: HealthResult | None = None
+    tracks: FrequencyTracks | None = None
+
+    def to_json(self) -> dict[str, Any]:
+        """``{"file", "events", "final", "finding", "duration_s", "counts", "streams"}``."""
+        if self.result is None:
+            events: list[dict[str, object]] = []
+            final: dict[str, object] = {"state": "unknown", "leg": None}
+        else:
+            events = [e.to_json() for e in self.result.events]
+            f = self.result.final
+            p = float(self.result.posterior[-1].max()) if self.result.posterior.size else 1.0
+            final = {"state": f.state, "leg": f.leg, "probability": round(p, 6)}
+        streams = {}
+        for role, s in self.log.streams.items():
+            streams[role] = {"component_id": s.component_id, "imu_id": s.imu_id, "samples": len(s),
+                             "rate_hz": round(s.rate_hz, 3) if np.isfinite(s.rate_hz) else None,
+                             "duplicates": s.duplicates, "out_of_order": s.out_of_order, "gaps": len(s.gaps),
+                             "lost": s.lost}
+        return {"file": self.file, "events": events, "final": final, "finding": self.finding,
+                "duration_s": round(self.log.duration_s, 3), "counts": self.log.counts.to_json(),
+                "streams": streams}
+
+
+def _log_time(stream: ImuStream, offset: float) -> np.ndarray:
+    return stream.time_s + offset
+
+
+def analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool = True) -> FlightAnalysis:
+    """Diagnose a read log (see :func:`replay_file`)."""
+    missing = log.missing(ROLES)
+    sel = flight.selection
+    if missing:
+        want = ", ".join(f"{r}: {sel.message.message} from {sel.system_id}/{sel.streams[r].component_id}"
+                         f" id {sel.streams[r].imu_id}" for r in missing)
+        return FlightAnalysis(file=log.source, log=log, finding=f"{NO_STREAM} ({want} absent)")
+    base, pay = log.streams["base"], log.streams["payload"]
+    off_b = base.clock_offset_s
+    off_p = off_b if pay.component_id == base.component_id else pay.clock_offset_s
+    try:
+        aligned = align_imus(_log_time(base, off_b), base.accel, base.gyro, _log_time(pay, off_p), pay.accel,
+                             pay.gyro)
+    except InputError as exc:
+        return FlightAnalysis(file=log.source, log=log, finding=f"{NO_STREAM} usable ({exc})")
+    min_s = flight.health.settle_s + 2 * flight.health.block_s
+    if aligned.time_s[-1] - aligned.time_s[0] < min_s:
+        return FlightAnalysis(file=log.source, log=log, aligned=aligned,
+                              finding=f"{NO_STREAM} long enough (base and payload overlap less than {min_s:g} s)")
+    sm = system_matrices(flight.spec.isolator, flight.formulation)
+    motion = motion_channels(aligned, flight.geometry["base"], flight.geometry["payload"],
+                             flight.spec.isolator.layout.height, sm.reference_point, flight.health.band_hz)
+    bank = bank_for(flight, aligned.rate_hz)
+    result = diagnose(motion, flight.spec.isolator, flight.health, bank)
+    tracks = None
+    if with_tracks:
+        ts = flight.tracks
+        tracks = frequency_tracks(motion, flight.spec.isolator, flight.formulation, ts.window_s, ts.hop_s, ts.band_hz)
+    final = result.final
+    if final.state == "intact":
+        finding = "isolator intact" if not result.events else "isolator intact at the end of the log"
+    else:
+        p = float(result.posterior[-1].max())
+        what = "broken" if final.state == "leg_broken" else f"degraded (about {final.fraction:.0%} stiffness)"
+        first = next(e for e in result.events if e.state == final.state and e.leg == final.leg)
+        finding = f"leg {final.leg} {what} since t = {first.t_s:.2f} s (probability {p:.3f})"
+    return FlightAnalysis(file=log.source, log=log, finding=finding, aligned=aligned, motion=motion,
+                          result=result, tracks=tracks)
+
+
+def replay_file(path: str | Path, flight: FlightConfig | None = None, with_tracks: bool = True) -> FlightAnalysis:
+    """Read a .tlog as far as it goes and diagnose it.
+
+    Logs without both IMU streams give the counts and a plain "no base/payload IMU stream" finding.
+    """
+    fl = flight or load_flight()
+    return analyse_log(read_tlog(path, fl.selection), fl, with_tracks)
+
+
+def _replay_job(path: str, flight_path: str | None, report_dir: str | None) -> dict[str, Any]:
+    """One fleet job (runs in a worker process or on a dask worker): JSON summary, report written there."""
+    flight = _flight_cached(flight_path)
+    analysis = replay_file(path, flight, with_tracks=report_dir is not None)
+    if report_dir is not None:
+        from procedures.health_report import write_flight_report
+
+        write_flight_report(analysis, Path(report_dir))
+    return analysis.to_json()
+
+
+@lru_cache(maxsize=4)
+def _flight_cached(flight_path: str | None) -> FlightConfig:
+    return load_flight(flight_path)
+
+
+def replay_many(paths: Sequence[str | Path], flight_path: str | Path | None = None, workers: int = 1,
+                dask_address: str | None = None, report_dir: str | Path | None = None,
+                progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
+    """Replay many logs: in this process, on ``workers`` local processes, or on a dask.distributed cluster.
+
+    Returns the JSON summaries in the order of ``paths``.
+    """
+    fp = None if flight_path is None else str(flight_path)
+    rd = None if report_dir is None else str(report_dir)
+    _flight_cached(fp)  # configuration errors surface here, before any job starts
+    items = [str(p) for p in paths]
+    out: list[dict[str, Any]] = []
+    if dask_address:
+        from dask.distributed import Client
+
+        try:
+            client = Client(dask_address, timeout="5s")
+        except OSError as exc:
+            raise InputError(f"--dask {dask_address}: cannot connect ({exc})") from None
+        try:
+            futures = client.map(_replay_job, items, [fp] * len(items), [rd] * len(items), pure=False)
+            out = client.gather(futures)
+        finally:
+            client.close()
+        return out
+    if workers > 1 and len(items) > 1:
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(max_workers=workers) as pool:
+            futs = [pool.submit(_replay_job, p, fp, rd) for p in items]
+            for i, f in enumerate(futs):
+                out.append(f.result())
+                if progress:
+                    progress(i + 1, len(items))
+        return out
+    for i, p in enumerate(items):
+        out.append(_replay_job(p, fp, rd))
+        if progress:
+            progress(i + 1, len(items))
+    return out
+
+
+def diagnose_arrays(flight_sim: Any, flight: FlightConfig | None = None, with_tracks: bool = False,
+                    drop_lost: bool = True) -> tuple[HealthResult, FrequencyTracks | None]:
+    """Diagnose a :class:`bench.sim.flight.SimulatedFlight` straight from its arrays (no tlog).
+
+    The samples are taken at their sent time stamps (vehicle clock with jitter, shifted to the log's time
+    base) and, with ``drop_lost``, thinned by the flight's own single-message loss probability, so the
+    array path sees the same kind of data as a replay of the written log.
+    """
+    fl = flight or load_flight()
+    cfg = flight_sim.config
+    rng = np.random.default_rng([cfg.seed, 0xA77A])
+    parts = []
+    for trace in (flight_sim.base, flight_sim.payload):
+        keep = rng.random(trace.time_s.size) >= (cfg.loss_probability if drop_lost else 0.0)
+        parts.append((trace.stamp_s[keep] - cfg.boot_offset_s, trace.accel[keep], trace.gyro[keep]))
+    aligned = align_imus(*parts[0], *parts[1])
+    sm = system_matrices(fl.spec.isolator, fl.formulation)
+    motion = motion_channels(aligned, fl.geometry["base"], fl.geometry["payload"], fl.spec.isolator.layout.height,
+                             sm.reference_point, fl.health.band_hz)
+    result = diagnose(motion, fl.spec.isolator, fl.health, bank_for(fl, aligned.rate_hz))
+    tracks = None
+    if with_tracks:
+        ts = fl.tracks
+        tracks = frequency_tracks(motion, fl.spec.isolator, fl.formulation, ts.window_s, ts.hop_s, ts.band_hz)
+    return result, tracks
+
+
+def progress_printer(quiet: bool) -> Callable[[int, int], None] | None:
+    """A tqdm-style progress callback to stderr, or None when quiet or not a TTY."""
+    if quiet or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    bar = tqdm(total=0, file=sys.stderr, unit="log")
+
+    def update(done: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+        if done >= total:
+            bar.close()
+
+    return update
+
+
+def cpu_count() -> int:
+    """Usable CPUs."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
