@@ -15,12 +15,6 @@ import argparse
 import sys
 from pathlib import Path
 
-from bench.config import load_bench_config
-from bench.faults import parse_faults
-from bench.session import BenchSession, ExcitationRequest, SessionError
-from drivers.can.protocol import parse_amplitude
-from ident.model.isolator_file import load_isolator
-
 DEFAULT_BENCH = Path(__file__).resolve().parent / "benches" / "sim.toml"
 AXES = ("Tx", "Ty", "Tz", "Rx", "Ry", "Rz")
 
@@ -86,6 +80,12 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run_sweep(args: argparse.Namespace) -> int:
     """Handler of ``isobench bench sweep``."""
+    from bench.config import load_bench_config
+    from bench.faults import parse_faults
+    from bench.session import BenchSession, ExcitationRequest, SessionError
+    from drivers.can.protocol import parse_amplitude
+    from ident.model.isolator_file import load_isolator
+
     amplitude = parse_amplitude(args.amplitude)
     faults = parse_faults(args.fault)
     config = load_bench_config(args.bench or DEFAULT_BENCH)

@@ -5,15 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from procedures.campaign import (
-    REPORT_FILE,
-    continue_campaign,
-    rerender_report,
-    start_campaign,
-)
-from procedures.campaign_results import read_analysis
-from procedures.test_record import TestRecord
+if TYPE_CHECKING:
+    from procedures.test_record import TestRecord
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -46,6 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _summary(record: TestRecord, directory: Path) -> None:
+    from procedures.campaign import REPORT_FILE
+    from procedures.campaign_results import read_analysis
+
     print(f"verdict: {record.verdict}" + (f" ({record.abort_reason})" if record.abort_reason else ""))
     if (directory / "analysis.json").is_file() and record.verdict != "ABORTED":
         a = read_analysis(directory / "analysis.json")
@@ -67,6 +65,8 @@ def _summary(record: TestRecord, directory: Path) -> None:
 
 def run_campaign(args: argparse.Namespace) -> int:
     """``isobench campaign run``."""
+    from procedures.campaign import continue_campaign, start_campaign
+
     simulate = bool(args.sim) or args.bench is None
     out = start_campaign(args.procedure, args.output, simulate=simulate, bench=args.bench, faults=args.fault,
                          serial=args.serial, operator=args.operator, seed=args.seed, leg_spread=args.leg_spread,
@@ -78,6 +78,8 @@ def run_campaign(args: argparse.Namespace) -> int:
 
 def resume_campaign(args: argparse.Namespace) -> int:
     """``isobench campaign resume``."""
+    from procedures.campaign import continue_campaign
+
     record = continue_campaign(args.directory, progress=None if not args.quiet else False)
     _summary(record, args.directory)
     return record.exit_code
@@ -85,6 +87,8 @@ def resume_campaign(args: argparse.Namespace) -> int:
 
 def report(args: argparse.Namespace) -> int:
     """``isobench report``."""
+    from procedures.campaign import rerender_report
+
     path = rerender_report(args.directory)
     print(path, file=sys.stdout)
     return 0

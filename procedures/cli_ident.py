@@ -10,24 +10,18 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
-
-import numpy as np
-from tqdm import tqdm
+from typing import TYPE_CHECKING, Any
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
-from ident.identification.comparison import (
-    compare_formulations,
-    model_shapes_at_payload_centre,
-    model_transmissibility_at_payload_centre,
-)
-from ident.identification.frf import MeasuredFRF
-from ident.identification.modal import ModalEstimate, estimate_modes, real_shape
-from ident.identification.uff import read_uff, write_csv, write_uff
-from ident.identification.updating import BROKEN_BELOW, DEGRADED_BELOW, update_legs
-from ident.model.formulation import DEFAULT_FORMULATION, FORMULATIONS
-from ident.model.isolator_file import IsolatorSpec, load_isolator
+from ident.model.choices import DEFAULT_FORMULATION, FORMULATIONS
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from ident.identification.frf import MeasuredFRF
+    from ident.identification.modal import ModalEstimate
+    from ident.model.isolator_file import IsolatorSpec
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 
@@ -55,6 +49,8 @@ def _is_mcap(path: Path) -> bool:
 def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = True,
              bandwidth_hz: float = 1.0, sweep_method: str = "fft") -> tuple[MeasuredFRF, list[Any]]:
     """The FRF matrix of FILE...: a UFF file, or MCAP recordings (analysed)."""
+    from ident.identification.uff import read_uff
+
     paths = [Path(f) for f in files]
     for p in paths:
         if not p.is_file():
@@ -68,6 +64,8 @@ def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = T
     if len(mcaps) != len(paths):
         bad = next(p for p in paths if p not in mcaps)
         raise InputError(f"{bad}: not an MCAP recording (mixing UFF and MCAP files is not supported)")
+    from tqdm import tqdm
+
     from procedures.recording_analysis import frf_from_recordings
 
     show = not quiet and sys.stderr.isatty()
@@ -79,6 +77,8 @@ def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = T
 
 
 def _spec(args: argparse.Namespace) -> IsolatorSpec:
+    from ident.model.isolator_file import load_isolator
+
     if getattr(args, "isolator", None):
         return load_isolator(args.isolator)
     mcaps = [f for f in args.files if _is_mcap(Path(f))]
@@ -90,10 +90,14 @@ def _spec(args: argparse.Namespace) -> IsolatorSpec:
 
 
 def _label_weights(spec: IsolatorSpec) -> np.ndarray:
+    import numpy as np
+
     return np.diag(spec.isolator.mass.mass_matrix(np.zeros(3))).copy()
 
 
 def _estimate(args: argparse.Namespace) -> tuple[ModalEstimate, MeasuredFRF, IsolatorSpec]:
+    from ident.identification.modal import estimate_modes
+
     band = _band(args.band)
     frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method)
     spec = _spec(args)
@@ -103,6 +107,8 @@ def _estimate(args: argparse.Namespace) -> tuple[ModalEstimate, MeasuredFRF, Iso
 
 def run_modal(args: argparse.Namespace) -> int:
     """``isobench ident modal``."""
+    from ident.identification.modal import real_shape
+
     est, frf, spec = _estimate(args)
     if args.plot:
         from ident.plots.modal_plots import plot_stabilization, plot_synthesis
@@ -127,6 +133,9 @@ def run_modal(args: argparse.Namespace) -> int:
 
 def run_update(args: argparse.Namespace) -> int:
     """``isobench ident update``."""
+    from ident.identification.updating import BROKEN_BELOW, DEGRADED_BELOW, update_legs
+    from ident.model.isolator_file import load_isolator
+
     band = _band(args.band)
     frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method)
     spec = load_isolator(args.isolator)
@@ -152,6 +161,12 @@ def run_update(args: argparse.Namespace) -> int:
 
 def run_compare(args: argparse.Namespace) -> int:
     """``isobench ident compare``."""
+    from ident.identification.comparison import (
+        compare_formulations,
+        model_shapes_at_payload_centre,
+        model_transmissibility_at_payload_centre,
+    )
+
     est, frf, spec = _estimate(args)
     cmp = compare_formulations(est, spec.isolator, frf)
     if args.plot:
@@ -185,6 +200,8 @@ def run_compare(args: argparse.Namespace) -> int:
 
 def run_frf(args: argparse.Namespace) -> int:
     """``isobench ident frf``."""
+    from ident.identification.uff import write_csv, write_uff
+
     frf, _ = load_frf(args.files, _band(args.band), args.quiet, args.bandwidth, args.sweep_method)
     if args.output is None and args.csv is None:
         raise InputError("ident frf: give -o FRF.uff and/or --csv FILE")

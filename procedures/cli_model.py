@@ -6,20 +6,14 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
-
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
 from ident.errors import GeometricallyUnstable, InputError
-from ident.model.formulation import DEFAULT_FORMULATION, FORMULATIONS, system_matrices
-from ident.model.isolator import Isolator
-from ident.model.isolator_file import IsolatorSpec, load_isolator
-from ident.model.line_of_sight import line_of_sight_report
-from ident.model.modes import modal_analysis
-from ident.model.random_vibration import random_response, random_response_time_domain
-from ident.model.transmissibility import paper_band_hz, transmissibility_response
-from ident.model.wind import wind_response
-from procedures import model_report
+from ident.model.choices import DEFAULT_FORMULATION, FORMULATIONS
+
+if TYPE_CHECKING:
+    from ident.model.isolator import Isolator
+    from ident.model.isolator_file import IsolatorSpec
 
 EXIT_UNSTABLE = 3
 
@@ -43,6 +37,8 @@ def _pair(text: str, option: str) -> tuple[int, float]:
 
 def apply_leg_options(isolator: Isolator, args: argparse.Namespace) -> tuple[Isolator, list[str]]:
     """Apply --broken-leg, --degraded-leg and --misalign; return the isolator and a description."""
+    import numpy as np
+
     notes: list[str] = []
     for text in args.misalign or []:
         leg, deg = _pair(text, "--misalign")
@@ -107,6 +103,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _spec(args: argparse.Namespace) -> IsolatorSpec:
+    from ident.model.isolator_file import load_isolator
+
     return load_isolator(args.isolator)
 
 
@@ -125,6 +123,10 @@ def _title(spec: IsolatorSpec, notes: list[str]) -> str:
 
 def run_modes(args: argparse.Namespace) -> int:
     """``isobench model``: the modal table."""
+    from ident.model.formulation import system_matrices
+    from ident.model.modes import modal_analysis
+    from procedures import model_report
+
     spec = _spec(args)
     iso, notes = apply_leg_options(spec.isolator, args)
     try:
@@ -140,6 +142,10 @@ def run_modes(args: argparse.Namespace) -> int:
 
 def run_transmissibility(args: argparse.Namespace) -> int:
     """``isobench model transmissibility``."""
+    from ident.model.formulation import system_matrices
+    from ident.model.transmissibility import paper_band_hz, transmissibility_response
+    from procedures import model_report
+
     spec = _spec(args)
     iso, notes = apply_leg_options(spec.isolator, args)
     if args.points < 2:
@@ -175,6 +181,10 @@ def run_random(args: argparse.Namespace) -> int:
     """``isobench model random``."""
     import dataclasses
 
+    from ident.model.formulation import system_matrices
+    from ident.model.random_vibration import random_response, random_response_time_domain
+    from procedures import model_report
+
     spec = _spec(args)
     if spec.random_vibration is None:
         raise InputError(f"{spec.source}: random_vibration: missing (no PSD to apply)")
@@ -197,6 +207,10 @@ def run_random(args: argparse.Namespace) -> int:
 
 def run_wind(args: argparse.Namespace) -> int:
     """``isobench model wind``."""
+    from ident.model.formulation import system_matrices
+    from ident.model.wind import wind_response
+    from procedures import model_report
+
     spec = _spec(args)
     if spec.wind is None:
         raise InputError(f"{spec.source}: wind: missing (no wind case)")
@@ -218,6 +232,9 @@ def run_wind(args: argparse.Namespace) -> int:
 
 def run_optics(args: argparse.Namespace) -> int:
     """``isobench model optics``."""
+    from ident.model.line_of_sight import line_of_sight_report
+    from procedures import model_report
+
     spec = _spec(args)
     if not spec.optics:
         raise InputError(f"{spec.source}: optics.bands: missing (no optical band)")

@@ -14,10 +14,12 @@ import json
 import math
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from bench.errors import RecordingError
-from bench.recording import McapSummary, Recording, read_recording, summarize_mcap
+
+if TYPE_CHECKING:
+    from bench.recording import McapSummary, Recording
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
@@ -134,6 +136,8 @@ def _print_text(d: dict[str, Any], max_events: int) -> None:
 
 def run_info(args: argparse.Namespace) -> int:
     """Handler of ``record info``."""
+    from bench.recording import read_recording, summarize_mcap
+
     path: Path = args.path
     if not path.is_file():
         raise RecordingError(f"{path}: no such file" if not path.exists() else f"{path}: not a file")

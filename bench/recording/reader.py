@@ -15,9 +15,8 @@ from collections import defaultdict
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
-import can
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.opcode import Opcode
@@ -43,6 +42,9 @@ from bench.recording.schemas import (
     decode_samples_json,
 )
 from drivers.samples import SampleBlock
+
+if TYPE_CHECKING:
+    import can  # only in annotations: python-can costs ~0.1 s to import (isobench record info)
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 _RECORD_HEADER = struct.Struct("<BQ")
@@ -683,7 +685,7 @@ class FrameCheck:
     mismatches: tuple[str, ...]
 
 
-FrameDecoder = Callable[[Iterable[can.Message]], Iterable[SampleBlock]]
+FrameDecoder = Callable[[Iterable["can.Message"]], Iterable[SampleBlock]]
 
 
 def verify_raw_frames(recording: Recording, decode: FrameDecoder) -> FrameCheck:

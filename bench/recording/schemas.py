@@ -24,13 +24,15 @@ from __future__ import annotations
 import json
 import struct
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import can
 import numpy as np
 
 from bench.recording.cdr import HEADER, CdrReader, CdrWriter
 from drivers.samples import SampleBlock
+
+if TYPE_CHECKING:
+    import can  # imported where frames are decoded: python-can costs ~0.1 s to import
 
 FRAMES_TOPIC = "/can/frames"
 SENSOR_PREFIX = "/sensors/"
@@ -169,6 +171,8 @@ def decode_frame_arrays(payload: bytes) -> dict[str, Any]:
 
 def decode_frames(payload: bytes) -> list[can.Message]:
     """``CanFrameBatch`` → python-can messages, exactly as written."""
+    import can
+
     a = decode_frame_arrays(payload)
     chans: list[str | None] = [c if c else None for c in a["channels"]] or [None]
     cidx = a["channel_index"] if a["channel_index"].size else np.zeros(a["timestamp"].size, dtype=np.uint8)

@@ -13,9 +13,8 @@ import time
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any, Literal
+from typing import IO, TYPE_CHECKING, Any, Literal
 
-import can
 from mcap.writer import CompressionType, Writer
 
 from bench.errors import RecordingError
@@ -42,6 +41,9 @@ from bench.recording.schemas import (
     to_jsonable,
 )
 from drivers.samples import SampleBlock
+
+if TYPE_CHECKING:
+    import can  # only in annotations: python-can costs ~0.1 s to import
 
 FsyncPolicy = Literal["chunk", "interval", "never"]
 Compression = Literal["zstd", "lz4", "none"]

@@ -17,13 +17,11 @@ import numpy as np
 from ident.dof import DOF_NAMES
 from ident.errors import GeometricallyUnstable, InputError
 from ident.linalg import FloatArray
+from ident.model.choices import DEFAULT_FORMULATION, FORMULATIONS, Formulation
 from ident.model.geometry import LegLayout
 from ident.model.isolator import Isolator
 
-Formulation = Literal["paper", "rigid-body"]
 Reference = Literal["payload-centre", "com", "point"]
-FORMULATIONS: tuple[Formulation, ...] = ("paper", "rigid-body")
-DEFAULT_FORMULATION: Formulation = "rigid-body"
 
 
 def check_formulation(name: str) -> Formulation:
