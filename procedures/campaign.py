@@ -19,7 +19,7 @@ import dataclasses
 import datetime as dt
 import json
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
@@ -161,9 +161,6 @@ def start_campaign(procedure_path: str | Path, directory: str | Path, *, simulat
     _write_state(out, {"settings": dataclasses.asdict(settings), "completed": [], "status": "started",
                        "reason": "", "interruptions": 0})
     return out
-
-
-ProgressHook = Callable[[str, int, int], None]
 
 
 def continue_campaign(directory: str | Path, *, progress: bool | None = None,

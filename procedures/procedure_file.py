@@ -19,7 +19,6 @@ from ident.toml_fields import Fields, load_toml
 
 EXCITATIONS = ("sweep", "stepped", "random")
 SHAKER_AXES = ("Tx", "Ty", "Tz")
-STAGE_AXES = ("Rx", "Ry", "Rz")
 
 
 @dataclass(frozen=True)
