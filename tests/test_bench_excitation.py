@@ -181,6 +181,7 @@ def test_random_matches_psd_and_integrates_exactly(paper_spec):
     assert np.median(ratio) == pytest.approx(1.0, abs=0.03)
     # periodic record: acceleration = (iω)² displacement, velocity = iω displacement, bin by bin
     w = 2j * np.pi * np.fft.rfftfreq(t.size, 1 / fs)
+    assert m.jerk is not None
     d, v, a, j = (np.fft.rfft(x) for x in (m.displacement, m.velocity, m.acceleration, m.jerk))
     assert np.abs(a - w**2 * d).max() < 1e-9 * np.abs(a).max()
     assert np.abs(v - w * d).max() < 1e-9 * np.abs(v).max()

@@ -13,6 +13,7 @@ import textwrap
 import threading
 from collections.abc import Iterable, Iterator
 from pathlib import Path
+from typing import Any
 
 import can
 import numpy as np
@@ -149,10 +150,10 @@ def test_round_trip_bytesio(compression, sample_encoding):
         s = rec.sensors[sensor]
         want = merge(recorded[sensor])
         assert np.array_equal(s.counter, want.counter) and np.array_equal(s.time_s, want.time_s)
-        assert np.array_equal(s.accel, want.accel)
+        assert s.accel is not None and want.accel is not None and np.array_equal(s.accel, want.accel)
         assert (s.gyro is None) == (want.gyro is None)
         if want.gyro is not None:
-            assert np.array_equal(s.gyro, want.gyro)
+            assert s.gyro is not None and np.array_equal(s.gyro, want.gyro)
         assert s.lost == 0 and s.sample_rate_hz == 1000.0 and s.blocks == 20
     p = rec.sensors["pay_1"]
     assert p.platform == "payload" and np.allclose(p.position_m, [0, 0.1, 0.02])
@@ -208,6 +209,7 @@ def test_decoding_raw_frames_again_gives_the_blocks(tmp_path):
     assert sum(s.gaps for s in rec.sensors.values()) >= 2
     # a recorded block that the frames do not support is caught
     blocks = rec.sample_blocks("base_x")
+    assert blocks[2].accel is not None
     blocks[2] = SampleBlock(blocks[2].sensor, blocks[2].counter, blocks[2].time_s, blocks[2].accel * 1.0000001,
                             None, blocks[2].lost_before)
     rec._blocks["base_x"] = blocks
@@ -233,6 +235,7 @@ def test_plain_mcap_reader_opens_our_files(tmp_path):
         assert {a.name for a in reader.iter_attachments()} == {"bench.toml", "isolator.toml"}
         checked = 0
         for schema, channel, message in reader.iter_messages():
+            assert schema is not None
             if channel.message_encoding == "json":
                 assert schema.encoding == "jsonschema"
                 props = json.loads(schema.data)["properties"]
@@ -253,7 +256,7 @@ def test_plain_mcap_reader_opens_our_files(tmp_path):
         assert checked > 40
 
 
-def _parse_cdr_by_schema(schema: str, data: bytes) -> dict[str, object]:
+def _parse_cdr_by_schema(schema: str, data: bytes) -> dict[str, Any]:
     """Independent XCDR1 little-endian parse driven by the ros2msg text (as Foxglove does)."""
     assert data[:4] == b"\x00\x01\x00\x00"
     body = data[4:]
@@ -264,7 +267,7 @@ def _parse_cdr_by_schema(schema: str, data: bytes) -> dict[str, object]:
         nonlocal off
         off += (-off) % n
 
-    def prim(t: str) -> object:
+    def prim(t: str) -> Any:
         nonlocal off
         code, n = sizes[t]
         align(n)
@@ -274,19 +277,19 @@ def _parse_cdr_by_schema(schema: str, data: bytes) -> dict[str, object]:
 
     def string() -> str:
         nonlocal off
-        n = int(prim("uint32"))  # type: ignore[arg-type]
+        n = int(prim("uint32"))
         s = body[off:off + n - 1].decode()
         off += n
         return s
 
-    out: dict[str, object] = {}
+    out: dict[str, Any] = {}
     for line in schema.splitlines():
         line = line.split("#")[0].strip()
         if not line:
             continue
         typ, name = line.split()
         if typ.endswith("[]"):
-            count = int(prim("uint32"))  # type: ignore[arg-type]
+            count = int(prim("uint32"))
             base = typ[:-2]
             out[name] = [string() if base == "string" else prim(base) for _ in range(count)]
         else:
@@ -320,7 +323,8 @@ def test_every_truncation_reads_a_prefix(tmp_path):
         assert rec.truncated and rec.lost_bytes >= 0
         n = rec.sensors["base_x"].counter.size
         assert np.array_equal(rec.sensors["base_x"].counter, full.sensors["base_x"].counter[:n])
-        assert np.array_equal(rec.sensors["base_x"].accel, full.sensors["base_x"].accel[:n])
+        got, want = rec.sensors["base_x"].accel, full.sensors["base_x"].accel
+        assert got is not None and want is not None and np.array_equal(got, want[:n])
         assert n >= previous
         previous = n
     assert previous > 0
@@ -383,6 +387,7 @@ def test_sigkill_mid_write_leaves_a_readable_file(tmp_path):
     s = rec.sensors["b1"]
     assert s.counter.size >= flushed
     assert np.array_equal(s.counter, np.arange(s.counter.size))
+    assert s.accel is not None
     assert np.array_equal(s.accel, np.column_stack([s.counter, -s.counter, 2 * s.counter]).astype(float))
     frames = list(rec.raw_frames())
     assert len(frames) >= flushed // 2
@@ -397,7 +402,9 @@ def test_other_writers_files(shared_data):
         s = summarize_mcap(path)
         assert not s.is_isobench
         with open(path, "rb") as f:
-            stats = make_reader(f).get_summary().statistics  # type: ignore[union-attr]
+            summary = make_reader(f).get_summary()
+        assert summary is not None and summary.statistics is not None
+        stats = summary.statistics
         assert s.messages == stats.message_count
         counts = {c.topic: c.messages for c in s.channels}
         assert sum(counts.values()) == stats.message_count

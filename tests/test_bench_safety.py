@@ -227,7 +227,8 @@ def test_heartbeat_loss_ramps_the_drive_down_within_300_ms(device: str, kind: st
         assert any(k == "safety-trip" and device in m for _, k, m in r.events)
         # the drive then goes down and new drives are refused
         r.net.run_for(0.5)
-        assert r.sim.shaker.exc is not None and not r.sim.shaker.running(r.clock.now())
+        shaker = r.sim.shaker
+        assert shaker is not None and shaker.exc is not None and not shaker.running(r.clock.now())
         with pytest.raises(SafetyRefusal, match="tripped"):
             r.shaker.sine_sweep("Tx", 5, 50, 10, "0.05g")
     finally:

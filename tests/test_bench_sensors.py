@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import pytest
 
@@ -35,8 +37,8 @@ def _sine(t: np.ndarray) -> PlatformMotion:
                           accel=-AMP * W**2 * np.sin(W * tt), jerk=-AMP * W**3 * np.cos(W * tt))
 
 
-def _ideal(**kw) -> SensorSpec:
-    base = dict(name="p1", platform="payload", position_m=np.array([0.1, 0.05, 0.02]), orientation=ROT,
+def _ideal(**kw: Any) -> SensorSpec:
+    base: dict[str, Any] = dict(name="p1", platform="payload", position_m=np.array([0.1, 0.05, 0.02]), orientation=ROT,
                 sample_rate_hz=2000.0, accel=True, gyro=True, accel_noise_density=0.0, gyro_noise_density=0.0,
                 accel_lsb=0.0, gyro_lsb=0.0)
     base.update(kw)
@@ -86,6 +88,7 @@ def test_linear_interpolation_without_jerk_is_coarser():
     m = _sine(tg)
     a_h = s_h.sample(m).accel
     a_l = s_l.sample(PlatformMotion(m.time_s, m.twist, m.rate, m.accel, None)).accel
+    assert a_h is not None and a_l is not None
     tb = s_h.bench_time_of(np.arange(a_h.shape[0]))
     truth = _sine(tb)
     fa = specific_force(spec.position_m, ROT, truth.twist, truth.accel)
@@ -100,10 +103,11 @@ def test_noise_bias_quantisation_and_saturation():
                       accel_noise_density=2e-3, gyro_noise_density=1e-4, accel_bias=np.array([0.05, -0.02, 0.0]),
                       gyro_bias=np.array([0.0, 0.0, 0.01]), accel_lsb=1e-3, gyro_lsb=1e-5, seed=7)
     s = SimulatedSensor(spec)
-    tg = (np.arange(40000) + 1) * DT
+    tg = np.arange(1, 40001, dtype=np.float64) * DT
     z = np.zeros((tg.size, 6))
     b = s.sample(PlatformMotion(tg, z, z, z))
     a = b.accel
+    assert a is not None and b.gyro is not None
     assert a.shape == (10001, 3)  # t = 0 … 10 s inclusive
     sigma = 2e-3 * np.sqrt(fs / 2)
     assert np.allclose(a.mean(axis=0), [0.05, -0.02, G0], rtol=0, atol=4 * sigma / np.sqrt(a.shape[0]))
@@ -112,15 +116,16 @@ def test_noise_bias_quantisation_and_saturation():
     assert np.allclose(a / 1e-3, np.round(a / 1e-3), atol=1e-6)  # on the LSB grid
     # same seed, same samples; another seed, other noise
     again = SimulatedSensor(spec).sample(PlatformMotion(tg, z, z, z))
-    assert np.array_equal(again.accel, a)
+    assert again.accel is not None and np.array_equal(again.accel, a)
     other = SimulatedSensor(SensorSpec(**{**spec.__dict__, "seed": 8})).sample(PlatformMotion(tg, z, z, z))
-    assert not np.array_equal(other.accel, a)
+    assert other.accel is not None and not np.array_equal(other.accel, a)
     # saturation at full scale: a 3 g sine on a 2 g sensor is clipped
     sat = SimulatedSensor(SensorSpec(name="s", platform="base", position_m=np.zeros(3), sample_rate_hz=fs,
                                      accel_full_scale=2 * G0, accel_noise_density=0.0, accel_lsb=0.0))
     acc6 = np.zeros((tg.size, 6))
     acc6[:, 0] = 3 * G0 * np.sin(2 * np.pi * 20 * tg)
     out = sat.sample(PlatformMotion(tg, np.zeros_like(acc6), np.zeros_like(acc6), acc6)).accel
+    assert out is not None
     assert out[:, 0].max() == pytest.approx(2 * G0) and out[:, 0].min() == pytest.approx(-2 * G0)
     assert sat.saturated_samples > 0
     sat.force_saturation()
@@ -136,6 +141,7 @@ def test_base_sensor_on_a_sweep_sees_the_drive():
     s = SimulatedSensor(spec)
     b = s.sample(base_platform_motion(tg, m.twist(), m.twist_rate(), m.twist_accel()))
     mid = (b.time_s > 0.5) & (b.time_s < sw.duration_s - 0.5)
+    assert b.accel is not None
     assert np.abs(b.accel[mid, 0]).max() / G0 == pytest.approx(0.5, rel=5e-3)
     assert np.allclose(b.accel[:, 2], G0)
 
@@ -154,6 +160,7 @@ def test_payload_sensor_on_the_plant(paper_spec):
     s = SimulatedSensor(_ideal(orientation=np.eye(3), gyro=False, position_m=np.zeros(3)))
     b = s.sample(r)
     late = b.time_s > 1.5
+    assert b.accel is not None
     tb = s.bench_time_of(b.counter)
     h = transmissibility_response(sm, np.array([1.0])).element("Tz", "Tz")[0]
     expected = -1e-3 * w**2 * np.imag(h * np.exp(1j * w * tb[late]))
@@ -183,8 +190,10 @@ def test_sample_group_equals_individual_sampling():
         many = sample_group(group, m)
         for x, y in zip(one, many, strict=True):
             assert x.sensor == y.sensor and np.array_equal(x.counter, y.counter)
+            assert x.accel is not None and y.accel is not None
             assert np.array_equal(x.time_s, y.time_s) and np.array_equal(x.accel, y.accel)
-            assert (x.gyro is None and y.gyro is None) or np.array_equal(x.gyro, y.gyro)
+            assert (x.gyro is None and y.gyro is None) or (
+                x.gyro is not None and y.gyro is not None and np.array_equal(x.gyro, y.gyro))
     assert [s.samples_taken for s in group] == [s.samples_taken for s in alone]
 
 

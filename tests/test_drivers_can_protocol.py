@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import binascii
+from typing import cast
 
 import can
 import numpy as np
@@ -90,7 +91,7 @@ def test_stream_codec_matches_cantools_frame_by_frame(gyro: bool) -> None:
     dec = codec.decode(data)
     assert dec.crc_ok.all()
     for i in range(n):
-        ref = msg.decode(bytes(data[i]), decode_choices=False)
+        ref = cast("dict[str, float]", msg.decode(bytes(data[i]), decode_choices=False))
         assert dec.counter[i] == ref["Counter"] and dec.timestamp_us[i] == ref["Timestamp"]
         assert dec.nsamples[i] == ref["NSamples"] and dec.flags[i] == ref["Flags"]
         assert dec.period_us[i] == pytest.approx(ref["Period"])
@@ -111,7 +112,7 @@ def test_stream_codec_matches_cantools_frame_by_frame(gyro: bool) -> None:
 def test_stream_decoder_reads_any_payload_like_cantools(payload: bytes, gyro: bool) -> None:
     codec = StreamCodec.for_node(2, gyro)
     dec = codec.decode(np.frombuffer(payload, dtype=np.uint8).reshape(1, 64))
-    ref = codec.message.decode(payload, decode_choices=False)
+    ref = cast("dict[str, float]", codec.message.decode(payload, decode_choices=False))
     assert dec.counter[0] == ref["Counter"] and dec.flags[0] == ref["Flags"]
     assert dec.accel[0, -1, 2] == pytest.approx(ref[f"AccZ_{codec.samples_per_frame - 1}"], abs=1e-12)
     assert bool(dec.crc_ok[0]) == (ref["Crc"] == crc16(payload))

@@ -223,7 +223,7 @@ def test_live_udp_prints_changes_and_sends_statustext(logs: dict[str, Path]) -> 
             time.sleep(max(0.0, t0 + (i + 20) / 400 / 8 - time.monotonic()))
         sender.settimeout(5.0)
         parser = mav2.MAVLink(None)
-        texts = []
+        texts: list[str] = []
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and not texts:
             try:

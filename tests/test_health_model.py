@@ -67,7 +67,7 @@ def test_geometrically_unstable_hypothesis_is_reported() -> None:
 
     layout = grouped_layout(n_groups=3, base_radius=0.5, payload_radius=0.44, height=0.1,
                             payload_angle_rad=np.radians(35), base_angle_rad=np.radians(20))
-    iso = Isolator(layout=layout, stiffness=17000.0, damping=120.0,
+    iso = Isolator(layout=layout, stiffness=np.full(layout.n_legs, 17000.0), damping=np.full(layout.n_legs, 120.0),
                    mass=MassProperties(mass=25.0, com=np.array([0, 0, 0.1]), inertia_com=np.diag([0.5, 0.5, 0.3])))
     with pytest.raises(GeometricallyUnstable):
         steady_filter(iso, hypothesis_set(6)[1], "rigid-body", 1 / 200,

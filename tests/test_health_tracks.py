@@ -10,7 +10,7 @@ import pytest
 from bench.sim.flight import FlightFault, FlightSimConfig, simulate_flight
 from drivers.mavlink import TlogWriter, read_tlog
 from ident.health.diagnosis import HealthConfig, HypothesisBank
-from ident.health.motion import ImuGeometry, align_imus, motion_channels
+from ident.health.motion import ImuGeometry, MotionChannels, align_imus, motion_channels
 from ident.health.tracks import frequency_tracks
 from ident.model.formulation import system_matrices
 from ident.model.isolator_file import IsolatorSpec
@@ -19,7 +19,7 @@ from procedures.flight_file import load_flight
 from procedures.flight_replay import NO_STREAM, analyse_log
 
 
-def channels(spec: IsolatorSpec, cfg: FlightSimConfig):  # type: ignore[no-untyped-def]
+def channels(spec: IsolatorSpec, cfg: FlightSimConfig) -> MotionChannels:
     sim = simulate_flight(spec, cfg)
     boot = cfg.boot_offset_s
     al = align_imus(sim.base.stamp_s - boot, sim.base.accel, sim.base.gyro, sim.payload.stamp_s - boot,
@@ -55,7 +55,8 @@ def test_six_leg_bank_leaves_out_unstable_hypotheses(paper_spec: IsolatorSpec) -
 
     layout = grouped_layout(n_groups=3, base_radius=0.5, payload_radius=0.44, height=0.1,
                             payload_angle_rad=np.radians(35), base_angle_rad=np.radians(20))
-    iso = Isolator(layout=layout, stiffness=17000.0, damping=120.0, mass=paper_spec.isolator.mass)
+    iso = Isolator(layout=layout, stiffness=np.full(layout.n_legs, 17000.0), damping=np.full(layout.n_legs, 120.0),
+                   mass=paper_spec.isolator.mass)
     bank = HypothesisBank(iso, HealthConfig(), 1 / 200)
     assert {h.state for h in bank.unstable} == {"leg_broken"} and len(bank.unstable) == 6
     assert [h.state for h in bank.hypotheses].count("leg_degraded") == 6

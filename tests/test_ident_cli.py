@@ -11,13 +11,14 @@ import pytest
 from ident.identification.comparison import model_transmissibility_at_payload_centre
 from ident.identification.frf import MeasuredFRF
 from ident.identification.uff import write_uff
+from ident.model.isolator_file import IsolatorSpec
 from procedures.cli import main
 
 ISO = str(Path(__file__).resolve().parent.parent / "procedures" / "isolators" / "paper.toml")
 
 
 @pytest.fixture(scope="module")
-def leg6_uff(paper_spec, tmp_path_factory: pytest.TempPathFactory) -> Path:  # type: ignore[no-untyped-def]
+def leg6_uff(paper_spec: IsolatorSpec, tmp_path_factory: pytest.TempPathFactory) -> Path:
     f = np.linspace(0.5, 60.0, 500)
     h = model_transmissibility_at_payload_centre(paper_spec.isolator.with_degraded_leg(6, 0.6), "rigid-body", f)
     rng = np.random.default_rng(8)

@@ -15,7 +15,8 @@ from ident.identification.frf import (
     uniform_chunks,
 )
 from ident.kinematics import PlatformKinematics
-from ident.model.formulation import system_matrices
+from ident.model.formulation import SystemMatrices, system_matrices
+from ident.model.isolator_file import IsolatorSpec
 from ident.model.transmissibility import transmissibility_response
 from ident.simulate import (
     SensorImperfections,
@@ -31,11 +32,11 @@ IMPERFECT = SensorImperfections(accel_noise=0.02, gyro_noise=0.002, accel_lsb=0.
 
 
 @pytest.fixture(scope="module")
-def plant(paper_spec):  # type: ignore[no-untyped-def]
+def plant(paper_spec: IsolatorSpec) -> tuple[SystemMatrices, float]:
     return system_matrices(paper_spec.isolator), float(paper_spec.isolator.layout.height)
 
 
-def test_stepped_sine_lockin_matches_model(plant) -> None:  # type: ignore[no-untyped-def]
+def test_stepped_sine_lockin_matches_model(plant: tuple[SystemMatrices, float]) -> None:
     sm, h = plant
     freqs = [3.0, 6.6, 14.0, 25.0]
     m = stepped_sine("Ty", freqs, dwell_s=4.0, amplitude=2.0, sample_rate_hz=2000.0, height=h,
@@ -52,7 +53,7 @@ def test_stepped_sine_lockin_matches_model(plant) -> None:  # type: ignore[no-un
     assert others.max() < 0.01
 
 
-def test_sweep_with_reference_channel_phase_matches_status_trace(plant) -> None:  # type: ignore[no-untyped-def]
+def test_sweep_with_reference_channel_phase_matches_status_trace(plant: tuple[SystemMatrices, float]) -> None:
     sm, h = plant
     m = log_sweep("Tz", 2.0, 30.0, 2.0, 3.0, 2000.0, h, amplitude_kind="acceleration")
     samples = simulate_sensors(sm, m, default_sensors(), h, IMPERFECT, decimate=4)
@@ -68,7 +69,7 @@ def test_sweep_with_reference_channel_phase_matches_status_trace(plant) -> None:
     np.testing.assert_allclose(common, np.abs(a.matrix[:, 2, 0]), rtol=0.01)
 
 
-def test_random_single_axis_h1_h2_hv_and_coherence(plant) -> None:  # type: ignore[no-untyped-def]
+def test_random_single_axis_h1_h2_hv_and_coherence(plant: tuple[SystemMatrices, float]) -> None:
     sm, h = plant
     m = random_motion([0, 0, 3.0, 0, 0, 0], (1.0, 60.0), 120.0, 1000.0, seed=4)
     samples = simulate_sensors(sm, m, default_sensors(), h, IMPERFECT)
@@ -87,7 +88,7 @@ def test_random_single_axis_h1_h2_hv_and_coherence(plant) -> None:  # type: igno
     assert np.all((magv >= mag1 * (1 - 1e-9)) & (magv <= mag2 * (1 + 1e-9)))
 
 
-def test_random_multi_input_h1_mimo_recovers_full_matrix(plant) -> None:  # type: ignore[no-untyped-def]
+def test_random_multi_input_h1_mimo_recovers_full_matrix(plant: tuple[SystemMatrices, float]) -> None:
     sm, h = plant
     m = random_motion([3.0, 3.0, 3.0, 30.0, 30.0, 30.0], (1.0, 60.0), 150.0, 1000.0, seed=5)
     samples = simulate_sensors(sm, m, default_sensors(), h, IMPERFECT)
@@ -103,7 +104,7 @@ def test_random_multi_input_h1_mimo_recovers_full_matrix(plant) -> None:  # type
     assert frf.inputs == ("Tx", "Ty", "Tz", "Rx", "Ry", "Rz")
 
 
-def test_cross_spectra_do_not_depend_on_chunking(plant) -> None:  # type: ignore[no-untyped-def]
+def test_cross_spectra_do_not_depend_on_chunking(plant: tuple[SystemMatrices, float]) -> None:
     sm, h = plant
     m = random_motion([1.0, 0, 1.0, 0, 10.0, 0], (1.0, 40.0), 30.0, 500.0, seed=6)
     samples = simulate_sensors(sm, m, default_sensors(), h)
@@ -122,7 +123,7 @@ def test_cross_spectra_do_not_depend_on_chunking(plant) -> None:  # type: ignore
         np.testing.assert_allclose(r.h1_mimo, results[0].h1_mimo, rtol=1e-9, atol=1e-12)
 
 
-def test_runs_must_overlap_and_be_distinct(plant) -> None:  # type: ignore[no-untyped-def]
+def test_runs_must_overlap_and_be_distinct(plant: tuple[SystemMatrices, float]) -> None:
     sm, h = plant
     m = log_sweep("Tx", 2.0, 8.0, 12.0, 2.0, 1000.0, h, amplitude_kind="acceleration")
     samples = simulate_sensors(sm, m, default_sensors(), h)

@@ -10,6 +10,7 @@ from ident.identification.frf import MeasuredFRF
 from ident.identification.modal import estimate_modes, lsfd, peak_picking, plscf
 from ident.identification.stabilization import mac_matrix
 from ident.model.formulation import system_matrices
+from ident.model.isolator_file import IsolatorSpec
 from ident.model.modes import modal_analysis
 from ident.model.transmissibility import transmissibility_response
 
@@ -20,7 +21,7 @@ def _noisy(h: np.ndarray, level: float, seed: int) -> np.ndarray:
 
 
 @pytest.mark.parametrize(("formulation", "seed"), [("rigid-body", 1), ("rigid-body", 2), ("paper", 3)])
-def test_poles_from_noisy_analytic_frf(paper_spec, formulation: str, seed: int) -> None:  # type: ignore[no-untyped-def]
+def test_poles_from_noisy_analytic_frf(paper_spec: IsolatorSpec, formulation: str, seed: int) -> None:
     """Every mode found, none spurious; pole frequency within 0.1 %, damping within 2 %."""
     sm = system_matrices(paper_spec.isolator, formulation)
     truth = modal_analysis(sm)
@@ -42,7 +43,7 @@ def test_poles_from_noisy_analytic_frf(paper_spec, formulation: str, seed: int) 
     assert np.all(np.diag(mac) > 0.99)
 
 
-def test_repeated_pair_found_by_poly_reference(paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_repeated_pair_found_by_poly_reference(paper_spec: IsolatorSpec) -> None:
     """Rigid-body Tx/Ty coincide (6.614 Hz): pLSCF alone gives two stable poles there."""
     sm = system_matrices(paper_spec.isolator, "rigid-body")
     f = np.linspace(0.5, 60.0, 600)
@@ -57,7 +58,7 @@ def test_repeated_pair_found_by_poly_reference(paper_spec) -> None:  # type: ign
     assert np.all(np.delete(shapes, [0, 1], axis=0) < 0.05)
 
 
-def test_single_column_lightly_damped_modes_with_plscf_lsfd(paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_single_column_lightly_damped_modes_with_plscf_lsfd(paper_spec: IsolatorSpec) -> None:
     """One reference (Tz column) and the pole-residue refinement path."""
     sm = system_matrices(paper_spec.isolator, "rigid-body")
     f = np.linspace(0.5, 40.0, 600)
@@ -71,7 +72,7 @@ def test_single_column_lightly_damped_modes_with_plscf_lsfd(paper_spec) -> None:
     assert np.median(np.abs(syn - frf.matrix) / np.abs(frf.matrix).max()) < 0.01
 
 
-def test_plscf_exact_data_converges_to_true_poles(paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_plscf_exact_data_converges_to_true_poles(paper_spec: IsolatorSpec) -> None:
     sm = system_matrices(paper_spec.isolator, "paper")
     f = np.linspace(0.5, 60.0, 500)
     frf = MeasuredFRF(f, transmissibility_response(sm, f).matrix)
@@ -83,7 +84,7 @@ def test_plscf_exact_data_converges_to_true_poles(paper_spec) -> None:  # type: 
     assert np.abs(fit.synthesize(f) - frf.matrix).max() < 1e-6 * np.abs(frf.matrix).max()
 
 
-def test_peak_picking_cross_check(paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_peak_picking_cross_check(paper_spec: IsolatorSpec) -> None:
     sm = system_matrices(paper_spec.isolator, "rigid-body")
     f = np.linspace(0.5, 40.0, 2000)
     frf = MeasuredFRF(f, transmissibility_response(sm, f).matrix[:, 2:3, 2:3], outputs=("Tz",), inputs=("Tz",))

@@ -15,9 +15,10 @@ from ident.identification.modal import estimate_modes
 from ident.identification.uff import read_uff
 from ident.identification.updating import update_legs
 from ident.model.formulation import system_matrices
-from ident.model.modes import modal_analysis
+from ident.model.isolator_file import IsolatorSpec
+from ident.model.modes import ModalResult, modal_analysis
 from procedures.cli import main
-from procedures.recording_analysis import frf_from_recordings, run_inputs
+from procedures.recording_analysis import RunInputs, frf_from_recordings, run_inputs
 
 pytestmark = pytest.mark.slow
 
@@ -54,8 +55,9 @@ def leg3_runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     return _record(tmp_path_factory.mktemp("leg3"), ["degraded-leg:3:0.6"])
 
 
-def _truth(path: Path):  # type: ignore[no-untyped-def]
+def _truth(path: Path) -> tuple[RunInputs, ModalResult]:
     run = run_inputs(path)
+    assert run.spec is not None
     sim = run.truth
     iso = run.spec.isolator.with_leg_properties(np.array(sim["leg_stiffness"]), np.array(sim["leg_damping"]))
     return run, modal_analysis(system_matrices(iso, str(sim["formulation"])))
@@ -71,7 +73,7 @@ def test_recordings_have_the_imperfections_on(intact_runs: list[Path]) -> None:
     assert run.kind == "sweep" and run.axis == "Tx" and run.drive is not None
 
 
-def test_six_axes_modes_match_the_simulated_plant(intact_runs: list[Path], paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_six_axes_modes_match_the_simulated_plant(intact_runs: list[Path], paper_spec: IsolatorSpec) -> None:
     frf, runs = frf_from_recordings(intact_runs, sweep_method="fft")
     assert frf.inputs == AXES and frf.outputs == AXES
     _, truth = _truth(intact_runs[0])
@@ -103,9 +105,9 @@ def test_tracking_filter_on_recordings(intact_runs: list[Path]) -> None:
         assert abs(m.damping_ratio / t.damping_ratio - 1) < 0.10, dof
 
 
-def test_leg_at_60_percent_found_on_recordings(leg3_runs: list[Path], paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_leg_at_60_percent_found_on_recordings(leg3_runs: list[Path], paper_spec: IsolatorSpec) -> None:
     frf, runs = frf_from_recordings(leg3_runs, sweep_method="fft")
-    assert runs[0].truth["leg_stiffness"][2] == pytest.approx(0.6 * 17000.0)
+    assert np.asarray(runs[0].truth["leg_stiffness"])[2] == pytest.approx(0.6 * 17000.0)
     res = update_legs(frf, paper_spec.isolator)
     assert [v.leg for v in res.legs if v.state != "nominal"] == [3]
     assert abs(res.legs[2].stiffness_ratio / 0.6 - 1) < 0.03

@@ -13,11 +13,12 @@ from ident.errors import InputError
 from ident.identification.frf import MeasuredFRF
 from ident.identification.uff import read_uff, write_csv, write_uff
 from ident.model.formulation import system_matrices
+from ident.model.isolator_file import IsolatorSpec
 from ident.model.transmissibility import transmissibility_response
 
 
 @pytest.fixture(scope="module")
-def frf(paper_spec) -> MeasuredFRF:  # type: ignore[no-untyped-def]
+def frf(paper_spec: IsolatorSpec) -> MeasuredFRF:
     sm = system_matrices(paper_spec.isolator)
     f = np.logspace(-0.5, 2, 120)
     return MeasuredFRF(f, transmissibility_response(sm, f).matrix, method="swept-sine")

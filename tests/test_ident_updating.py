@@ -9,6 +9,7 @@ from ident.identification.comparison import compare_formulations, model_transmis
 from ident.identification.frf import MeasuredFRF
 from ident.identification.modal import estimate_modes
 from ident.identification.updating import update_legs
+from ident.model.isolator_file import IsolatorSpec
 
 
 def _noisy(h: np.ndarray, seed: int) -> np.ndarray:
@@ -20,7 +21,7 @@ F = np.linspace(0.5, 40.0, 300)
 
 
 @pytest.mark.parametrize("leg", [3, 6])
-def test_degraded_leg_found_and_only_it_flagged(paper_spec, leg: int) -> None:  # type: ignore[no-untyped-def]
+def test_degraded_leg_found_and_only_it_flagged(paper_spec: IsolatorSpec, leg: int) -> None:
     iso = paper_spec.isolator.with_degraded_leg(leg, 0.6)
     frf = MeasuredFRF(F, _noisy(model_transmissibility_at_payload_centre(iso, "rigid-body", F), leg))
     res = update_legs(frf, paper_spec.isolator)
@@ -36,7 +37,7 @@ def test_degraded_leg_found_and_only_it_flagged(paper_spec, leg: int) -> None:  
     assert res.identifiability.condition < 1e3  # the full 6×6 matrix tells every leg apart
 
 
-def test_broken_leg_flagged(paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_broken_leg_flagged(paper_spec: IsolatorSpec) -> None:
     iso = paper_spec.isolator.with_broken_leg(1)
     h = model_transmissibility_at_payload_centre(iso, "rigid-body", F)
     res = update_legs(MeasuredFRF(F, _noisy(h, 11)), paper_spec.isolator)
@@ -44,7 +45,7 @@ def test_broken_leg_flagged(paper_spec) -> None:  # type: ignore[no-untyped-def]
     assert res.legs[0].stiffness_ratio < 0.01
 
 
-def test_identifiability_report_mirror_image_legs(paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_identifiability_report_mirror_image_legs(paper_spec: IsolatorSpec) -> None:
     """The full matrix tells every leg apart; the Tz column alone cannot (mirror images correlate)."""
     h = _noisy(model_transmissibility_at_payload_centre(paper_spec.isolator, "rigid-body", F), 12)
     full = update_legs(MeasuredFRF(F, h), paper_spec.isolator, fit_damping=False)
@@ -55,7 +56,7 @@ def test_identifiability_report_mirror_image_legs(paper_spec) -> None:  # type: 
     assert ("k1", "k6") in pairs and ("k2", "k5") in pairs
 
 
-def test_paper_formulation_updating(paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_paper_formulation_updating(paper_spec: IsolatorSpec) -> None:
     iso = paper_spec.isolator.with_degraded_leg(5, 0.6)
     h = model_transmissibility_at_payload_centre(iso, "paper", F)
     res = update_legs(MeasuredFRF(F, _noisy(h, 5)), paper_spec.isolator, "paper")
@@ -67,13 +68,14 @@ def test_paper_formulation_updating(paper_spec) -> None:  # type: ignore[no-unty
 
 
 @pytest.mark.parametrize("truth", ["rigid-body", "paper"])
-def test_comparison_picks_the_generating_formulation(paper_spec, truth: str) -> None:  # type: ignore[no-untyped-def]
+def test_comparison_picks_the_generating_formulation(paper_spec: IsolatorSpec, truth: str) -> None:
     f = np.linspace(0.5, 100.0, 600)
     frf = MeasuredFRF(f, _noisy(model_transmissibility_at_payload_centre(paper_spec.isolator, truth, f), 2))
     est = estimate_modes(frf, max_order=12)
     cmp = compare_formulations(est, paper_spec.isolator)
-    assert cmp.better == truth and cmp.metric == "frf_chi2" and cmp.factor > 10
-    assert cmp.results[truth].frf_chi2 < 2  # explains the data to within their (1 %) noise
+    assert cmp.better == truth and cmp.metric == "frf_chi2" and cmp.factor is not None and cmp.factor > 10
+    chi2 = cmp.results[truth].frf_chi2
+    assert chi2 is not None and chi2 < 2  # explains the data to within their (1 %) noise
     own = cmp.results[truth]
     assert own.freq_rms < 2e-3
     other = cmp.results["paper" if truth == "rigid-body" else "rigid-body"]

@@ -19,7 +19,7 @@ from ident.model.modes import modal_analysis
 def _six_leg() -> Isolator:
     lay = grouped_layout(3, 0.3, 0.2, 0.25, np.radians(50), np.radians(10))
     mass = MassProperties(10.0, np.array([0, 0, 0.05]), np.diag([0.2, 0.2, 0.3]))
-    return Isolator(lay, 20000.0, 50.0, mass, name="stewart")
+    return Isolator(lay, np.full(lay.n_legs, 20000.0), np.full(lay.n_legs, 50.0), mass, name="stewart")
 
 
 @settings(max_examples=25, deadline=None)
@@ -83,7 +83,8 @@ def test_six_leg_layout_with_a_broken_leg_is_geometrically_unstable() -> None:
 def test_n_group_layouts_have_n_pairs_and_six_modes(groups: int) -> None:
     lay = grouped_layout(groups, 0.4, 0.3, 0.15, np.radians(40), np.radians(15))
     assert lay.n_legs == 2 * groups
-    iso = Isolator(lay, 10000.0, 80.0, MassProperties(20.0, np.array([0, 0, 0.08]), np.diag([0.4, 0.4, 0.3])))
+    iso = Isolator(lay, np.full(lay.n_legs, 10000.0), np.full(lay.n_legs, 80.0),
+                   MassProperties(20.0, np.array([0, 0, 0.08]), np.diag([0.4, 0.4, 0.3])))
     modes = modal_analysis(system_matrices(iso)).modes
     assert sorted(m.dof for m in modes) == sorted(["Tx", "Ty", "Tz", "Rx", "Ry", "Rz"])
     assert all(m.damped_hz > 0 for m in modes)
@@ -94,7 +95,8 @@ def test_explicit_point_layout_equals_grouped_one(paper_spec: IsolatorSpec) -> N
 
     lay = paper_spec.isolator.layout
     explicit = LegLayout(lay.base_points.copy(), lay.payload_points.copy(), lay.height)
-    iso = Isolator(explicit, 17000.0, 120.0, paper_spec.isolator.mass)
+    iso = Isolator(explicit, np.full(explicit.n_legs, 17000.0), np.full(explicit.n_legs, 120.0),
+                   paper_spec.isolator.mass)
     a = modal_analysis(system_matrices(iso))
     b = modal_analysis(system_matrices(paper_spec.isolator))
     assert np.allclose(a.damped_hz(), b.damped_hz())
@@ -112,7 +114,8 @@ def test_misalignment_moves_the_base_point_counter_clockwise(paper_spec: Isolato
 
 def test_overdamped_modes_are_reported_with_zero_damped_frequency() -> None:
     lay = grouped_layout(4, 0.5, 0.440993, 0.1, np.radians(35), np.radians(20))
-    iso = Isolator(lay, 17000.0, 3000.0, MassProperties(25.0, np.array([0, 0, 0.1]), np.diag([0.5, 0.45, 0.27])))
+    iso = Isolator(lay, np.full(lay.n_legs, 17000.0), np.full(lay.n_legs, 3000.0),
+                   MassProperties(25.0, np.array([0, 0, 0.1]), np.diag([0.5, 0.45, 0.27])))
     modes = modal_analysis(system_matrices(iso)).modes
     over = [m for m in modes if m.damping_ratio > 1]
     assert over and all(m.damped_hz == 0.0 for m in over)

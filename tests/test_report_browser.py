@@ -14,7 +14,7 @@ from ident.model.isolator_file import IsolatorSpec
 from procedures.acceptance import analyse, judge_analysis
 from procedures.acceptance_report import write_report
 from procedures.procedure_file import load_procedure
-from procedures.test_record import TestRecord
+from procedures.test_record import TestRecord, Verdict
 
 ROOT = Path(__file__).resolve().parent.parent
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -32,7 +32,7 @@ def _report(tmp: Path, spec: IsolatorSpec, broken: int | None) -> tuple[Path, Te
     h = h * (1 + 0.005 * (rng.standard_normal(h.shape) + 1j * rng.standard_normal(h.shape)))
     analysis = analyse(MeasuredFRF(f, h), spec, "rigid-body")
     measurements, legs = judge_analysis(analysis, proc.limits)
-    verdict = "FAIL" if any(m.outcome == "FAIL" for m in measurements) else "PASS"
+    verdict: Verdict = "FAIL" if any(m.outcome == "FAIL" for m in measurements) else "PASS"
     record = TestRecord(serial="SN-42", operator="browser test", started_utc="2026-12-12T00:00:00Z",
                         finished_utc="2026-12-12T00:05:00Z", software_version="test", procedure=str(proc.path),
                         procedure_sha256=proc.sha256, isolator="paper", variant="", formulation="rigid-body",
