@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.isobench-installed
 
-.PHONY: test demo bench lint install clean
+.PHONY: test test-fast demo bench lint install clean
 
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -18,8 +18,13 @@ lint: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 
+# Every test, the slow ones (campaigns, recordings, CLI runs of many seconds) included.
 test: lint
 	$(BIN)/pytest --strict-markers -q
+
+# The edit loop: every test not marked slow.
+test-fast: lint
+	$(BIN)/pytest --strict-markers -q -m "not slow"
 
 DEMO_DIR ?= out/demo
 
