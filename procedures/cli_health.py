@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -72,7 +73,7 @@ def _workers(n: int) -> int:
 
 
 def _replay(args: argparse.Namespace) -> list[dict[str, Any]]:
-    from procedures.flight_replay import progress_printer, replay_many
+    from procedures.flight_replay import replay_many
     from procedures.health_report import write_fleet_index
 
     summaries = replay_many(args.logs, args.flight, workers=_workers(args.workers), dask_address=args.dask,
@@ -80,6 +81,24 @@ def _replay(args: argparse.Namespace) -> list[dict[str, Any]]:
     if args.report:
         write_fleet_index(summaries, Path(args.report))
     return summaries
+
+
+def progress_printer(quiet: bool) -> Callable[[int, int], None] | None:
+    """A tqdm-style progress callback to stderr, or None when quiet or not a TTY."""
+    if quiet or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    bar = tqdm(total=0, file=sys.stderr, unit="log")
+
+    def update(done: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+        if done >= total:
+            bar.close()
+
+    return update
 
 
 def _code(summaries: list[dict[str, Any]]) -> int:

@@ -8,8 +8,6 @@ from its arrays.
 
 from __future__ import annotations
 
-import os
-import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -230,26 +228,3 @@ def diagnose_arrays(flight_sim: Any, flight: FlightConfig | None = None, with_tr
         ts = fl.tracks
         tracks = frequency_tracks(motion, fl.spec.isolator, fl.formulation, ts.window_s, ts.hop_s, ts.band_hz)
     return result, tracks
-
-
-def progress_printer(quiet: bool) -> Callable[[int, int], None] | None:
-    """A tqdm-style progress callback to stderr, or None when quiet or not a TTY."""
-    if quiet or not sys.stderr.isatty():
-        return None
-    from tqdm import tqdm
-
-    bar = tqdm(total=0, file=sys.stderr, unit="log")
-
-    def update(done: int, total: int) -> None:
-        bar.total = total
-        bar.n = done
-        bar.refresh()
-        if done >= total:
-            bar.close()
-
-    return update
-
-
-def cpu_count() -> int:
-    """Usable CPUs."""
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
