@@ -58,6 +58,7 @@ def test_simulate_writes_a_real_tlog(logs: dict[str, Path]) -> None:
     assert set(np.unique(idx.compid)) == {1, 154}
 
 
+@pytest.mark.slow
 def test_replay_json_events_and_report(capsys: pytest.CaptureFixture[str], logs: dict[str, Path],
                                        tmp_path: Path) -> None:
     rep = tmp_path / "report"
@@ -201,6 +202,7 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+@pytest.mark.slow
 def test_live_udp_prints_changes_and_sends_statustext(logs: dict[str, Path]) -> None:
     port = _free_port()
     env = dict(os.environ, PYTHONUNBUFFERED="1")

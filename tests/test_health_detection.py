@@ -37,6 +37,7 @@ def result_events(r: HealthResult) -> tuple[list[tuple[float, str, int | None]],
     return [(e.t_s, e.state, e.leg) for e in r.events], (r.final.state, r.final.leg)
 
 
+@pytest.mark.slow
 def test_every_leg_broken_and_degraded_array_path(flight: FlightConfig) -> None:
     outcomes: dict[str, list[tuple[bool, float | None, bool]]] = {"leg_broken": [], "leg_degraded": []}
     for leg in range(1, 9):
@@ -76,6 +77,7 @@ def test_detection_through_real_tlogs(flight: FlightConfig, tmp_path: Path) -> N
     assert sum(r[3] for r in rows) >= 0.95 * len(rows)
 
 
+@pytest.mark.slow
 def test_no_alarm_over_an_hour_of_intact_flight(flight: FlightConfig, tmp_path: Path) -> None:
     total = 0.0
     worst = 0.0

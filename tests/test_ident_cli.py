@@ -28,6 +28,7 @@ def leg6_uff(paper_spec: IsolatorSpec, tmp_path_factory: pytest.TempPathFactory)
     return path
 
 
+@pytest.mark.slow
 def test_modal_json(leg6_uff: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     assert main(["ident", "modal", str(leg6_uff), "--json", "--band", "1:50", "--max-order", "12",
                  "--plot", str(tmp_path)]) == 0
@@ -56,6 +57,7 @@ def test_update_json_flags_only_the_degraded_leg(leg6_uff: Path, capsys: pytest.
     assert "degraded by 40" in text and "identifiability" in text
 
 
+@pytest.mark.slow
 def test_compare_text_and_plots(leg6_uff: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     args = ["ident", "compare", str(leg6_uff), "--isolator", ISO, "--plot", str(tmp_path), "--max-order", "12"]
     assert main(args) == 0

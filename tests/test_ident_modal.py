@@ -20,6 +20,7 @@ def _noisy(h: np.ndarray, level: float, seed: int) -> np.ndarray:
     return h * (1 + level * (rng.standard_normal(h.shape) + 1j * rng.standard_normal(h.shape)) / np.sqrt(2))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("formulation", "seed"), [("rigid-body", 1), ("rigid-body", 2), ("paper", 3)])
 def test_poles_from_noisy_analytic_frf(paper_spec: IsolatorSpec, formulation: str, seed: int) -> None:
     """Every mode found, none spurious; pole frequency within 0.1 %, damping within 2 %."""

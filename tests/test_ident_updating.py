@@ -56,6 +56,7 @@ def test_identifiability_report_mirror_image_legs(paper_spec: IsolatorSpec) -> N
     assert ("k1", "k6") in pairs and ("k2", "k5") in pairs
 
 
+@pytest.mark.slow
 def test_paper_formulation_updating(paper_spec: IsolatorSpec) -> None:
     iso = paper_spec.isolator.with_degraded_leg(5, 0.6)
     h = model_transmissibility_at_payload_centre(iso, "paper", F)

@@ -100,6 +100,7 @@ def test_explicit_points_file(tmp_path: Path) -> None:
     assert load_isolator(path).isolator.n_legs == 8
 
 
+@pytest.mark.slow
 def test_environment_commands(tmp_path: Path) -> None:
     proc = run(["model", "optics", "--json"])
     assert proc.returncode == 0, proc.stderr
@@ -117,6 +118,7 @@ def test_environment_commands(tmp_path: Path) -> None:
     assert json.loads(proc.stdout)["dofs"][0]["static"] < 0 and (tmp_path / "wind.png").stat().st_size > 10_000
 
 
+@pytest.mark.slow
 def test_transmissibility_plot_and_csv(tmp_path: Path) -> None:
     png, csv = tmp_path / "h.png", tmp_path / "h.csv"
     proc = run(["model", "transmissibility", "--broken-leg", "6", "--overlay-intact", "--column", "Tx",

@@ -55,6 +55,7 @@ def test_psd_rms_for_both_interpolations(paper_spec: IsolatorSpec) -> None:
     assert psd.evaluate_g2_per_hz(np.array([5.0, 3000.0])).tolist() == [0.0, 0.0]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("formulation", ["paper", "rigid-body"])
 @pytest.mark.parametrize("broken", [None, 3, 6])
 def test_spectral_and_time_domain_random_responses_agree_within_3_percent(
