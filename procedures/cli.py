@@ -2,7 +2,12 @@
 
 Each command module exposes ``register(subparsers)``; the handlers it installs (``func`` default)
 take the parsed arguments and return the exit code.  Exit codes: 0 success / pass, 1 fail,
-2 bad input, 3 geometrically unstable or aborted.
+2 bad input, 3 geometrically unstable or aborted (docs/contracts.md).
+
+Start-up: every command family is registered for every invocation (``--help`` lists them all), so
+``register`` holds argparse definitions only and a command module imports nothing heavy at module
+level (numpy, scipy, matplotlib, python-can, the campaign machinery); the handlers import what they
+use.  ``tests/test_cli_startup.py`` checks that, ``benchmarks/bench_cli.py`` times it.
 """
 
 from __future__ import annotations
