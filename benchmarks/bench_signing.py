@@ -30,7 +30,8 @@ def run() -> list[BenchmarkResult]:
     from bench.sim.flight import FlightSimConfig, simulate_flight, write_flight_tlog
     from drivers.mavlink import read_tlog
     from drivers.mavlink.signing import SigningKey
-    from procedures.health import load_flight, replay_file
+    from procedures.flight_file import load_flight
+    from procedures.flight_replay import replay_file
 
     plain = load_flight()
     key = SigningKey(SECRET)

@@ -2,7 +2,12 @@
 
 Each command module exposes ``register(subparsers)``; the handlers it installs (``func`` default)
 take the parsed arguments and return the exit code.  Exit codes: 0 success / pass, 1 fail,
-2 bad input, 3 geometrically unstable or aborted.
+2 bad input, 3 geometrically unstable or aborted (docs/contracts.md).
+
+Start-up: every command family is registered for every invocation (``--help`` lists them all), so
+``register`` holds argparse definitions only and a command module imports nothing heavy at module
+level (numpy, scipy, matplotlib, python-can, the campaign machinery); the handlers import what they
+use.  ``tests/test_cli_startup.py`` checks that, ``benchmarks/bench_cli.py`` times it.
 """
 
 from __future__ import annotations
@@ -38,16 +43,28 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
+class _VersionAction(argparse.Action):
+    """``--version``: the installed package's version, looked up only when asked (importlib.metadata is slow)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS, help: str | None = None) -> None:
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, help=help)
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: object,
+                 option_string: str | None = None) -> None:
+        from importlib.metadata import PackageNotFoundError, version
+
+        try:
+            ver = version("isobench")
+        except PackageNotFoundError:  # pragma: no cover - running from a source tree
+            ver = "unknown"
+        print(f"isobench {ver}")  # stdout, as argparse's own "version" action
+        parser.exit(EXIT_OK)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The full argument parser with every available command family."""
     parser = _Parser(prog="isobench", description="Test bench and identification suite for 6-DOF isolators")
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        ver = version("isobench")
-    except PackageNotFoundError:  # pragma: no cover - running from a source tree
-        ver = "unknown"
-    parser.add_argument("--version", action="version", version=f"isobench {ver}")
+    parser.add_argument("--version", action=_VersionAction, help="show the version and exit")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMAND_MODULES:
         try:

@@ -5,14 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from procedures.campaign import (
-    REPORT_FILE,
-    continue_campaign,
-    rerender_report,
-    start_campaign,
-)
-from procedures.campaign_results import read_analysis
 from procedures.cli_keys import (
     add_sign_options,
     check_sign_key,
@@ -20,7 +14,9 @@ from procedures.cli_keys import (
     sign_after_campaign,
     warn_stale_signature,
 )
-from procedures.test_record import TestRecord
+
+if TYPE_CHECKING:
+    from procedures.test_record import TestRecord
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -55,6 +51,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _summary(record: TestRecord, directory: Path) -> None:
+    from procedures.campaign import REPORT_FILE
+    from procedures.campaign_results import read_analysis
+
     print(f"verdict: {record.verdict}" + (f" ({record.abort_reason})" if record.abort_reason else ""))
     if (directory / "analysis.json").is_file() and record.verdict != "ABORTED":
         a = read_analysis(directory / "analysis.json")
@@ -76,6 +75,8 @@ def _summary(record: TestRecord, directory: Path) -> None:
 
 def run_campaign(args: argparse.Namespace) -> int:
     """``isobench campaign run``."""
+    from procedures.campaign import continue_campaign, start_campaign
+
     simulate = bool(args.sim) or args.bench is None
     check_sign_key(args.sign_key)  # a bad key is refused before anything runs
     out = start_campaign(args.procedure, args.output, simulate=simulate, bench=args.bench, faults=args.fault,
@@ -90,6 +91,8 @@ def run_campaign(args: argparse.Namespace) -> int:
 
 def resume_campaign(args: argparse.Namespace) -> int:
     """``isobench campaign resume``."""
+    from procedures.campaign import continue_campaign
+
     plan = plan_signing(args.directory, args.sign_key, args.signer)
     record = continue_campaign(args.directory, progress=None if not args.quiet else False)
     _summary(record, args.directory)
@@ -99,6 +102,8 @@ def resume_campaign(args: argparse.Namespace) -> int:
 
 def report(args: argparse.Namespace) -> int:
     """``isobench report``."""
+    from procedures.campaign import rerender_report
+
     path = rerender_report(args.directory)
     warn_stale_signature(args.directory, "sign again with 'isobench campaign resume DIR --sign-key FILE'")
     print(path, file=sys.stdout)

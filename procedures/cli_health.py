@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -74,13 +75,32 @@ def _workers(n: int) -> int:
 
 
 def _replay(args: argparse.Namespace) -> list[dict[str, Any]]:
-    from procedures.health import progress_printer, replay_many, write_fleet_index
+    from procedures.flight_replay import replay_many
+    from procedures.health_report import write_fleet_index
 
     summaries = replay_many(args.logs, args.flight, workers=_workers(args.workers), dask_address=args.dask,
                             report_dir=args.report, progress=progress_printer(args.quiet))
     if args.report:
         write_fleet_index(summaries, Path(args.report))
     return summaries
+
+
+def progress_printer(quiet: bool) -> Callable[[int, int], None] | None:
+    """A tqdm-style progress callback to stderr, or None when quiet or not a TTY."""
+    if quiet or not sys.stderr.isatty():
+        return None
+    from tqdm import tqdm
+
+    bar = tqdm(total=0, file=sys.stderr, unit="log")
+
+    def update(done: int, total: int) -> None:
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+        if done >= total:
+            bar.close()
+
+    return update
 
 
 def _code(summaries: list[dict[str, Any]]) -> int:
@@ -141,7 +161,8 @@ def cmd_fleet(args: argparse.Namespace) -> int:
 def cmd_live(args: argparse.Namespace) -> int:
     """``isobench health live``."""
     from procedures.exposure import exposure_warning
-    from procedures.health import live_monitor, load_flight
+    from procedures.flight_file import load_flight
+    from procedures.flight_live import live_monitor
 
     flight = load_flight(args.flight)
 
@@ -166,7 +187,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     """``isobench health simulate``."""
     from bench.faults import FLIGHT, leg_faults, parse_faults
     from bench.sim.flight import FlightSimConfig, ImuModel, simulate_flight, write_flight_tlog
-    from procedures.health import load_flight
+    from procedures.flight_file import load_flight
 
     flight = load_flight(args.flight)
     faults = leg_faults(parse_faults(args.fault, FLIGHT, flight.spec.isolator.n_legs))

@@ -12,22 +12,16 @@ import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-from tqdm import tqdm
-
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
-from ident.identification.comparison import (
-    compare_formulations,
-    model_shapes_at_payload_centre,
-    model_transmissibility_at_payload_centre,
-)
-from ident.identification.frf.types import MeasuredFRF
-from ident.identification.modal.estimate import ModalEstimate, estimate_modes, real_shape
-from ident.identification.uff import read_uff, write_csv, write_uff
-from ident.identification.updating import BROKEN_BELOW, DEGRADED_BELOW, update_legs
-from ident.model.formulation import DEFAULT_FORMULATION, FORMULATIONS
-from ident.model.isolator_file import IsolatorSpec, load_isolator
+from ident.model.choices import DEFAULT_FORMULATION, FORMULATIONS
+
+if TYPE_CHECKING:
+    import numpy as np
+
+    from ident.identification.frf.types import MeasuredFRF
+    from ident.identification.modal.estimate import ModalEstimate
+    from ident.model.isolator_file import IsolatorSpec
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -58,6 +52,8 @@ def _is_mcap(path: Path) -> bool:
 def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = True,
              bandwidth_hz: float = 1.0, sweep_method: str = "fft") -> tuple[MeasuredFRF, list[Any]]:
     """The FRF matrix of FILE...: a UFF file, or MCAP recordings (analysed)."""
+    from ident.identification.uff import read_uff
+
     paths = [Path(f) for f in files]
     for p in paths:
         if not p.is_file():
@@ -71,6 +67,8 @@ def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = T
     if len(mcaps) != len(paths):
         bad = next(p for p in paths if p not in mcaps)
         raise InputError(f"{bad}: not an MCAP recording (mixing UFF and MCAP files is not supported)")
+    from tqdm import tqdm
+
     from bench.recording.analysis import frf_from_recordings
 
     show = not quiet and sys.stderr.isatty()
@@ -82,6 +80,8 @@ def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = T
 
 
 def _spec(args: argparse.Namespace) -> IsolatorSpec:
+    from ident.model.isolator_file import load_isolator
+
     if getattr(args, "isolator", None):
         return load_isolator(args.isolator)
     mcaps = [f for f in args.files if _is_mcap(Path(f))]
@@ -104,10 +104,14 @@ def _diagonal(frf: MeasuredFRF) -> list[tuple[int, int]]:
 
 
 def _label_weights(spec: IsolatorSpec) -> np.ndarray:
+    import numpy as np
+
     return np.diag(spec.isolator.mass.mass_matrix(np.zeros(3))).copy()
 
 
 def _estimate(args: argparse.Namespace) -> tuple[ModalEstimate, MeasuredFRF, IsolatorSpec]:
+    from ident.identification.modal import estimate_modes
+
     band = _band(args.band)
     frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method)
     spec = _spec(args)
@@ -117,6 +121,8 @@ def _estimate(args: argparse.Namespace) -> tuple[ModalEstimate, MeasuredFRF, Iso
 
 def run_modal(args: argparse.Namespace) -> int:
     """``isobench ident modal``."""
+    from ident.identification.modal import real_shape
+
     est, frf, spec = _estimate(args)
     if args.plot:
         from ident.identification.modal.peaks import cmif
@@ -146,6 +152,9 @@ def run_modal(args: argparse.Namespace) -> int:
 
 def run_update(args: argparse.Namespace) -> int:
     """``isobench ident update``."""
+    from ident.identification.updating import BROKEN_BELOW, DEGRADED_BELOW, update_legs
+    from ident.model.isolator_file import load_isolator
+
     band = _band(args.band)
     frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method)
     spec = load_isolator(args.isolator)
@@ -171,6 +180,12 @@ def run_update(args: argparse.Namespace) -> int:
 
 def run_compare(args: argparse.Namespace) -> int:
     """``isobench ident compare``."""
+    from ident.identification.comparison import (
+        compare_formulations,
+        model_shapes_at_payload_centre,
+        model_transmissibility_at_payload_centre,
+    )
+
     est, frf, spec = _estimate(args)
     cmp = compare_formulations(est, spec.isolator, frf)
     if args.plot:
@@ -203,6 +218,8 @@ def run_compare(args: argparse.Namespace) -> int:
 
 def run_frf(args: argparse.Namespace) -> int:
     """``isobench ident frf``."""
+    from ident.identification.uff import write_csv, write_uff
+
     frf, _ = load_frf(args.files, _band(args.band), args.quiet, args.bandwidth, args.sweep_method)
     if args.output is None and args.csv is None:
         raise InputError("ident frf: give -o FRF.uff and/or --csv FILE")

@@ -16,7 +16,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mav2
 
 from drivers.mavlink.framing import scan_tlog
 from procedures.cli import main
-from procedures.health import NO_STREAM, load_flight, replay_many
+from procedures.flight_file import load_flight
+from procedures.flight_replay import NO_STREAM, replay_many
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -57,6 +58,7 @@ def test_simulate_writes_a_real_tlog(logs: dict[str, Path]) -> None:
     assert set(np.unique(idx.compid)) == {1, 154}
 
 
+@pytest.mark.slow
 def test_replay_json_events_and_report(capsys: pytest.CaptureFixture[str], logs: dict[str, Path],
                                        tmp_path: Path) -> None:
     rep = tmp_path / "report"
@@ -200,6 +202,7 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+@pytest.mark.slow
 def test_live_udp_prints_changes_and_sends_statustext(logs: dict[str, Path]) -> None:
     port = _free_port()
     env = dict(os.environ, PYTHONUNBUFFERED="1")
@@ -222,7 +225,7 @@ def test_live_udp_prints_changes_and_sends_statustext(logs: dict[str, Path]) -> 
             time.sleep(max(0.0, t0 + (i + 20) / 400 / 8 - time.monotonic()))
         sender.settimeout(5.0)
         parser = mav2.MAVLink(None)
-        texts = []
+        texts: list[str] = []
         deadline = time.monotonic() + 5
         while time.monotonic() < deadline and not texts:
             try:

@@ -67,7 +67,7 @@ def test_geometrically_unstable_hypothesis_is_reported() -> None:
 
     layout = grouped_layout(n_groups=3, base_radius=0.5, payload_radius=0.44, height=0.1,
                             payload_angle_rad=np.radians(35), base_angle_rad=np.radians(20))
-    iso = Isolator(layout=layout, stiffness=17000.0, damping=120.0,
+    iso = Isolator(layout=layout, stiffness=np.full(layout.n_legs, 17000.0), damping=np.full(layout.n_legs, 120.0),
                    mass=MassProperties(mass=25.0, com=np.array([0, 0, 0.1]), inertia_com=np.diag([0.5, 0.5, 0.3])))
     with pytest.raises(GeometricallyUnstable):
         steady_filter(iso, hypothesis_set(6)[1], "rigid-body", 1 / 200,
@@ -132,7 +132,8 @@ def test_alignment_and_kinematics_with_offset_rotated_imus(paper_spec: IsolatorS
 def test_long_flights_in_pieces_equal_one_piece(paper_spec: IsolatorSpec, monkeypatch: pytest.MonkeyPatch) -> None:
     import ident.health.diagnosis as diag
     from bench.faults import LegFault
-    from procedures.health import diagnose_arrays, load_flight
+    from procedures.flight_file import load_flight
+    from procedures.flight_replay import diagnose_arrays
 
     flight = load_flight()
     fault = LegFault.stiffness_fault(4, 0.5, 60.0)

@@ -11,13 +11,14 @@ import pytest
 from ident.identification.comparison import model_transmissibility_at_payload_centre
 from ident.identification.frf.types import MeasuredFRF
 from ident.identification.uff import write_uff
+from ident.model.isolator_file import IsolatorSpec
 from procedures.cli import main
 
 ISO = str(Path(__file__).resolve().parent.parent / "procedures" / "isolators" / "paper.toml")
 
 
 @pytest.fixture(scope="module")
-def leg6_uff(paper_spec, tmp_path_factory: pytest.TempPathFactory) -> Path:  # type: ignore[no-untyped-def]
+def leg6_uff(paper_spec: IsolatorSpec, tmp_path_factory: pytest.TempPathFactory) -> Path:
     f = np.linspace(0.5, 60.0, 500)
     h = model_transmissibility_at_payload_centre(paper_spec.isolator.with_degraded_leg(6, 0.6), "rigid-body", f)
     rng = np.random.default_rng(8)
@@ -27,6 +28,7 @@ def leg6_uff(paper_spec, tmp_path_factory: pytest.TempPathFactory) -> Path:  # t
     return path
 
 
+@pytest.mark.slow
 def test_modal_json(leg6_uff: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     assert main(["ident", "modal", str(leg6_uff), "--json", "--band", "1:50", "--max-order", "12",
                  "--plot", str(tmp_path)]) == 0
@@ -55,6 +57,7 @@ def test_update_json_flags_only_the_degraded_leg(leg6_uff: Path, capsys: pytest.
     assert "degraded by 40" in text and "identifiability" in text
 
 
+@pytest.mark.slow
 def test_compare_text_and_plots(leg6_uff: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     args = ["ident", "compare", str(leg6_uff), "--isolator", ISO, "--plot", str(tmp_path), "--max-order", "12"]
     assert main(args) == 0

@@ -28,7 +28,8 @@ from drivers.mavlink.signing import (
 )
 from procedures.cli import main
 from procedures.exposure import exposure_warning, is_loopback
-from procedures.health import default_flight_path, load_flight, replay_file
+from procedures.flight_file import default_flight_path, load_flight
+from procedures.flight_replay import replay_file
 
 SECRET = bytes(range(32))
 WRONG = bytes(range(100, 132))

@@ -392,7 +392,8 @@ def test_airframe_resampling_keeps_the_band_and_removes_what_would_alias() -> No
 def test_dataflash_replay_names_the_broken_leg(tmp_path: Path) -> None:
     from bench.faults import LegFault
     from bench.sim.flight import FlightSimConfig, simulate_flight, write_flight_tlog
-    from procedures.health import analyse_log, load_flight
+    from procedures.flight_file import load_flight
+    from procedures.flight_replay import analyse_log
 
     flight = load_flight()
     fault = LegFault.stiffness_fault(3, 0.0, 5.0)
@@ -446,7 +447,8 @@ def test_ulog_replay_names_the_broken_leg(shared_data: Path, tmp_path: Path) -> 
     """A simulated flight's two IMUs added to a real ULog as sensor_combined instances 1 and 2."""
     from bench.faults import LegFault
     from bench.sim.flight import FlightSimConfig, simulate_flight
-    from procedures.health import analyse_log, load_flight
+    from procedures.flight_file import load_flight
+    from procedures.flight_replay import analyse_log
 
     flight = load_flight()
     sim = simulate_flight(flight.spec, FlightSimConfig(duration_s=14.0, seed=52,

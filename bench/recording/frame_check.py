@@ -5,12 +5,15 @@ from __future__ import annotations
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
-import can
 import numpy as np
 
 from bench.recording.reader import Recording, concat_blocks
 from drivers.samples import SampleBlock
+
+if TYPE_CHECKING:
+    import can  # only in annotations: python-can costs ~0.1 s to import (isobench record info)
 
 
 @dataclass(frozen=True)
@@ -35,7 +38,7 @@ class FrameCheck:
     mismatches: tuple[str, ...]
 
 
-FrameDecoder = Callable[[Iterable[can.Message]], Iterable[SampleBlock]]
+FrameDecoder = Callable[[Iterable["can.Message"]], Iterable[SampleBlock]]
 
 
 def verify_raw_frames(recording: Recording, decode: FrameDecoder) -> FrameCheck:

@@ -11,9 +11,8 @@ import json
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import can
 import numpy as np
 from numpy.typing import NDArray
 
@@ -36,6 +35,9 @@ from bench.recording.schemas import (
     decode_samples_json,
 )
 from drivers.samples import SampleBlock
+
+if TYPE_CHECKING:
+    import can  # only in annotations: python-can costs ~0.1 s to import (isobench record info)
 
 
 @dataclass(frozen=True)

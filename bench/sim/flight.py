@@ -34,11 +34,11 @@ from typing import TYPE_CHECKING, BinaryIO
 import numpy as np
 from numpy.typing import NDArray
 from scipy.signal import resample_poly
+from threadpoolctl import threadpool_limits
 
 from bench.errors import BenchError
 from bench.faults import FLIGHT, LegFault, check_faults
 from drivers.mavlink.writer import TlogWriter
-from ident.health.blas import single_threaded_blas
 from ident.health.model import foh_discretise, modal_recursion, relative_model
 from ident.linalg import FloatArray
 from ident.model.formulation import system_matrices
@@ -293,7 +293,7 @@ def simulate_flight(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isola
     bench.faults.FaultSpecError
         A fault a flight does not take, or a leg the isolator does not have.
     """
-    with single_threaded_blas():
+    with threadpool_limits(limits=1, user_api="blas"):
         return _simulate(spec, config, isolator)
 
 
