@@ -110,7 +110,7 @@ def _label_weights(spec: IsolatorSpec) -> np.ndarray:
 
 
 def _estimate(args: argparse.Namespace) -> tuple[ModalEstimate, MeasuredFRF, IsolatorSpec]:
-    from ident.identification.modal import estimate_modes
+    from ident.identification.modal.estimate import estimate_modes
 
     band = _band(args.band)
     frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method)
@@ -121,7 +121,7 @@ def _estimate(args: argparse.Namespace) -> tuple[ModalEstimate, MeasuredFRF, Iso
 
 def run_modal(args: argparse.Namespace) -> int:
     """``isobench ident modal``."""
-    from ident.identification.modal import real_shape
+    from ident.identification.modal.estimate import real_shape
 
     est, frf, spec = _estimate(args)
     if args.plot:

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from ident.identification.comparison import model_transmissibility_at_payload_centre
-from ident.identification.frf import MeasuredFRF
+from ident.identification.frf.types import MeasuredFRF
 from ident.identification.uff import write_uff
 from ident.model.isolator_file import IsolatorSpec
 from procedures.cli import main

@@ -102,7 +102,7 @@ def test_peak_picking_cross_check(paper_spec: IsolatorSpec) -> None:
     assert abs(peaks[0].damping_ratio / tz.damping_ratio - 1) < 0.3
 
 
-def test_full_matrix_modes_come_from_the_structured_fit(paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_full_matrix_modes_come_from_the_structured_fit(paper_spec: IsolatorSpec) -> None:
     """Full 6×6: the reported poles are the second-order fit's; pLSCF gives the diagram and n_orders."""
     sm = system_matrices(paper_spec.isolator, "rigid-body")
     f = np.linspace(0.5, 60.0, 400)
@@ -120,7 +120,7 @@ def test_full_matrix_modes_come_from_the_structured_fit(paper_spec) -> None:  # 
     assert '"std_damping": null' not in js
 
 
-def test_unknown_uncertainties_are_nan_and_null_in_json(paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_unknown_uncertainties_are_nan_and_null_in_json(paper_spec: IsolatorSpec) -> None:
     """Without refinement the pole standard deviations are not estimated: NaN, null in JSON, never 0."""
     sm = system_matrices(paper_spec.isolator, "rigid-body")
     f = np.linspace(0.5, 60.0, 600)
@@ -134,7 +134,7 @@ def test_unknown_uncertainties_are_nan_and_null_in_json(paper_spec) -> None:  # 
     assert all(isinstance(m["damped_hz"], float) for m in modes)
 
 
-def test_second_order_jacobian_operator_matches_finite_differences(paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_second_order_jacobian_operator_matches_finite_differences(paper_spec: IsolatorSpec) -> None:
     """The matrix-free Jacobian of the structured fit: J v against a central difference, and Jᵀ its adjoint."""
     from ident.identification.modal.second_order import _WeightedResidual
 

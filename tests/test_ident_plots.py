@@ -15,6 +15,7 @@ from ident.identification.modal.estimate import estimate_modes
 from ident.identification.modal.peaks import cmif
 from ident.identification.modal.plscf import StabilizationPoints
 from ident.model.formulation import system_matrices
+from ident.model.isolator_file import IsolatorSpec
 from ident.model.transmissibility import transmissibility_response
 from ident.plots.modal_plots import plot_frf_overlay, plot_mac, plot_stabilization
 
@@ -29,7 +30,7 @@ def test_importing_the_plot_modules_leaves_the_backend_alone() -> None:
     assert out.stdout.split() == ["svg", "False"]
 
 
-def test_stabilization_plot_from_a_live_estimate_and_from_stored_points(paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_stabilization_plot_from_a_live_estimate_and_from_stored_points(paper_spec: IsolatorSpec) -> None:
     sm = system_matrices(paper_spec.isolator, "rigid-body")
     f = np.linspace(0.5, 40.0, 300)
     frf = MeasuredFRF(f, transmissibility_response(sm, f).matrix)
@@ -43,7 +44,7 @@ def test_stabilization_plot_from_a_live_estimate_and_from_stored_points(paper_sp
         fig = plot_stabilization(p, f, cmif(frf), marks)
         assert isinstance(fig, Figure)
         ax = fig.axes[0]
-        assert sum(len(c.get_offsets()) for c in ax.collections) > 0  # poles drawn
+        assert sum(np.asarray(c.get_offsets()).shape[0] for c in ax.collections) > 0  # poles drawn
         assert sorted(t.get_text() for t in ax.texts) == sorted(DOF_NAMES)  # every mode marked
 
 

@@ -90,7 +90,7 @@ def test_comparison_picks_the_generating_formulation(paper_spec: IsolatorSpec, t
     assert "better: " + truth in text and "rel. error" in text
 
 
-def test_unfitted_damping_has_unknown_uncertainty(paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_unfitted_damping_has_unknown_uncertainty(paper_spec: IsolatorSpec) -> None:
     """Dampers held at nominal are an assumption: their standard deviation is NaN (null in JSON), not 0."""
     h = _noisy(model_transmissibility_at_payload_centre(paper_spec.isolator, "rigid-body", F), 13)
     res = update_legs(MeasuredFRF(F, h), paper_spec.isolator, fit_damping=False)
@@ -102,7 +102,7 @@ def test_unfitted_damping_has_unknown_uncertainty(paper_spec) -> None:  # type: 
     assert all(v.damping_ratio_std > 0 for v in fitted.legs)
 
 
-def test_bounded_fit_stops_at_the_bound_for_a_missing_leg(paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_bounded_fit_stops_at_the_bound_for_a_missing_leg(paper_spec: IsolatorSpec) -> None:
     """A leg with no stiffness at all: the fit stays inside [10⁻³, 3] k⁰ and says broken."""
     iso = paper_spec.isolator.with_broken_leg(4)
     h = _noisy(model_transmissibility_at_payload_centre(iso, "rigid-body", F), 14)

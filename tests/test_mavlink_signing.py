@@ -11,6 +11,7 @@ import socket
 import time
 import types
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -36,7 +37,7 @@ WRONG = bytes(range(100, 132))
 DURATION_S = 14.0
 
 
-def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+def run(capsys: pytest.CaptureFixture[str], *argv: object) -> tuple[int, str, str]:
     code = main([str(a) for a in argv])
     out, err = capsys.readouterr()
     return code, out, err
@@ -142,7 +143,7 @@ def test_a_forged_frame_does_not_lock_out_the_genuine_stream() -> None:
 
 
 @pytest.fixture(scope="module")
-def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
+def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """Signed flights (key SECRET, link 0) and spoofers' flights, written by ``health simulate``.
 
     The spoofers fly the same vehicle id, components and clocks with another seed: unsigned, or signed with
@@ -155,7 +156,7 @@ def flights(tmp_path_factory: pytest.TempPathFactory) -> dict[str, object]:
     flight_path = _flight_file(d, 'key_file = "vehicle.key"')
     files = {"signed": flight_path, "wrong": _flight_file(d / "spoofer", 'key_file = "wrong.key"\nlink_id = 1'),
              "unsigned": default_flight_path()}
-    out: dict[str, object] = {"dir": d, "flight_path": flight_path, "flight": load_flight(flight_path)}
+    out: dict[str, Any] = {"dir": d, "flight_path": flight_path, "flight": load_flight(flight_path)}
     broken = ["--fault", "broken-leg:3@6"]
     plans = {"broken": (broken, 11, "signed"), "intact": ([], 12, "signed"),
              "spoof_intact_unsigned": ([], 21, "unsigned"), "spoof_intact_wrong": ([], 22, "wrong"),
@@ -188,7 +189,7 @@ def _interleave(target: Path, *sources: Path) -> Path:
     return target
 
 
-def test_pymavlink_accepts_the_simulated_signatures(flights: dict[str, object]) -> None:
+def test_pymavlink_accepts_the_simulated_signatures(flights: dict[str, Any]) -> None:
     path = flights["broken"]
     conn = mavutil.mavlink_connection(str(path))
     conn.setup_signing(SECRET, sign_outgoing=False, initial_timestamp=0)
@@ -210,7 +211,7 @@ def test_pymavlink_accepts_the_simulated_signatures(flights: dict[str, object]) 
     assert kinds == {"BAD_DATA"}
 
 
-def test_spoofer_cannot_hide_a_broken_leg(flights: dict[str, object]) -> None:
+def test_spoofer_cannot_hide_a_broken_leg(flights: dict[str, Any]) -> None:
     d = flights["dir"]
     wrong = Path(flights["spoof_intact_wrong"]).read_bytes()
     index = scan_tlog(wrong)
@@ -235,7 +236,7 @@ def test_spoofer_cannot_hide_a_broken_leg(flights: dict[str, object]) -> None:
     assert unsigned_view["streams"]["base"]["samples"] > 2.9 * res["streams"]["base"]["samples"]
 
 
-def test_spoofed_broken_leg_raises_no_alarm(flights: dict[str, object]) -> None:
+def test_spoofed_broken_leg_raises_no_alarm(flights: dict[str, Any]) -> None:
     d = flights["dir"]
     mixed = _interleave(d / "intact_spoofed.tlog", flights["intact"], flights["spoof_broken_unsigned"],
                         flights["spoof_broken_wrong"])
@@ -247,7 +248,7 @@ def test_spoofed_broken_leg_raises_no_alarm(flights: dict[str, object]) -> None:
     assert sig["bad_signature"] == flights["spoof_broken_wrong_frames"]
 
 
-def test_cli_simulate_signed_and_replay(capsys: pytest.CaptureFixture[str], flights: dict[str, object],
+def test_cli_simulate_signed_and_replay(capsys: pytest.CaptureFixture[str], flights: dict[str, Any],
                                         tmp_path: Path) -> None:
     key = _private(tmp_path / "k.bin", SECRET)
     tlog = tmp_path / "signed.tlog"

@@ -17,6 +17,7 @@ from pyulog import ULog
 
 from drivers.mavlink.errors import TelemetryConfigError, TelemetryError
 from drivers.mavlink.streams import build_stream
+from drivers.mavlink.tlog import TelemetryLog
 from drivers.onboard import (
     ACC,
     FRD_TO_ISOLATOR,
@@ -26,6 +27,7 @@ from drivers.onboard import (
     DataFlashFormat,
     DataFlashWriter,
     NotAFlightLog,
+    OnboardCounts,
     OnboardImu,
     OnboardSelection,
     SensorSource,
@@ -46,6 +48,12 @@ ULOGS = {"sample.ulg": 247.8, "sample_px4_events.ulg": 250.0}  # mean sensor_com
 TLOGS = ("small.tlog", "ardusub_crc_failures.tlog", "vtol.tlog")
 JPEG = b"\xff\xd8\xff\xe0\x00\x10JFIF\x00\x01\x01\x00\x00\x01\x00\x01\x00\x00" + bytes(range(256)) * 40
 START_US = 7_000_000
+
+
+def _onboard(log: TelemetryLog) -> OnboardCounts:
+    """The counts of an onboard log (ULog or DataFlash), with their extra fields."""
+    assert isinstance(log.counts, OnboardCounts)
+    return log.counts
 
 
 def ulog_path(shared_data: Path, name: str) -> Path:
@@ -77,15 +85,15 @@ def test_ulog_sensor_combined_is_pyulogs_data(shared_data: Path, name: str) -> N
     assert len(s.gaps) == int((steps > 1.5 * np.median(steps)).sum())
     assert s.duplicates == 0 and s.out_of_order == 0
     assert s.time_s[0] > 0  # the header time precedes every data message
-    assert log.counts.dropouts == len(ref.dropouts)
-    assert log.counts.dropout_s == pytest.approx(sum(x.duration for x in ref.dropouts) * 1e-3)
+    assert _onboard(log).dropouts == len(ref.dropouts)
+    assert _onboard(log).dropout_s == pytest.approx(sum(x.duration for x in ref.dropouts) * 1e-3)
     assert log.duration_s == pytest.approx((ref.last_timestamp - ref.start_timestamp) * 1e-6)
-    assert log.counts.to_json()["format"] == "ulog" and not log.counts.corrupt
+    assert log.counts.to_json()["format"] == "ulog" and not _onboard(log).corrupt
 
 
 def test_ulog_dropouts_and_gaps_of_sample_ulg(shared_data: Path) -> None:
     log = read_ulog(ulog_path(shared_data, "sample.ulg"))
-    assert log.counts.dropouts == 4 and log.counts.dropout_s == pytest.approx(0.119)
+    assert _onboard(log).dropouts == 4 and _onboard(log).dropout_s == pytest.approx(0.119)
     s = log.streams["base"]
     assert len(s.gaps) == 8 and s.lost == 51
     assert log.missing(("base", "payload")) == ("payload",)  # default payload = sensor_combined[1]: absent
@@ -116,7 +124,7 @@ def test_ulog_reading_faults(shared_data: Path, capsys: pytest.CaptureFixture[st
     half = read_ulog(raw[: len(raw) // 2])  # a cut file reads as far as it goes
     assert 8000 < len(half.streams["base"]) < 9000
     damaged = read_ulog(raw[: len(raw) // 2] + bytes(range(256)) * 8 + raw[len(raw) // 2:])
-    assert damaged.counts.corrupt and len(damaged.streams["base"]) > 16_900
+    assert _onboard(damaged).corrupt and len(damaged.streams["base"]) > 16_900
     assert capsys.readouterr().out == ""  # pyulog's warnings never reach stdout
     with pytest.raises(TelemetryError, match="not a readable PX4 ULog"):
         read_ulog(JPEG)
@@ -160,7 +168,7 @@ def test_dataflash_written_then_read_exactly(written_bin: tuple[Path, dict]) -> 
         np.testing.assert_array_equal(s.accel, acc.astype(np.float32).astype(np.float64))
         np.testing.assert_array_equal(s.gyro, gyr.astype(np.float32).astype(np.float64))
         assert s.imu_id == k and s.rate_hz == pytest.approx(400.0) and not s.gaps
-    c = log.counts
+    c = _onboard(log)
     assert c.sources["IMU"] == 4800 and c.sources["FMT"] == 5  # FMT, UNIT, MULT, FMTU, IMU
     assert c.frames == sum(c.sources.values()) and c.bytes == len(raw)
     assert c.bad_bytes == 0 and not c.truncated and not c.corrupt and c.unknown_messages == 0
@@ -191,10 +199,10 @@ def test_dataflash_old_names_and_batch_messages(tmp_path: Path) -> None:
     old2 = DataFlashFormat(141, "IMU2", old.format, old.columns)
     path = tmp_path / "old.bin"
     with DataFlashWriter(path, (old, old2), units=False) as w:
-        for fmt, k in ((old, 0), (old2, 1)):
+        for record_format, k in ((old, 0), (old2, 1)):
             cols = imu_block(k, *imus[k], START_US)
             del cols["I"]
-            w.write_rows(fmt.name, cols)
+            w.write_rows(record_format.name, cols)
     log = read_dataflash(path)
     for role, k in (("base", 0), ("payload", 1)):
         np.testing.assert_array_equal(log.streams[role].accel, imus[k][1].astype(np.float32).astype(np.float64))
@@ -232,7 +240,7 @@ def test_dataflash_damage_is_counted(written_bin: tuple[Path, dict], tmp_path: P
     for name, data in cases.items():
         p = tmp_path / f"{name}.bin"
         p.write_bytes(data)
-        logs[name] = read_dataflash(p).counts
+        logs[name] = _onboard(read_dataflash(p))
     assert logs["zeros"].bad_bytes == 500 and logs["zeros"].corrupt and logs["zeros"].sources["IMU"] == 4800
     assert logs["cut"].truncated and logs["cut"].bad_bytes == IMU.length - 10 and not logs["cut"].corrupt
     assert logs["cut"].sources["IMU"] == 4799

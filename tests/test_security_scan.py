@@ -40,7 +40,7 @@ def test_no_input_is_executed() -> None:
             elif isinstance(node, ast.ImportFrom) and node.module:
                 names = [node.module.split(".")[0]]
             if FORBIDDEN_MODULES & set(names):
-                found.append(f"{path.relative_to(ROOT)}:{node.lineno}: imports {names}")
+                found.append(f"{path.relative_to(ROOT)}:{getattr(node, 'lineno', 0)}: imports {names}")
             if isinstance(node, ast.Call) and isinstance(node.func, ast.Name) and node.func.id in FORBIDDEN_CALLS:
                 found.append(f"{path.relative_to(ROOT)}:{node.lineno}: calls {node.func.id}")
             if isinstance(node, ast.keyword) and node.arg == "allow_pickle":
