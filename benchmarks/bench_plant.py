@@ -14,7 +14,6 @@ import time
 
 import numpy as np
 
-import bench.sim.plant as plant_mod
 from bench.sim.excitation import SineSweep
 from bench.sim.plant import IsolatorPlant
 from bench.sim.sensors import SensorSpec, SimulatedSensor, base_platform_motion, sample_group
@@ -72,12 +71,7 @@ def run() -> list[BenchmarkResult]:
             pl.advance(p[lo:lo + BLOCK], v[lo:lo + BLOCK])
 
     def direct() -> None:
-        limit = plant_mod.MODAL_CONDITION_LIMIT
-        plant_mod.MODAL_CONDITION_LIMIT = 0.0
-        try:
-            pl = IsolatorPlant(sm, DT)
-        finally:
-            plant_mod.MODAL_CONDITION_LIMIT = limit
+        pl = IsolatorPlant(sm, DT, modal=False)
         for lo in range(0, n, BLOCK):
             pl.advance(p[lo:lo + BLOCK], v[lo:lo + BLOCK])
 

@@ -11,17 +11,6 @@ FloatArray = NDArray[np.floating[Any]]
 ComplexArray = NDArray[np.complexfloating[Any, Any]]
 
 
-def skew(v: FloatArray) -> FloatArray:
-    """Cross-product matrix S(v), such that ``skew(v) @ x == np.cross(v, x)``.
-
-    Parameters
-    ----------
-    v : (3,) array
-    """
-    x, y, z = (float(a) for a in v)
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
 def rotation_z(angle_rad: float) -> FloatArray:
     """Rotation matrix (3, 3) about +Z by ``angle_rad`` (counter-clockwise seen from +Z)."""
     c, s = np.cos(angle_rad), np.sin(angle_rad)

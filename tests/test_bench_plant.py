@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-import bench.sim.plant as plant_mod
-from bench.sim.plant import IsolatorPlant, base_twist_about_reference, shift_twist
+from bench.sim.plant import IsolatorPlant
 from ident.dof import DOF_NAMES
 from ident.errors import GeometricallyUnstable
+from ident.kinematics.frames import base_centre_to_reference, shift_twist
 from ident.model.formulation import system_matrices
 from ident.model.modes import modal_analysis
 from ident.model.transmissibility import transmissibility_response
@@ -115,14 +115,13 @@ def test_result_independent_of_block_size(paper_spec, hold):
     assert np.array_equal(np.concatenate([x.time_s for x in parts]), whole.time_s)
 
 
-def test_direct_recursion_matches_modal(paper_spec, monkeypatch):
+def test_direct_recursion_matches_modal(paper_spec):
     sm = system_matrices(paper_spec.isolator.with_degraded_leg(3, 0.6))
     rng = np.random.default_rng(2)
     p = rng.standard_normal((3000, 6)) * 1e-4
     v = rng.standard_normal((3000, 6)) * 1e-2
     modal = IsolatorPlant(sm, DT)
-    monkeypatch.setattr(plant_mod, "MODAL_CONDITION_LIMIT", 0.0)
-    direct = IsolatorPlant(sm, DT)
+    direct = IsolatorPlant(sm, DT, modal=False)
     assert modal.uses_modal_recursion and not direct.uses_modal_recursion
     a, b = modal.advance(p, v), direct.advance(p, v)
     assert np.allclose(a.twist, b.twist, rtol=0, atol=1e-10 * np.abs(b.twist).max())
@@ -154,10 +153,10 @@ def test_unconstrained_isolator_is_refused(paper_spec):
 def test_base_twist_about_reference_point():
     h = 0.1
     # rotation about B's y axis by θ moves the point h above B along +x by θ h
-    p = base_twist_about_reference([0, 0, 0, 0, 0.01, 0], h)
+    p = base_centre_to_reference([0, 0, 0, 0, 0.01, 0], h)
     assert np.allclose(p, [0.01 * h, 0, 0, 0, 0.01, 0])
     # rotation about x moves it along −y; translations pass unchanged
-    p = base_twist_about_reference([1e-3, 0, 0, 0.02, 0, 0], h, reference_point_m=[0, 0, 0.1])
+    p = base_centre_to_reference([1e-3, 0, 0, 0.02, 0, 0], h, reference_point_m=[0, 0, 0.1])
     assert np.allclose(p, [1e-3, -0.02 * 0.2, 0, 0.02, 0, 0])
     # shifting there and back is the identity
     tw = np.random.default_rng(3).standard_normal((4, 6))

@@ -21,7 +21,9 @@ from scipy.linalg import solve_discrete_are, solve_triangular
 from scipy.signal import lfilter
 
 from ident.errors import InputError
-from ident.health.model import foh_discretise, modal_recursion, relative_model
+from ident.dynamics.discretise import foh_discretise
+from ident.dynamics.stepping import run_recursion
+from ident.health.model import relative_model
 from ident.linalg import FloatArray
 from ident.model.formulation import system_matrices
 from ident.model.isolator import Isolator
@@ -179,7 +181,7 @@ def innovations(filt: SteadyFilter, u: FloatArray, y: FloatArray) -> FloatArray:
     ftilde = filt.phi @ (np.eye(12) - filt.gain @ filt.h)
     mix = np.hstack([filt.phi @ filt.gain, filt.b0, filt.b1])  # drive = mix @ [y_k; u_k; u_{k+1}]
     drive = mix[:, :6] @ y[:-1].T + mix[:, 6:12] @ u[:-1].T + mix[:, 12:] @ u[1:].T
-    states, last = modal_recursion(ftilde, drive)
+    states, last = run_recursion(ftilde, drive)
     xs = np.hstack([states, last[:, None]])
     return y - (filt.h @ xs).T
 

@@ -7,7 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ident.errors import InputError
-from ident.linalg import FloatArray, skew
+from ident.kinematics.frames import skew
+from ident.linalg import FloatArray
 
 
 @dataclass(frozen=True)

@@ -8,9 +8,9 @@ from typing import Literal
 import numpy as np
 
 from ident.errors import InputError
+from ident.kinematics.frames import G0
 from ident.linalg import FloatArray
 
-G0 = 9.80665  # standard gravity (m/s²)
 Interpolation = Literal["log-log", "linear"]
 
 

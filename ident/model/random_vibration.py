@@ -3,7 +3,7 @@
 Spectral method (DESIGN.md §2): S_q(f) = Σ_j |H_qj(f)|² S_pj(f), S_p = S_a / ω⁴ for displacement
 input, the excited base DOFs uncorrelated.  Cross-check: a time-domain simulation of a random-phase
 multisine that carries exactly the same PSD on a fine frequency grid, integrated step by step through
-the exact (first-order-hold) discretisation of the state equations.
+the exact (first-order-hold) discretisation of the state equations (:mod:`ident.dynamics`).
 """
 
 from __future__ import annotations
@@ -14,10 +14,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ident.dof import DOF_NAMES
+from ident.dynamics.stepping import simulate_lti
+from ident.dynamics.synthesis import multisine, psd_amplitudes
 from ident.linalg import FloatArray
-from ident.lti import simulate_lti
 from ident.model.formulation import Formulation, SystemMatrices
-from ident.model.psd import G0, AccelerationPSD, Interpolation
+from ident.model.psd import AccelerationPSD, Interpolation
 from ident.model.transmissibility import transmissibility_response
 
 
@@ -176,24 +177,24 @@ def random_response_time_domain(
     bins = np.arange(freqs.size)
     lines = (bins % 2 == 1) & (freqs > f_lo) & (freqs < f_top)
     amp = np.zeros_like(freqs)
-    amp[lines] = np.sqrt(2.0 * psd.evaluate_si(freqs[lines]) * frequency_step_hz)
+    amp[lines] = psd_amplitudes(psd.evaluate_si(freqs[lines]), frequency_step_hz)  # band Δf per line
     sel = _input_selector(psd)
     excited = np.flatnonzero(sel)
-    jw = 2j * np.pi * freqs
     line_bins = np.flatnonzero(lines)
     line_index = np.arange(line_bins.size)
-    phases = np.exp(2j * np.pi * rng.random(line_bins.size))
+    phases = 2 * np.pi * rng.random(line_bins.size)
     u = np.zeros((n, 12))  # [p, ṗ]
     for order, j in enumerate(excited):
         # Walsh-coded signs: input j's lines carry (−1)^popcount(order & k), so for any two axes the
         # cross-terms at neighbouring lines alternate in sign and cancel (uncorrelated axes), while
         # every line keeps its exact midpoint-rule power.
         walsh = np.array([(-1.0) ** bin(order & int(k)).count("1") for k in line_index])
-        disp = np.zeros(freqs.size, dtype=complex)
-        # a line of complex amplitude A e^{jφ} in bin k of irfft(·)·n/2 is A cos(ω_k t + φ)
-        disp[line_bins] = amp[line_bins] * walsh * phases * (n / 2.0) / jw[line_bins] ** 2
-        u[:, j] = np.fft.irfft(disp, n)
-        u[:, 6 + j] = np.fft.irfft(disp * jw, n)
+        line_amp = np.zeros(freqs.size)
+        line_phase = np.zeros(freqs.size)
+        line_amp[line_bins] = amp[line_bins] * walsh
+        line_phase[line_bins] = phases
+        # base displacement and velocity: the acceleration multisine integrated twice and once
+        u[:, j], u[:, 6 + j] = multisine(line_amp, line_phase, n, 1.0 / fs, orders=(-2, -1))
     b = np.vstack([np.zeros((6, 12)),
                    np.hstack([np.linalg.solve(matrices.mass, matrices.stiffness),
                               np.linalg.solve(matrices.mass, matrices.damping)])])
@@ -207,9 +208,4 @@ def random_response_time_domain(
     )
 
 
-def psd_rms_g(psd: AccelerationPSD) -> float:
-    """RMS of the PSD (g), exact for its interpolation; convenience re-export."""
-    return psd.rms_g()
-
-
-__all__ = ["G0", "RandomResponse", "RandomTimeResponse", "random_response", "random_response_time_domain"]
+__all__ = ["RandomResponse", "RandomTimeResponse", "random_response", "random_response_time_domain"]

@@ -8,7 +8,7 @@ import numpy as np
 
 from ident.errors import InputError
 from ident.linalg import FloatArray
-from ident.lti import simulate_lti
+from ident.dynamics.stepping import simulate_lti
 from ident.model.formulation import SystemMatrices
 
 

@@ -1,84 +1,22 @@
 """Rigid-body 6-DOF motion of a platform from triaxial accelerometers and gyros (least squares).
 
-Sensor model (docs/contracts.md): a sensor at r (m, platform axes, about the platform centre) with
-orientation R (columns = sensor axes in platform axes) on a platform moving with the small twist
-X = [x, θ] about its centre reads
-
-* accelerometer: f = Rᵀ (ẍ + θ̈ × r + g0 e_z − g0 (θ × e_z)),
-* gyro: Rᵀ θ̇.
-
-The motion is solved in the frequency domain, one frequency line at a time: for a harmonic line
+The readings follow the sensor model of :mod:`ident.kinematics.sensors` (docs/contracts.md).  The motion is solved in the frequency domain, one frequency line at a time: for a harmonic line
 e^{iωt} (ω ≠ 0) θ = −θ̈/ω² and θ̇ = θ̈/(iω), so every reading is linear in the acceleration twist
 A = [ẍ, θ̈]:  F = Rᵀ [I, −S(r + (g0/ω²) e_z)] A  and  G = Rᵀ [0, I/(iω)] A.  The gravity term makes
 a tilt visible to accelerometers, more so at low frequency.  The weighted least-squares solution is
 rank-checked: a layout that cannot see a DOF raises :class:`InputError` naming the DOF.
-
-Twist conversions between a platform's centre and the model's reference point are here too.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
-from typing import Any, Literal
 
 import numpy as np
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
-from ident.linalg import ComplexArray, FloatArray, skew
-
-Twist = np.ndarray[Any, Any]
-
-G0 = 9.80665
-Platform = Literal["base", "payload"]
-
-
-@dataclass(frozen=True)
-class Sensor:
-    """Geometry of one sensor node.
-
-    Attributes
-    ----------
-    name : str
-    platform : {"base", "payload"}
-    position_m : (3,) array
-        Position in platform axes about the platform centre (m).
-    orientation : (3, 3) array
-        Columns are the sensor's x, y, z axes written in platform axes.
-    accel, gyro : bool
-        Which parts are fitted.
-    accel_noise, gyro_noise : float
-        Noise standard deviations used as least-squares weights (m/s², rad/s).
-    """
-
-    name: str
-    platform: Platform
-    position_m: FloatArray
-    orientation: FloatArray = field(default_factory=lambda: np.eye(3))
-    accel: bool = True
-    gyro: bool = False
-    accel_noise: float = 1e-2
-    gyro_noise: float = 1e-3
-
-    def __post_init__(self) -> None:
-        pos = np.asarray(self.position_m, dtype=float)
-        rot = np.asarray(self.orientation, dtype=float)
-        if pos.shape != (3,):
-            raise InputError(f"sensor {self.name}: position_m needs 3 values")
-        if rot.shape != (3, 3) or not np.allclose(rot.T @ rot, np.eye(3), atol=1e-6):
-            raise InputError(f"sensor {self.name}: orientation must be a 3×3 rotation matrix")
-        if self.platform not in ("base", "payload"):
-            raise InputError(f"sensor {self.name}: platform must be base or payload, got {self.platform!r}")
-        if not (self.accel or self.gyro):
-            raise InputError(f"sensor {self.name}: neither accel nor gyro fitted")
-        object.__setattr__(self, "position_m", pos)
-        object.__setattr__(self, "orientation", rot)
-
-    @property
-    def n_channels(self) -> int:
-        """Number of scalar channels: 3 per accelerometer, 3 per gyro (accel first)."""
-        return 3 * (int(self.accel) + int(self.gyro))
+from ident.kinematics.sensors import Platform, Sensor, accelerometer_matrices
+from ident.linalg import ComplexArray, FloatArray
 
 
 def observation_matrix(sensors: Sequence[Sensor], omega: FloatArray, weighted: bool = True,
@@ -104,17 +42,16 @@ def observation_matrix(sensors: Sequence[Sensor], omega: FloatArray, weighted: b
     w = np.atleast_1d(np.asarray(omega, dtype=float))
     if np.any(w == 0):
         raise InputError("kinematics: frequency 0 cannot be solved (gravity tilt term)")
-    ez = np.array([0.0, 0.0, 1.0])
     gf = np.ones(w.size, complex) if gravity_factor is None else np.asarray(gravity_factor, complex)
     blocks: list[np.ndarray] = []
     for s in sensors:
         rt = s.orientation.T
         if s.accel:
+            # θ = −θ̈/ω² on a harmonic line: the tilt term joins the angular-acceleration columns
+            acc = accelerometer_matrices(s.position_m, s.orientation)
             rows = np.empty((w.size, 3, 6), dtype=complex)
-            rows[:, :, :3] = rt
-            lever = -rt @ skew(s.position_m)
-            tilt = -rt @ skew(G0 * ez)
-            rows[:, :, 3:] = lever[None] + tilt[None] * (gf / w**2)[:, None, None]
+            rows[:, :, :3] = acc.linear
+            rows[:, :, 3:] = acc.angular[None] - acc.tilt[None] * (gf / w**2)[:, None, None]
             blocks.append(rows / (s.accel_noise if weighted else 1.0))
         if s.gyro:
             rows = np.zeros((w.size, 3, 6), dtype=complex)
@@ -193,46 +130,3 @@ class PlatformKinematics:
     def acceleration_twist(self, omega: FloatArray, phasors: ComplexArray) -> ComplexArray:
         """Acceleration twists (n_freq, 6) from channel phasors (n_freq, n_channels) (m/s², rad/s²)."""
         return np.einsum("fic,fc->fi", self.solver(omega), phasors)
-
-
-# ---------------------------------------------------------------------------------------------- twists
-
-def shift_twist(twist: Twist, from_point: FloatArray, to_point: FloatArray
-                ) -> Twist:
-    """Small twist (…, 6) about ``from_point`` rewritten about ``to_point``: x' = x + θ × (b − a)."""
-    out = np.array(twist, copy=True)
-    d = np.asarray(to_point, float) - np.asarray(from_point, float)
-    out[..., :3] = out[..., :3] + np.cross(out[..., 3:], d)
-    return out
-
-
-def shift_matrix(from_point: FloatArray, to_point: FloatArray) -> FloatArray:
-    """(6, 6) matrix T with twist_about_to = T @ twist_about_from (small angles)."""
-    d = np.asarray(to_point, float) - np.asarray(from_point, float)
-    t = np.eye(6)
-    t[:3, 3:] = -skew(d)
-    return t
-
-
-def base_twist_about_centre(p: Twist, height: float) -> Twist:
-    """Model base input p (about P0 = B + h e_z) → base twist about B: x_B = x − θ × (h e_z)."""
-    return shift_twist(p, np.array([0.0, 0.0, height]), np.zeros(3))
-
-
-def base_centre_to_reference(x_b: Twist, height: float,
-                             reference_point: FloatArray | None = None) -> Twist:
-    """Base twist about B → about the model's reference point (P0 + ``reference_point`` in P)."""
-    ref = np.zeros(3) if reference_point is None else np.asarray(reference_point, float)
-    return shift_twist(x_b, np.zeros(3), np.array([0.0, 0.0, height]) + ref)
-
-
-def reference_to_platform_centre(q: Twist, reference_point: FloatArray
-                                 ) -> Twist:
-    """Payload twist about the reference point (in P) → about the payload platform centre."""
-    return shift_twist(q, reference_point, np.zeros(3))
-
-
-def payload_centre_to_reference(x_p: Twist, reference_point: FloatArray
-                                ) -> Twist:
-    """Payload twist about its platform centre → about the model's reference point (in P)."""
-    return shift_twist(x_p, np.zeros(3), reference_point)
