@@ -19,7 +19,7 @@ from bench.sim.excitation import (
     parse_amplitude,
     step_frequencies,
 )
-from ident.model.psd import G0
+from ident.kinematics.frames import G0
 
 H = 1e-5  # step of the 5-point derivative used to check the analytic derivatives
 

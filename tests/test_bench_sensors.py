@@ -13,13 +13,12 @@ from bench.sim.sensors import (
     SensorError,
     SensorSpec,
     SimulatedSensor,
-    angular_rate,
     base_platform_motion,
     sample_group,
-    specific_force,
 )
+from ident.kinematics.frames import G0
+from ident.kinematics.sensors import angular_rate, specific_force
 from ident.model.formulation import system_matrices
-from ident.model.psd import G0
 from ident.model.transmissibility import transmissibility_response
 
 # sensor x along platform −y, sensor y along platform +x, z up

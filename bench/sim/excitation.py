@@ -31,7 +31,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from bench.errors import BenchError
 from ident.dof import DOF_NAMES, ROTATIONS, TRANSLATIONS
-from ident.model.psd import G0, AccelerationPSD
+from ident.dynamics.synthesis import random_phase_signal
+from ident.kinematics.frames import G0
+from ident.model.psd import AccelerationPSD
 
 FloatArray = NDArray[np.float64]
 Unit = Literal["g", "mm", "deg"]
@@ -612,8 +614,9 @@ def step_frequencies(from_hz: float, to_hz: float, steps_per_octave: float) -> F
 class RandomExcitation(Excitation):
     """Gaussian random base acceleration with a given PSD along one translation axis.
 
-    The signal is synthesised once on a time grid (inverse FFT with random phases; periodic with the
-    record length), so velocity and displacement are its exact integrals (division by iω, no DC).
+    The signal is synthesised once on a time grid (:func:`ident.dynamics.synthesis.random_phase_signal`:
+    inverse FFT with random phases, periodic with the record length), so velocity and displacement are
+    its exact integrals (division by iω, no DC).
     Evaluate it on that grid: instants k·dt.
 
     Build with :meth:`create`.
@@ -651,20 +654,9 @@ class RandomExcitation(Excitation):
             raise ExcitationError("random excitation: need duration_s > 2·ramp_s, dt > 0, scale > 0")
         n = int(math.ceil(duration_s / dt))
         n += n % 2
-        freqs = np.fft.rfftfreq(n, dt)
-        s = psd.evaluate_si(freqs) * scale**2
-        s[freqs > 0.45 / dt] = 0.0
-        df = 1.0 / (n * dt)
         rng = np.random.default_rng(seed)
-        amp = np.sqrt(2.0 * s * df)  # sinusoid amplitude per bin
-        spec = amp * np.exp(2j * np.pi * rng.random(freqs.size)) * (n / 2.0)
-        spec[0] = 0.0
-        jw = 2j * np.pi * freqs
-        jw[0] = 1.0
-        acc = np.fft.irfft(spec, n=n)
-        vel = np.fft.irfft(spec / jw, n=n)
-        disp = np.fft.irfft(spec / jw**2, n=n)
-        jerk = np.fft.irfft(spec * jw, n=n)
+        disp, vel, acc, jerk = random_phase_signal(lambda f: psd.evaluate_si(f) * scale**2, n, dt, rng,
+                                                   orders=(-2, -1, 0, 1), f_max_hz=0.45 / dt)
         return cls(axis=axis, psd=psd, dt=float(dt), scale=float(scale), ramp_s=float(ramp_s), seed=int(seed),
                    total_s=n * dt, _acc=acc, _vel=vel, _disp=disp, _jerk=jerk,
                    envelope=_Envelope(ramp_s, n * dt - ramp_s, ramp_s))

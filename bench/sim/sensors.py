@@ -2,12 +2,9 @@
 
 A sensor at position r (platform frame, about the platform centre) with orientation R (columns: the
 sensor's axes in platform axes) on a platform moving with twist X = [x, θ] about its centre reads
-
-    accelerometer  f = Rᵀ ( ẍ + θ̈ × r + g0 e_z − g0 (θ × e_z) )      (specific force, m/s²)
-    gyro           ω = Rᵀ θ̇                                           (rad/s)
-
-plus bias and white noise (given as a density), then saturation at full scale and quantisation to
-the LSB.  Each node samples on its own clock: nominal rate, a ppm frequency error and a start offset,
+the specific force f = Rᵀ (ẍ + θ̈ × r + g0 e_z − g0 (θ × e_z)) and the rate Rᵀ θ̇ (the sensor model of
+:mod:`ident.kinematics.sensors`), plus bias and white noise (given as a density), then saturation at
+full scale and quantisation to the LSB.  Each node samples on its own clock: nominal rate, a ppm frequency error and a start offset,
 so its k-th sample is taken at bench time t_k = (offset + k / fs) / (1 + ppm·10⁻⁶) and stamped with
 its own clock, offset + k / fs.  The platform motion comes on the plant's time grid and is
 interpolated to those instants: cubic Hermite with the next derivative where it is given (θ with θ̇,
@@ -27,11 +24,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from bench.errors import BenchError
 from drivers.samples import SampleBlock
-from ident.model.psd import G0
+from ident.kinematics.frames import G0
+from ident.kinematics.sensors import accelerometer_matrices
 
 FloatArray = NDArray[np.float64]
 Platform = Literal["base", "payload"]
-E_Z = np.array([0.0, 0.0, 1.0])
 
 
 class SensorError(BenchError):
@@ -172,38 +169,6 @@ class SensorSpec:
                 "sample_rate_hz": self.sample_rate_hz}
 
 
-def specific_force(position_m: ArrayLike, orientation: ArrayLike, twist: ArrayLike,
-                   accel: ArrayLike) -> FloatArray:
-    """Ideal accelerometer reading (n, 3) in sensor axes (docs/contracts.md), without errors.
-
-    Parameters
-    ----------
-    position_m : (3,) array
-        Sensor position about the platform centre (m).
-    orientation : (3, 3) array
-        Sensor axes in platform axes (columns).
-    twist, accel : (n, 6) arrays
-        Platform twist [x, θ] and its second derivative about the centre.
-    """
-    r = np.asarray(position_m, dtype=float)
-    rot = np.asarray(orientation, dtype=float)
-    tw = np.atleast_2d(np.asarray(twist, dtype=float))
-    ac = np.atleast_2d(np.asarray(accel, dtype=float))
-    f = ac[:, :3] + np.cross(ac[:, 3:], r) + G0 * E_Z - G0 * np.cross(tw[:, 3:], E_Z)
-    return np.asarray(f @ rot)  # rows: (Rᵀ f)ᵀ = fᵀ R
-
-
-def angular_rate(orientation: ArrayLike, rate: ArrayLike) -> FloatArray:
-    """Ideal gyro reading (n, 3) in sensor axes: Rᵀ θ̇."""
-    return np.asarray(np.atleast_2d(np.asarray(rate, dtype=float))[:, 3:] @ np.asarray(orientation, dtype=float))
-
-
-def _cross_matrix(v: FloatArray) -> FloatArray:
-    """S(v): for row vectors a (n, 3), a × v = a @ S(v)."""
-    x, y, z = v
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
-
-
 class _Interpolator:
     """Interpolation weights from a grid tg (m,) to instants t (n,), computed once, used for many columns."""
 
@@ -263,9 +228,9 @@ class SimulatedSensor:
         self._full_scale = np.zeros(k)
         j = 0
         if spec.accel:
-            self._map[:9, 0:3] = np.vstack([rot, _cross_matrix(spec.position_m) @ rot,
-                                             -G0 * _cross_matrix(E_Z) @ rot])
-            self._offset[0:3] = G0 * E_Z @ rot + spec.accel_bias
+            acc = accelerometer_matrices(spec.position_m, rot)
+            self._map[:9, 0:3] = np.vstack([acc.linear.T, acc.angular.T, acc.tilt.T])
+            self._offset[0:3] = acc.gravity + spec.accel_bias
             self._sigma[0:3], self._lsb[0:3], self._full_scale[0:3] = (
                 self._sigma_a, spec.accel_lsb, spec.accel_full_scale)
             j = 3

@@ -19,7 +19,7 @@ from scipy.signal import butter, sosfilt
 
 from ident.errors import InputError
 from ident.linalg import FloatArray
-from ident.model.psd import G0
+from ident.kinematics.frames import G0
 
 GAP_FACTOR = 1.5
 
