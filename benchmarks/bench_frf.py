@@ -22,12 +22,23 @@ from numpy.lib.stride_tricks import sliding_window_view
 from benchmarks.framework import BenchmarkResult, best_time, rate_ratio
 from ident.identification.frf import random_frf
 from ident.identification.signals import SensorSamples
-from ident.simulate import default_sensors
+from ident.kinematics.sensors import Sensor
 
 FS = 1000.0
 DURATION_S = 240.0
 NPERSEG = 2048
 CHUNK = 32768
+
+
+def default_sensors(radius_m: float = 0.3) -> list[Sensor]:
+    """Per platform: three triaxial accelerometers at 0°, 120°, 240° on a circle and an IMU at the centre."""
+    out: list[Sensor] = []
+    for plat in ("base", "payload"):
+        for k, ang in enumerate(np.radians([0.0, 120.0, 240.0])):
+            pos = np.array([radius_m * np.cos(ang), radius_m * np.sin(ang), 0.0])
+            out.append(Sensor(f"{plat}-acc{k + 1}", plat, pos))
+        out.append(Sensor(f"{plat}-imu", plat, np.zeros(3), accel=True, gyro=True))
+    return out
 
 
 def _recording(seed: int = 0) -> list[SensorSamples]:

@@ -4,6 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from simulated_signals import (
+    SensorImperfections,
+    default_sensors,
+    log_sweep,
+    random_motion,
+    simulate_sensors,
+    stepped_sine,
+)
 
 from ident.errors import InputError
 from ident.identification.frf import (
@@ -17,14 +25,6 @@ from ident.identification.frf import (
 from ident.kinematics import PlatformKinematics
 from ident.model.formulation import system_matrices
 from ident.model.transmissibility import transmissibility_response
-from ident.simulate import (
-    SensorImperfections,
-    default_sensors,
-    log_sweep,
-    random_motion,
-    simulate_sensors,
-    stepped_sine,
-)
 
 IMPERFECT = SensorImperfections(accel_noise=0.02, gyro_noise=0.002, accel_lsb=0.0048, gyro_lsb=0.00027,
                                 frame_loss=0.01, frame_samples=8)

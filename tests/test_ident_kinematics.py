@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from simulated_signals import default_sensors, sensor_readings
 
 from ident.errors import InputError
 from ident.identification.frf import DrivePhase, lockin_phasors, sweep_blocks
@@ -17,7 +18,6 @@ from ident.kinematics import (
     shift_twist,
 )
 from ident.linalg import rotation_z
-from ident.simulate import base_twist_to_reference, default_sensors, sensor_readings
 
 
 def _harmonic_twist(amp: np.ndarray, f_hz: float, t: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -84,12 +84,11 @@ def test_rotary_stage_about_base_centre_maps_to_reference_point() -> None:
     p = base_centre_to_reference(x_b, h)
     expected = np.concatenate([np.cross(x_b[3:], [0, 0, h]), x_b[3:]])
     np.testing.assert_allclose(p, expected)
-    np.testing.assert_allclose(base_twist_to_reference(x_b, h), expected)
     np.testing.assert_allclose(base_twist_about_centre(p, h), x_b, atol=1e-15)
     a, b = np.array([0.1, -0.2, 0.3]), np.array([-0.4, 0.0, 0.2])
     tw = np.array([1e-3, 2e-3, -1e-3, 0.01, 0.02, -0.03])
-    np.testing.assert_allclose(shift_matrix(a, b) @ tw, shift_twist(tw, a, b))
-    np.testing.assert_allclose(shift_twist(shift_twist(tw, a, b), b, a), tw)
+    np.testing.assert_allclose(shift_matrix(a, b) @ tw, shift_twist(tw, b - a))
+    np.testing.assert_allclose(shift_twist(shift_twist(tw, b - a), a - b), tw)
 
 
 def test_samples_declaring_missing_instrument_are_rejected() -> None:

@@ -1,12 +1,13 @@
 """Simulated flights: base vibration, manoeuvres and gravity, the isolator's answer, two IMUs, a real tlog.
 
 Physics (DESIGN.md §2, docs/contracts.md sensor physics)
-    The base platform moves with translational acceleration a_B(t) (random vibration drawn from the
-    isolator file's ``[random_vibration]`` PSD, plus slow manoeuvre accelerations) and small rotations
-    θ_B(t) (slow manoeuvres).  The model input is the base twist about the payload centre,
-    p = [x_B + θ_B × h e_z, θ_B]; the payload answers through M z̈ + C ż + K z = −M p̈ (z = q − p),
-    discretised exactly for input linear between internal samples (:func:`ident.health.model.foh_discretise`).
-    A fault switches the model at its time; the state (z, ż) is continuous across the switch.
+    The base platform moves with a translation x_B(t) (random vibration drawn from the isolator file's
+    ``[random_vibration]`` PSD, plus slow manoeuvres) and small rotations θ_B(t) (slow manoeuvres).  The
+    payload's answer comes from the bench's own plant, :class:`bench.sim.plant.IsolatorPlant` (built from
+    M, K, C in absolute coordinates, stepped exactly with the cubic-Hermite hold), driven by the base
+    twist about the model's reference point; it is not the health bank's relative-coordinate model.  A
+    fault switches the plant's matrices at its time; the state (q, q̇) is continuous across the switch.
+    :func:`flight_truth` gives this truth on the internal grid; :func:`simulate_flight` samples it.
 
 Excitation band
     The physics runs at ``internal_rate_hz`` (600 Hz by default, three times the IMU rate) and the PSD is
@@ -18,7 +19,8 @@ Excitation band
     the band (``internal_rate_hz = 4400`` covers the whole table).
 
 IMUs
-    Each IMU samples specific force and angular rate at its position and orientation, filters and
+    Each IMU samples specific force and angular rate at its position and orientation (the sensor model of
+    :mod:`ident.kinematics.sensors`), filters and
     decimates to its rate, adds a constant bias, white noise (given as a noise density) and quantises to
     its LSB.  Its time stamps carry the vehicle clock (boot offset, a rate error in ppm) and a small
     jitter; the ground station's receive stamps carry a latency with jitter (which reorders a few
@@ -35,17 +37,20 @@ from typing import BinaryIO
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.fft import next_fast_len
 from scipy.signal import resample_poly
 
 from bench.errors import BenchError
+from bench.sim.plant import IsolatorPlant, PlantResponse
 from drivers.mavlink.writer import TlogWriter
+from ident.dynamics.synthesis import random_phase_signal
 from ident.health.blas import single_threaded_blas
-from ident.health.model import foh_discretise, modal_recursion, relative_model
+from ident.kinematics.frames import G0
+from ident.kinematics.sensors import angular_rate, specific_force
 from ident.linalg import FloatArray
 from ident.model.formulation import system_matrices
 from ident.model.isolator import Isolator
 from ident.model.isolator_file import IsolatorSpec
-from ident.model.psd import G0, AccelerationPSD
 
 
 class FlightSpecError(BenchError):
@@ -260,51 +265,28 @@ def _check(config: FlightSimConfig, isolator: Isolator) -> tuple[int, int]:
     return decim[0], decim[1]
 
 
-def _psd_noise(psd: AccelerationPSD, n: int, fs: float, rng: np.random.Generator, axes: int) -> FloatArray:
-    """(n, axes) Gaussian acceleration with one-sided PSD ``psd`` up to 0.45 fs (m/s²)."""
-    freqs = np.fft.rfftfreq(n, 1.0 / fs)
-    s = psd.evaluate_si(freqs)
-    s[freqs > 0.45 * fs] = 0.0
-    amp = np.sqrt(s * fs * n / 2.0)
-    spec = (rng.standard_normal((axes, freqs.size)) + 1j * rng.standard_normal((axes, freqs.size))) / np.sqrt(2)
-    return np.fft.irfft(spec * amp, n=n, axis=1).T
-
-
 def _manoeuvres(t: FloatArray, rms: float, rng: np.random.Generator, f_lo: float, f_hi: float,
                 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Sum of 4 slow sinusoids per axis: value, first and second derivative, each (n, 3)."""
+    """Sum of 4 slow sinusoids per axis: value, first and second derivative, each (n, 3), exact."""
     k = 4
-    step = 10  # evaluated every 10 samples and interpolated (the motion is below 1 Hz)
-    fine = t
-    t = fine[::step] if fine.size > 2 * step else fine
-    if t[-1] < fine[-1]:
-        t = np.append(t, fine[-1])
     f = rng.uniform(f_lo, f_hi, (3, k))
     ph = rng.uniform(0, 2 * np.pi, (3, k))
     amp = rms * np.sqrt(2.0 / k)
-    w = 2 * np.pi * f
-    arg = w[:, :, None] * t[None, None, :] + ph[:, :, None]
-    val = amp * np.sin(arg).sum(axis=1).T
-    d1 = amp * (w[:, :, None] * np.cos(arg)).sum(axis=1).T
-    d2 = -amp * (w[:, :, None] ** 2 * np.sin(arg)).sum(axis=1).T
-    if t.size == fine.size:
-        return val, d1, d2
-
-    def up(v: FloatArray) -> FloatArray:
-        return np.column_stack([np.interp(fine, t, v[:, i]) for i in range(3)])
-
-    return up(val), up(d1), up(d2)
+    w = 2 * np.pi * f.reshape(-1)  # (3k,), axis-major
+    pick = np.kron(np.eye(3), np.ones((k, 1)))  # (3k, 3): sums each axis' k sinusoids
+    out = [np.empty((t.size, 3)) for _ in range(3)]
+    for lo in range(0, t.size, 65536):
+        e = np.exp(1j * (t[lo:lo + 65536, None] * w[None, :] + ph.reshape(-1)[None, :]))
+        out[0][lo:lo + 65536] = (amp * e.imag) @ pick
+        out[1][lo:lo + 65536] = (amp * w * e.real) @ pick
+        out[2][lo:lo + 65536] = (-amp * w**2 * e.imag) @ pick
+    return out[0], out[1], out[2]
 
 
 def _imu(spec: ImuModel, decim: int, t_int: FloatArray, force: FloatArray, rate: FloatArray,
          rng: np.random.Generator, boot: float, clock_ppm: float) -> ImuTrace:
-    """Anti-alias filter, decimate, bias, noise, quantise; stamps with jitter."""
-    rot = np.asarray(spec.orientation, float)
-    if np.array_equal(rot, np.eye(3)):
-        f_s, w_s = force, rate
-    else:
-        f_s = force @ rot  # v_sensor = Rᵀ v_platform, row-wise
-        w_s = rate @ rot
+    """Readings in sensor axes → anti-alias filter, decimate, bias, noise, quantise; stamps with jitter."""
+    f_s, w_s = force, rate
     if decim > 1:
         f_s = resample_poly(f_s, 1, decim, axis=0)
         w_s = resample_poly(w_s, 1, decim, axis=0)
@@ -320,16 +302,114 @@ def _imu(spec: ImuModel, decim: int, t_int: FloatArray, force: FloatArray, rate:
     return ImuTrace(time_s=t, stamp_s=stamp, accel=acc, gyro=gyr)
 
 
-def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    return np.cross(a, np.broadcast_to(b, a.shape))
+@dataclass(frozen=True)
+class FlightTruth:
+    """The true motion of a simulated flight on the internal grid.
+
+    Attributes
+    ----------
+    time_s : (n,) array
+        Internal grid instants (s since the log start).
+    base : PlantResponse
+        Base platform twist, rate, acceleration about its centre B (m, rad, …), (n, 6) each.
+    payload : PlantResponse
+        Payload platform motion about its centre, from the plant.
+    plant : IsolatorPlant
+        The plant that produced ``payload`` (in its condition and state at the end of the flight).
+    """
+
+    time_s: FloatArray
+    base: PlantResponse
+    payload: PlantResponse
+    plant: IsolatorPlant
 
 
-def _tilt(theta: FloatArray) -> FloatArray:
-    """θ × e_z = [θy, −θx, 0] per row."""
-    out = np.zeros_like(theta)
-    out[:, 0] = theta[:, 1]
-    out[:, 1] = -theta[:, 0]
+def _condition_segments(iso: Isolator, config: FlightSimConfig, fs: float, n: int
+                        ) -> list[tuple[int, int, Isolator]]:
+    """(first step, end step, isolator) per stretch of constant condition; step k → k+1 uses its stretch's."""
+    times = sorted({f.time_s for f in config.faults if f.time_s < config.duration_s})
+    edges = [0] + [min(int(np.ceil(tf * fs)), n) for tf in times] + [n]
+    out = []
+    for seg, (i0, i1) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
+        if i1 <= i0:
+            continue
+        cond = iso
+        t_seg = times[seg - 1] if seg > 0 else -1.0
+        for f in sorted(config.faults, key=lambda f: f.time_s):
+            if f.time_s <= t_seg:
+                cond = cond.with_degraded_leg(f.leg, f.fraction)
+        out.append((i0, i1, cond))
     return out
+
+
+def flight_truth(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator | None = None,
+                 rng: np.random.Generator | None = None) -> FlightTruth:
+    """The base motion and the plant's payload answer of one flight (module docstring), internal grid.
+
+    Parameters
+    ----------
+    spec, config, isolator
+        As :func:`simulate_flight`.
+    rng
+        Random source (default: seeded with ``config.seed``); :func:`simulate_flight` goes on drawing the
+        IMU errors from it.
+
+    Raises
+    ------
+    FlightSpecError
+        Bad rates, fault legs or duration; a description without ``[random_vibration]``.
+    """
+    iso = isolator or spec.isolator
+    _check(config, iso)
+    if spec.random_vibration is None:
+        raise FlightSpecError(f"{spec.source}: no [random_vibration] table to excite a flight with")
+    psd = spec.random_vibration
+    rng = np.random.default_rng(config.seed) if rng is None else rng
+    fs = config.internal_rate_hz
+    dt = 1.0 / fs
+    n = int(round(config.duration_s * fs)) + 1
+    t = np.arange(n) * dt
+    # base motion about B: random vibration on the PSD's translation axes (and its exact integrals) …
+    x_b = np.zeros((n, 6))
+    v_b = np.zeros((n, 6))
+    a_b = np.zeros((n, 6))
+    taxes = [("Tx", "Ty", "Tz").index(ax) for ax in psd.axes if ax in ("Tx", "Ty", "Tz")]
+    if taxes:
+        n_fft = next_fast_len(n, real=True)  # synthesised on a fast FFT length, the first n samples kept
+        disp, vel, acc = random_phase_signal(psd.evaluate_si, n_fft, dt, rng, orders=(-2, -1, 0),
+                                             n_signals=len(taxes), f_max_hz=0.45 * fs)
+        scale = config.excitation_scale
+        x_b[:, taxes], v_b[:, taxes], a_b[:, taxes] = scale * disp[:n], scale * vel[:n], scale * acc[:n]
+    # … plus slow manoeuvres: translations and small rotations
+    man = _manoeuvres(t, config.manoeuvre_accel_m_s2 / (2 * np.pi * 0.1) ** 2, rng, 0.03, 0.2)
+    tilt = _manoeuvres(t, config.tilt_rms_rad, rng, 0.03, 0.3)
+    for arr, m_tr, m_rot in zip((x_b, v_b, a_b), man, tilt, strict=True):
+        arr[:, :3] += m_tr
+        arr[:, 3:] = m_rot
+    segments = _condition_segments(iso, config, fs, n)
+    plant: IsolatorPlant | None = None
+    p, p_dot = x_b, v_b
+    q = np.empty((n, 6))
+    qd = np.empty((n, 6))
+    qdd = np.zeros((n, 6))
+    for i0, i1, cond in segments:
+        sm = system_matrices(cond, config.formulation)
+        if plant is None:
+            plant = IsolatorPlant(sm, dt, height_m=iso.layout.height)
+            p, p_dot = plant.base_input(x_b), plant.base_input(v_b)
+            # the payload starts moving with the base: no relative motion, no isolator force
+            plant.reset(np.concatenate([p[0], p_dot[0]]), np.concatenate([p[0], p_dot[0]]))
+            q[0], qd[0] = p[0], p_dot[0]
+        else:
+            plant.switch_matrices(sm)
+        hi = min(i1 + 1, n)
+        if hi > i0 + 1:
+            r = plant.advance(p[i0 + 1:hi], p_dot[i0 + 1:hi])
+            q[i0 + 1:hi], qd[i0 + 1:hi], qdd[i0 + 1:hi] = r.twist, r.rate, r.accel
+    assert plant is not None
+    payload = plant.payload_about_centre(PlantResponse(time_s=t, twist=q, rate=qd, accel=qdd, jerk=None))
+    base = PlantResponse(time_s=t, twist=x_b, rate=v_b, accel=a_b, jerk=None)
+    return FlightTruth(time_s=t, base=base, payload=payload, plant=plant)
 
 
 def simulate_flight(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator | None = None,
@@ -357,66 +437,15 @@ def simulate_flight(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isola
 def _simulate(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator | None) -> SimulatedFlight:
     iso = isolator or spec.isolator
     d_base, d_pay = _check(config, iso)
-    if spec.random_vibration is None:
-        raise FlightSpecError(f"{spec.source}: no [random_vibration] table to excite a flight with")
-    psd = spec.random_vibration
     rng = np.random.default_rng(config.seed)
-    fs = config.internal_rate_hz
-    dt = 1.0 / fs
-    n = int(round(config.duration_s * fs)) + 1
-    t = np.arange(n) * dt
-    # base motion
-    a_vib = np.zeros((n, 3))
-    taxes = [ax for ax in psd.axes if ax in ("Tx", "Ty", "Tz")]
-    noise = _psd_noise(psd, n, fs, rng, len(taxes)) * config.excitation_scale
-    for i, ax in enumerate(taxes):
-        a_vib[:, ("Tx", "Ty", "Tz").index(ax)] = noise[:, i]
-    _, _, a_man = _manoeuvres(t, config.manoeuvre_accel_m_s2 / (2 * np.pi * 0.1) ** 2, rng, 0.03, 0.2)
-    theta_b, omega_b, alpha_b = _manoeuvres(t, config.tilt_rms_rad, rng, 0.03, 0.3)
-    acc_b = a_vib + a_man
-    h = iso.layout.height
-    ez = np.array([0.0, 0.0, 1.0])
-    p_dd_t = np.empty((6, n))  # base input p̈, (DOF, sample)
-    p_dd_t[:3] = (acc_b + _cross(alpha_b, h * ez)).T
-    p_dd_t[3:] = alpha_b.T
-    # payload relative motion, model switched at each fault
-    times = sorted({f.time_s for f in config.faults if f.time_s < config.duration_s})
-    edges = [0] + [min(int(np.ceil(tf * fs)), n) for tf in times] + [n]
-    x = np.zeros((12, n))
-    q_dd = np.zeros((n, 6))
-    x0: FloatArray = np.zeros(12)
-    for seg, (i0, i1) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
-        cond = iso
-        t_seg = times[seg - 1] if seg > 0 else -1.0
-        for f in sorted(config.faults, key=lambda f: f.time_s):
-            if f.time_s <= t_seg:
-                cond = cond.with_degraded_leg(f.leg, f.fraction)
-        if i1 <= i0:
-            continue
-        sm = system_matrices(cond, config.formulation)
-        sm.require_constrained()
-        rm = relative_model(sm)
-        dm = foh_discretise(rm.a, rm.b, dt)
-        nxt = p_dd_t[:, i0 + 1:i1 + 1] if i1 < n else np.hstack([p_dd_t[:, i0 + 1:i1], p_dd_t[:, -1:]])
-        drive = dm.b0 @ p_dd_t[:, i0:i1] + dm.b1 @ nxt
-        xs, x0 = modal_recursion(dm.phi, drive, x0)
-        x[:, i0:i1] = xs
-        q_dd[i0:i1] = (rm.accel_output @ xs).T
-    z_r, zd_r = x[3:6].T, x[9:12].T
-    q_r = z_r + theta_b
-    qd_r = zd_r + omega_b
-    g_ez = G0 * ez
-    r_b = np.asarray(config.base_imu.position_m, float)
-    r_p = np.asarray(config.payload_imu.position_m, float)
-    f_base = acc_b + g_ez - G0 * _tilt(theta_b)
-    if np.any(r_b):
-        f_base += _cross(alpha_b, r_b)
-    f_pay = q_dd[:, :3] + g_ez - G0 * _tilt(q_r)
-    if np.any(r_p):
-        f_pay += _cross(q_dd[:, 3:], r_p)
-    base = _imu(config.base_imu, d_base, t, f_base, omega_b, rng, config.boot_offset_s, config.clock_ppm)
-    payload = _imu(config.payload_imu, d_pay, t, f_pay, qd_r, rng, config.boot_offset_s, config.clock_ppm)
-    return SimulatedFlight(config=config, base=base, payload=payload, isolator=iso)
+    truth = flight_truth(spec, config, iso, rng)
+    traces = []
+    for imu, motion, decim in ((config.base_imu, truth.base, d_base), (config.payload_imu, truth.payload, d_pay)):
+        rot = np.asarray(imu.orientation, float)
+        force = specific_force(np.asarray(imu.position_m, float), rot, motion.twist, motion.accel)
+        traces.append(_imu(imu, decim, truth.time_s, force, angular_rate(rot, motion.rate), rng,
+                           config.boot_offset_s, config.clock_ppm))
+    return SimulatedFlight(config=config, base=traces[0], payload=traces[1], isolator=iso)
 
 
 def _losses(n: int, times: FloatArray, config: FlightSimConfig, rng: np.random.Generator) -> NDArray[np.bool_]:
@@ -486,14 +515,6 @@ def write_flight_tlog(flight: SimulatedFlight, target: str | Path | BinaryIO, sy
                 w.write_message(autopilot.attitude_encode(int((cfg.boot_offset_s + att[i]) * 1000), 0.0, 0.0,
                                                           0.0, 0.0, 0.0, 0.0), system_id, 1, stamp)
         return w.frames
-
-
-def simulate_to_tlog(spec: IsolatorSpec, config: FlightSimConfig, target: str | Path | BinaryIO,
-                     ) -> SimulatedFlight:
-    """Simulate and write in one call; returns the simulated flight (its truth)."""
-    flight = simulate_flight(spec, config)
-    write_flight_tlog(flight, target)
-    return flight
 
 
 def parse_faults(texts: Sequence[str]) -> tuple[FlightFault, ...]:

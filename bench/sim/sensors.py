@@ -1,14 +1,15 @@
 """Simulated triaxial accelerometers and gyros on the base and payload platforms (docs/contracts.md).
 
 A sensor at position r (platform frame, about the platform centre) with orientation R (columns: the
-sensor's axes in platform axes) on a platform moving with twist X = [x, θ] about its centre reads
-the specific force f = Rᵀ (ẍ + θ̈ × r + g0 e_z − g0 (θ × e_z)) and the rate Rᵀ θ̇ (the sensor model of
+sensor's axes in platform axes) on a platform moving with twist X = [x, θ] about its centre reads the
+specific force f = Rᵀ (ẍ + θ̈ × r + g0 e_z − g0 (θ × e_z)) and the rate Rᵀ θ̇ (the sensor model of
 :mod:`ident.kinematics.sensors`), plus bias and white noise (given as a density), then saturation at
-full scale and quantisation to the LSB.  Each node samples on its own clock: nominal rate, a ppm frequency error and a start offset,
-so its k-th sample is taken at bench time t_k = (offset + k / fs) / (1 + ppm·10⁻⁶) and stamped with
-its own clock, offset + k / fs.  The platform motion comes on the plant's time grid and is
-interpolated to those instants: cubic Hermite with the next derivative where it is given (θ with θ̇,
-θ̇ with θ̈, accelerations with the jerk), linear otherwise.
+full scale and quantisation to the LSB.  Each node samples on its own clock: nominal rate, a ppm
+frequency error and a start offset, so its k-th sample is taken at bench time
+t_k = (offset + k / fs) / (1 + ppm·10⁻⁶) and stamped with its own clock, offset + k / fs.  The
+platform motion comes on the plant's time grid and is interpolated to those instants: cubic Hermite
+with the next derivative where it is given (θ with θ̇, θ̇ with θ̈, accelerations with the jerk),
+linear otherwise.
 
 Speed: the cost of a call is mostly fixed overhead (~50–100 µs), so feed blocks of 50 ms or more and
 sample the sensors of one platform together with :func:`sample_group` (identical results).

@@ -20,9 +20,9 @@ from filterpy.kalman import KalmanFilter
 from scipy.linalg import solve_discrete_are, solve_triangular
 from scipy.signal import lfilter
 
-from ident.errors import InputError
 from ident.dynamics.discretise import foh_discretise
 from ident.dynamics.stepping import run_recursion
+from ident.errors import InputError
 from ident.health.model import relative_model
 from ident.linalg import FloatArray
 from ident.model.formulation import system_matrices

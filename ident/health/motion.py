@@ -18,8 +18,8 @@ from numpy.typing import NDArray
 from scipy.signal import butter, sosfilt
 
 from ident.errors import InputError
-from ident.linalg import FloatArray
 from ident.kinematics.frames import G0
+from ident.linalg import FloatArray
 
 GAP_FACTOR = 1.5
 

@@ -1,6 +1,7 @@
 """Rigid-body 6-DOF motion of a platform from triaxial accelerometers and gyros (least squares).
 
-The readings follow the sensor model of :mod:`ident.kinematics.sensors` (docs/contracts.md).  The motion is solved in the frequency domain, one frequency line at a time: for a harmonic line
+The readings follow the sensor model of :mod:`ident.kinematics.sensors` (docs/contracts.md).  The
+motion is solved in the frequency domain, one frequency line at a time: for a harmonic line
 e^{iωt} (ω ≠ 0) θ = −θ̈/ω² and θ̇ = θ̈/(iω), so every reading is linear in the acceleration twist
 A = [ẍ, θ̈]:  F = Rᵀ [I, −S(r + (g0/ω²) e_z)] A  and  G = Rᵀ [0, I/(iω)] A.  The gravity term makes
 a tilt visible to accelerometers, more so at low frequency.  The weighted least-squares solution is

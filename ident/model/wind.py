@@ -6,9 +6,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ident.dynamics.stepping import simulate_lti
 from ident.errors import InputError
 from ident.linalg import FloatArray
-from ident.dynamics.stepping import simulate_lti
 from ident.model.formulation import SystemMatrices
 
 

@@ -1,12 +1,9 @@
-"""Time-domain simulation of the base-excited isolator and of the sensors on both platforms.
+"""Test support: base motions, the isolator's answer and sensor samples, without a bench.
 
-Used to generate test signals through the exact model (swept sines, stepped sines, random) without a
-bench: the state equation M q̈ + C (q̇ − ṗ) + K (q − p) = 0 is integrated exactly for inputs that are
-linear between samples (first-order hold), mode by mode with :func:`scipy.signal.lfilter`.
-
-Sensor readings follow the sensor model of docs/contracts.md: an accelerometer at r with orientation R
-reads f = Rᵀ (ẍ + θ̈ × r + g0 e_z − g0 (θ × e_z)), a gyro reads Rᵀ θ̇, both for the platform twist
-X = [x, θ] about the platform's own centre.
+Generates test signals for the identification tests (swept sines, stepped sines, random): the payload's
+answer comes from the bench's plant (:class:`bench.sim.plant.IsolatorPlant`, first-order hold), the
+readings from the sensor model of :mod:`ident.kinematics.sensors`, the random motion from
+:mod:`ident.dynamics.synthesis`.
 """
 
 from __future__ import annotations
@@ -15,12 +12,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
+from bench.sim.plant import IsolatorPlant
 from ident.dof import DOF_NAMES
+from ident.dynamics.synthesis import multisine
 from ident.errors import InputError
 from ident.identification.signals import SensorSamples
-from ident.kinematics import G0, Sensor, base_twist_about_centre, reference_to_platform_centre
+from ident.kinematics.frames import base_centre_to_reference, base_twist_about_centre, reference_to_platform_centre
+from ident.kinematics.sensors import Sensor, angular_rate, specific_force
 from ident.linalg import FloatArray
 from ident.model.formulation import SystemMatrices
 
@@ -77,16 +76,8 @@ def _sine_motion(t: FloatArray, phase: FloatArray, omega: FloatArray, omega_dot:
     drive = omega / (2 * np.pi)
     if j < 3 or not about_base_centre:
         return BaseMotion(t, twist_b, vel_b, acc_b, drive, axis)
-    conv = [base_twist_to_reference(a, height) for a in (twist_b, vel_b, acc_b)]
+    conv = [base_centre_to_reference(a, height) for a in (twist_b, vel_b, acc_b)]
     return BaseMotion(t, conv[0], conv[1], conv[2], drive, axis)
-
-
-def base_twist_to_reference(twist_about_base: FloatArray, height: float) -> FloatArray:
-    """Base twist about B (…, 6) → about the reference point P0 = B + h e_z: x + θ × (h e_z)."""
-    out = np.array(twist_about_base, dtype=float, copy=True)
-    arm = np.array([0.0, 0.0, height])
-    out[..., :3] = out[..., :3] + np.cross(out[..., 3:], arm)
-    return out
 
 
 def log_sweep(axis: str, from_hz: float, to_hz: float, rate_oct_per_min: float, amplitude: float,
@@ -162,21 +153,17 @@ def random_motion(rms: Sequence[float], band_hz: tuple[float, float], duration_s
         raise InputError("random motion: rms needs 6 values (Tx … Rz)")
     rng = np.random.default_rng(seed)
     n = int(duration_s * sample_rate_hz)
-    t = np.arange(n) / sample_rate_hz
-    freqs = np.fft.rfftfreq(n, 1.0 / sample_rate_hz)
-    band = (freqs >= band_hz[0]) & (freqs <= band_hz[1])
-    spec = (rng.standard_normal((freqs.size, 6)) + 1j * rng.standard_normal((freqs.size, 6))) * band[:, None]
-    w = 2 * np.pi * freqs[:, None]
-    if flat == "acceleration":
-        spec = spec / np.where(band[:, None], -(w**2), 1.0)
-        ref = np.fft.irfft(-(w**2) * spec, n, axis=0)
-    else:
-        ref = np.fft.irfft(spec, n, axis=0)
+    dt = 1.0 / sample_rate_hz
+    t = np.arange(n) * dt
+    freqs = np.fft.rfftfreq(n, dt)
+    band = (freqs >= band_hz[0]) & (freqs <= band_hz[1]) & (freqs > 0)
+    w = 2 * np.pi * np.where(band, freqs, 1.0)
+    shape = band if flat == "displacement" else band / w**2  # displacement line amplitudes
+    amp = np.repeat(shape[:, None], 6, axis=1)
+    phase = 2 * np.pi * rng.random(amp.shape)
+    (ref,) = multisine(amp, phase, n, dt, orders=(0 if flat == "displacement" else 2,))
     scale = np.where(rms_arr > 0, rms_arr / np.maximum(ref.std(axis=0), 1e-300), 0.0)
-    spec = spec * scale
-    p = np.fft.irfft(spec, n, axis=0)
-    p_dot = np.fft.irfft(1j * w * spec, n, axis=0)
-    p_ddot = np.fft.irfft(-(w**2) * spec, n, axis=0)
+    p, p_dot, p_ddot = multisine(amp * scale, phase, n, dt, orders=(0, 1, 2))
     axis = "multi" if np.count_nonzero(rms_arr) > 1 else DOF_NAMES[int(np.argmax(rms_arr))]
     return BaseMotion(t, p, p_dot, p_ddot, np.zeros(n), axis)
 
@@ -204,33 +191,14 @@ class PlantResponse:
 
 
 def simulate_response(sm: SystemMatrices, motion: BaseMotion) -> PlantResponse:
-    """Integrate M q̈ + C (q̇ − ṗ) + K (q − p) = 0 from rest, exactly for inputs linear between samples.
-
-    The 12-state system is diagonalised; each modal coordinate η_k (η̇ = λ_k η + v_k(t)) is advanced
-    by its exact first-order-hold recursion with :func:`scipy.signal.lfilter`.
-    """
-    sm.require_constrained()
+    """The bench plant's payload answer (first-order hold) to ``motion``, from rest at its first instant."""
     t = motion.time_s
-    dt = float(t[1] - t[0])
-    minv_k = np.linalg.solve(sm.mass, sm.stiffness)
-    minv_c = np.linalg.solve(sm.mass, sm.damping)
-    a = sm.state_matrix()
-    lam, vec = np.linalg.eig(a)
-    if np.linalg.cond(vec) > 1e8:  # pragma: no cover - defective systems are not expected
-        raise InputError("simulation: state matrix is defective; cannot diagonalise")
-    vinv = np.linalg.inv(vec)
-    forcing = motion.p @ minv_k.T + motion.p_dot @ minv_c.T  # (n, 6) acceleration input
-    v = forcing @ vinv[:, 6:].T  # (n, 12) modal inputs
-    e = np.exp(lam * dt)
-    g1 = (e - 1 - lam * dt) / (lam**2 * dt)
-    g0 = (e - 1) / lam - g1
-    eta = np.empty((t.size, 12), dtype=complex)
-    for k in range(12):
-        eta[:, k] = lfilter([g1[k], g0[k]], [1.0, -e[k]], v[:, k])
-    x = np.real(eta @ vec.T)
-    q, q_dot = x[:, :6], x[:, 6:]
-    q_ddot = (motion.p_dot - q_dot) @ minv_c.T + (motion.p - q) @ minv_k.T
-    return PlantResponse(q, q_dot, q_ddot)
+    plant = IsolatorPlant(sm, float(t[1] - t[0]), hold="foh")
+    plant.reset(base_input=np.concatenate([motion.p[0], motion.p_dot[0]]))
+    r = plant.advance(motion.p[1:], motion.p_dot[1:])
+    first_accel = np.linalg.solve(sm.mass, sm.stiffness @ motion.p[0] + sm.damping @ motion.p_dot[0])
+    return PlantResponse(np.vstack([np.zeros(6), r.twist]), np.vstack([np.zeros(6), r.rate]),
+                         np.vstack([first_accel, r.accel]))
 
 
 @dataclass(frozen=True)
@@ -281,18 +249,16 @@ def sensor_readings(sensors: Sequence[Sensor], time_s: FloatArray, base: tuple[F
     """
     imp = imperfections or SensorImperfections()
     rng = np.random.default_rng(imp.seed)
-    ez = np.array([0.0, 0.0, 1.0])
     out: list[SensorSamples] = []
     for s in sensors:
         x, xd, xdd = base if s.platform == "base" else payload
         accel = gyro = None
         if s.accel:
-            f = xdd[:, :3] + np.cross(xdd[:, 3:], s.position_m) + G0 * ez - G0 * np.cross(x[:, 3:], ez)
-            f = f @ s.orientation  # Rᵀ f for each row
+            f = specific_force(s.position_m, s.orientation, x, xdd)
             f = f + imp.accel_noise * rng.standard_normal(f.shape)
             accel = _quantise(f, imp.accel_lsb)
         if s.gyro:
-            g = xd[:, 3:] @ s.orientation
+            g = angular_rate(s.orientation, xd)
             g = g + imp.gyro_noise * rng.standard_normal(g.shape)
             gyro = _quantise(g, imp.gyro_lsb)
         keep = np.ones(time_s.size, dtype=bool)
