@@ -7,6 +7,8 @@ import pytest
 from scipy.signal import StateSpace, lsim
 
 from bench.sim.flight import FlightSimConfig, simulate_flight
+from ident.dynamics.discretise import foh_discretise
+from ident.dynamics.stepping import run_recursion
 from ident.health.bank import (
     NoiseModel,
     fast_log_likelihoods,
@@ -17,7 +19,7 @@ from ident.health.bank import (
     steady_filter,
 )
 from ident.health.diagnosis import default_noise, evidence_mask
-from ident.health.model import foh_discretise, modal_recursion, relative_model
+from ident.health.model import relative_model
 from ident.health.motion import ImuGeometry, align_imus, motion_channels
 from ident.health.posterior import SwitchingPrior, forward
 from ident.model.formulation import system_matrices
@@ -33,13 +35,13 @@ def test_foh_discretisation_is_exact_for_piecewise_linear_input(paper_spec: Isol
     u = rng.standard_normal((6, t.size))
     d = foh_discretise(rm.a, rm.b, dt)
     drive = d.b0 @ u[:, :-1] + d.b1 @ u[:, 1:]
-    x, x_next = modal_recursion(d.phi, drive)
+    x, x_next = run_recursion(d.phi, drive)
     _, y, _ = lsim(StateSpace(rm.a, rm.b, np.eye(12), np.zeros((12, 6))), u.T, t)
     np.testing.assert_allclose(x.T, y[:-1], atol=1e-9 * np.abs(y).max())
     np.testing.assert_allclose(x_next, y[-1], atol=1e-9 * np.abs(y).max())
     # continuing from x_next equals one long run
-    x1, xn1 = modal_recursion(d.phi, drive[:, :700])
-    x2, _ = modal_recursion(d.phi, drive[:, 700:], xn1)
+    x1, xn1 = run_recursion(d.phi, drive[:, :700])
+    x2, _ = run_recursion(d.phi, drive[:, 700:], xn1)
     np.testing.assert_allclose(np.hstack([x1, x2]), x, atol=1e-12)
 
 
