@@ -6,9 +6,19 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from scipy.signal import resample_poly
 
-from bench.sim.flight import FlightFault, FlightSimConfig, simulate_flight, write_flight_tlog
+from bench.sim.flight import (
+    FlightFault,
+    FlightSimConfig,
+    ImuModel,
+    flight_truth,
+    simulate_flight,
+    write_flight_tlog,
+)
+from bench.sim.plant import IsolatorPlant
 from ident.health.diagnosis import HealthResult
+from ident.kinematics.sensors import specific_force
 from ident.model.formulation import system_matrices
 from ident.model.modes import modal_analysis
 from procedures.health import FlightConfig, diagnose_arrays, load_flight, replay_file
@@ -113,3 +123,35 @@ def test_mirror_legs_share_frequencies_but_are_told_apart(flight: FlightConfig) 
             mirror = b if leg == a else a
             j_mirror = next(i for i, h in enumerate(r.hypotheses) if h.state == "leg_broken" and h.leg == mirror)
             assert r.posterior[-1, j_mirror] < 1e-3
+
+
+def test_flights_come_from_the_bench_plant_and_its_faults_are_detected(flight: FlightConfig) -> None:
+    """The flight's truth is the bench's IsolatorPlant (M, K, C in absolute coordinates), not the bank's
+    relative model: its matrices switch to the broken leg at the fault, the state stays continuous, the
+    IMUs read that truth, and the bank finds the leg."""
+    iso = flight.spec.isolator
+    fault = FlightFault(4, 0.0, 3.0)
+    quiet = ImuModel(accel_noise_density=0.0, gyro_noise_density=0.0, accel_bias_m_s2=0.0, gyro_bias_rad_s=0.0,
+                     accel_lsb_m_s2=1e-9, gyro_lsb_rad_s=1e-12, stamp_jitter_s=0.0)
+    cfg = FlightSimConfig(duration_s=8.0, seed=77, faults=(fault,), base_imu=quiet, payload_imu=quiet)
+    truth = flight_truth(flight.spec, cfg)
+    assert isinstance(truth.plant, IsolatorPlant)
+    broken = system_matrices(iso.with_broken_leg(4), cfg.formulation)
+    np.testing.assert_array_equal(truth.plant.matrices.stiffness, broken.stiffness)
+    assert not np.allclose(system_matrices(iso, cfg.formulation).stiffness, broken.stiffness)
+    # the relative motion q − p has no jump at the switch: its step there is like its neighbours'
+    rel = truth.payload.twist - truth.base.twist
+    k = int(np.ceil(fault.time_s * cfg.internal_rate_hz))
+    steps = np.abs(np.diff(rel[k - 50:k + 50], axis=0)).max(axis=1)
+    assert steps[47:53].max() < 3 * np.median(steps)
+    # the noise-free payload IMU reads the plant's payload through the sensor model and its decimator
+    sim = simulate_flight(flight.spec, cfg)
+    force = specific_force(np.zeros(3), np.eye(3), truth.payload.twist, truth.payload.accel)
+    decimated = resample_poly(force, 1, 3, axis=0)[: sim.payload.accel.shape[0]]
+    np.testing.assert_allclose(sim.payload.accel, decimated, rtol=0, atol=1e-8)
+    # and the bank, given the noisy IMUs of the same flight, names the broken leg after the fault
+    noisy = simulate_flight(flight.spec, FlightSimConfig(duration_s=8.0, seed=77, faults=(fault,)))
+    r, _ = diagnose_arrays(noisy, flight)
+    events, final = result_events(r)
+    early, delay, right = judge(events, final, fault)
+    assert not early and delay is not None and delay <= 5.0 and right

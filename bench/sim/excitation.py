@@ -655,8 +655,8 @@ class RandomExcitation(Excitation):
         n = int(math.ceil(duration_s / dt))
         n += n % 2
         rng = np.random.default_rng(seed)
-        disp, vel, acc, jerk = random_phase_signal(lambda f: psd.evaluate_si(f) * scale**2, n, dt, rng,
-                                                   orders=(-2, -1, 0, 1), f_max_hz=0.45 / dt)
+        disp, vel, acc, jerk = (np.asarray(x, dtype=np.float64) for x in random_phase_signal(
+            lambda f: psd.evaluate_si(f) * scale**2, n, dt, rng, orders=(-2, -1, 0, 1), f_max_hz=0.45 / dt))
         return cls(axis=axis, psd=psd, dt=float(dt), scale=float(scale), ramp_s=float(ramp_s), seed=int(seed),
                    total_s=n * dt, _acc=acc, _vel=vel, _disp=disp, _jerk=jerk,
                    envelope=_Envelope(ramp_s, n * dt - ramp_s, ramp_s))

@@ -388,7 +388,8 @@ def flight_truth(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator
         arr[:, 3:] = m_rot
     segments = _condition_segments(iso, config, fs, n)
     plant: IsolatorPlant | None = None
-    p, p_dot = x_b, v_b
+    p: FloatArray = x_b
+    p_dot: FloatArray = v_b
     q = np.empty((n, 6))
     qd = np.empty((n, 6))
     qdd = np.zeros((n, 6))

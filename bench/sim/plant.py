@@ -30,14 +30,13 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike
 
 from ident.dynamics.discretise import foh_discretise, hermite_discretise
 from ident.dynamics.stepping import LtiStepper
 from ident.kinematics.frames import reference_offset, shift_twist
+from ident.linalg import FloatArray
 from ident.model.formulation import SystemMatrices
-
-FloatArray = NDArray[np.float64]
 
 Hold = Literal["hermite", "foh"]
 
@@ -112,8 +111,8 @@ class IsolatorPlant:
         self.height_m = height_m
         self._check_constrained = check_constrained
         self._use_modal = modal
-        self._x = np.zeros(12)
-        self._u = np.zeros(12)
+        self._x: FloatArray = np.zeros(12)
+        self._u: FloatArray = np.zeros(12)
         self._step = 0
         self._set_model(matrices)
 
