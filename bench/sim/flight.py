@@ -11,20 +11,22 @@ Physics (DESIGN.md §2, docs/contracts.md sensor physics)
 
 Excitation band
     The physics runs at ``internal_rate_hz`` (600 Hz by default, three times the IMU rate) and the PSD is
-    synthesised up to 45 % of that rate (270 Hz, not the table's 2000 Hz): the IMUs' anti-alias filter (a
-    polyphase FIR decimator, :func:`scipy.signal.resample_poly`, the kind of digital filter MEMS IMUs
-    apply) removes everything above their 100 Hz Nyquist frequency anyway (its stop band is some 50 dB
-    down), so the truncated band changes neither IMU's samples noticeably while keeping the simulation
-    fast (a few ms of CPU per simulated second).  A higher internal rate widens
-    the band (``internal_rate_hz = 4400`` covers the whole table).
+    synthesised (random-phase lines, :func:`ident.dynamics.synthesis.random_phase_signal`, with the
+    displacement and velocity the plant needs as its exact integrals) up to 45 % of that rate (270 Hz,
+    not the table's 2000 Hz): the IMUs' anti-alias filter (a polyphase FIR decimator,
+    :func:`scipy.signal.resample_poly`, the kind of digital filter MEMS IMUs apply) removes everything
+    above their 100 Hz Nyquist frequency anyway (its stop band is some 50 dB down), so the truncated band
+    changes neither IMU's samples noticeably while keeping the simulation fast (a few ms of CPU per
+    simulated second).  A higher internal rate widens the band (``internal_rate_hz = 4400`` covers the
+    whole table).
 
 IMUs
     Each IMU samples specific force and angular rate at its position and orientation (the sensor model of
-    :mod:`ident.kinematics.sensors`), filters and
-    decimates to its rate, adds a constant bias, white noise (given as a noise density) and quantises to
-    its LSB.  Its time stamps carry the vehicle clock (boot offset, a rate error in ppm) and a small
-    jitter; the ground station's receive stamps carry a latency with jitter (which reorders a few
-    frames).  Messages are occasionally lost (single losses and bursts) and duplicated.
+    :mod:`ident.kinematics.sensors`), filters and decimates to its rate, adds a constant bias, white noise
+    (given as a noise density) and quantises to its LSB.  Its time stamps carry the vehicle clock (boot
+    offset, a rate error in ppm) and a small jitter; the ground station's receive stamps carry a latency
+    with jitter (which reorders a few frames).  Messages are occasionally lost (single losses and bursts)
+    and duplicated.
 """
 
 from __future__ import annotations
