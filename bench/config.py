@@ -18,7 +18,6 @@ from ident.linalg import FloatArray
 from ident.toml_fields import Fields, load_toml
 
 PLATFORMS = ("base", "payload")
-G0 = 9.80665
 
 
 @dataclass(frozen=True)

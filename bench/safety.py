@@ -20,11 +20,12 @@ from typing import Any
 
 import can
 
-from bench.config import G0, BenchConfig
+from bench.config import BenchConfig
 from bench.errors import BenchError
 from drivers.can.device import Alarm, DeviceClient
 from drivers.can.errors import CanError
 from drivers.can.network import CanNetwork
+from ident.kinematics.frames import G0
 
 #: (bench time (s), kind, message) → None
 EventSink = Callable[[float, str, str], None]

@@ -9,6 +9,7 @@ from typing import Any
 import numpy as np
 
 from ident.dof import DOF_NAMES, ROTATIONS
+from ident.kinematics.frames import G0
 from ident.model.line_of_sight import JitterCase, LineOfSightReport
 from ident.model.modes import ModalResult
 from ident.model.random_vibration import RandomResponse, RandomTimeResponse
@@ -107,7 +108,7 @@ def random_table(resp: RandomResponse, check: RandomTimeResponse | None) -> str:
              + ("  time-domain RMS   diff" if check is not None else "")]
     for j, d in enumerate(DOF_NAMES):
         scale, unit = (1e3, "mm") if j < 3 else (1e6, "µrad")
-        acc = resp.acceleration_rms[j] / 9.80665 if j < 3 else resp.acceleration_rms[j]
+        acc = resp.acceleration_rms[j] / G0 if j < 3 else resp.acceleration_rms[j]
         acc_unit = "g" if j < 3 else "rad/s²"
         line = (f"{d:<3} {resp.displacement_rms[j] * scale:>12.5g} {resp.displacement_peak[j] * scale:>12.5g}  "
                 f"{unit:<4} {acc:>9.4g} {acc_unit}")

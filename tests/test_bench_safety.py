@@ -13,13 +13,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from bench.config import G0, BenchConfig, load_bench_config
+from bench.config import BenchConfig, load_bench_config
 from bench.faults import parse_faults
 from bench.safety import SafetyRefusal, SafetySupervisor
 from bench.sim.clock import VirtualClock
 from bench.sim.devices import SimulatedBench
 from drivers.can import BusConfig, CanError, CanNetwork, RotaryStage, ShakerController, open_bus
 from drivers.can.stream import SensorNode, SensorStream
+from ident.kinematics.frames import G0
 from ident.model.isolator_file import IsolatorSpec, load_isolator
 
 SIM_BENCH = "procedures/benches/sim.toml"

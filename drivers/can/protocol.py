@@ -37,7 +37,6 @@ from drivers.can.errors import InvalidSetpoint, ProtocolError
 MAX_SENSOR_NODES = 8
 #: Bytes covered by the streaming frames' CRC (the CRC itself occupies bytes 62-63).
 CRC_BYTES = 62
-G0 = 9.80665
 
 UNITS = ("g", "mm", "deg")
 _AMPLITUDE_RE = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(g|mm|deg)\s*$")

@@ -14,7 +14,6 @@ from typing import TYPE_CHECKING, Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.config import G0
 from bench.sim.devices.device import OK, CommandHandler, Reply, SimDevice
 from bench.sim.excitation import (
     STATES,
@@ -26,6 +25,7 @@ from bench.sim.excitation import (
     SteppedSine,
     step_frequencies,
 )
+from ident.kinematics.frames import G0
 from ident.model.psd import AccelerationPSD
 
 if TYPE_CHECKING:

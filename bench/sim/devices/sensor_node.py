@@ -17,10 +17,11 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.config import G0, SensorConfig
+from bench.config import SensorConfig
 from bench.sim.devices.device import OK, CommandHandler, Reply, SimDevice
 from bench.sim.sensors import SensorSpec, SimulatedSensor
 from drivers.can.stream_codec import StreamCodec
+from ident.kinematics.frames import G0
 
 if TYPE_CHECKING:
     from bench.sim.devices.bench import SimulatedBench
