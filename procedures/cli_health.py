@@ -1,19 +1,21 @@
 """``isobench health``: replay, fleet, live and simulate.
 
-Exit codes: 0 when every flight ends intact or holds no base/payload IMU stream (the latter reported as a
-plain finding), 1 when at least one flight ends with a leg broken or degraded, 2 for bad input.
+Exit codes: 0 when every flight ends intact, 1 when at least one flight ends with a leg broken or degraded,
+2 for bad input (a file that is no flight log), 3 when nothing could be decided for some flight (no base/payload
+IMU stream, or a data-quality verdict of insufficient data, :mod:`procedures.flight_quality`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-EXIT_OK, EXIT_FAIL = 0, 1
+EXIT_OK, EXIT_FAIL, EXIT_UNKNOWN = 0, 1, 3
 
 
 def register(subparsers: Any) -> None:
@@ -21,8 +23,8 @@ def register(subparsers: Any) -> None:
     health = subparsers.add_parser(
         "health", help="in-flight leg health from MAVLink telemetry",
         description="In-flight leg health from MAVLink telemetry: replay, fleet, live and simulate. Exit codes: "
-                    "0 when every flight ends intact or holds no base/payload IMU stream (reported as a plain "
-                    "finding), 1 when a flight ends with a leg broken or degraded, 2 for bad input.")
+                    "0 when every flight ends intact, 1 when a flight ends with a leg broken or degraded, 2 for bad "
+                    "input (not a flight log), 3 when nothing could be decided (no IMU stream, insufficient data).")
     sub = health.add_subparsers(dest="health_command", required=True, parser_class=type(health))
 
     def common(p: argparse.ArgumentParser) -> None:
@@ -104,8 +106,18 @@ def progress_printer(quiet: bool) -> Callable[[int, int], None] | None:
 
 
 def _code(summaries: list[dict[str, Any]]) -> int:
-    bad = any(s["final"]["state"] in ("leg_broken", "leg_degraded") for s in summaries)
-    return EXIT_FAIL if bad else EXIT_OK
+    """1 if any flight ends with a leg fault, else 3 if any is unknown, else 0."""
+    states = {s["final"]["state"] for s in summaries}
+    if states & {"leg_broken", "leg_degraded"}:
+        return EXIT_FAIL
+    return EXIT_UNKNOWN if "unknown" in states else EXIT_OK
+
+
+def quality_line(q: dict[str, Any]) -> str:
+    """Text of a ``data_quality`` object: its verdict and, when insufficient, why."""
+    if q["verdict"] == "sufficient":
+        return "  data quality: sufficient"
+    return "  data quality: insufficient (" + "; ".join(q["reasons"]) + ")"
 
 
 def signing_line(c: dict[str, int]) -> str:
@@ -132,6 +144,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
             print("  components: " + ", ".join(f"{k} ({v})" for k, v in sorted(comps.items())))
             if c.get("signing"):
                 print("  signing: " + signing_line(c["signing"]))
+            if s.get("data_quality"):
+                print(quality_line(s["data_quality"]))
             for role, st in s["streams"].items():
                 print(f"  {role} IMU: {st['samples']} samples at {st['rate_hz']} Hz, {st['lost']} lost in "
                       f"{st['gaps']} gaps, {st['duplicates']} duplicates, {st['out_of_order']} out of order")
@@ -172,15 +186,20 @@ def cmd_live(args: argparse.Namespace) -> int:
         if warning:
             print(warning, file=sys.stderr, flush=True)
 
-    try:
+    def stop(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:  # SIGINT / SIGTERM end the session; live_monitor then returns what it saw
         summary = live_monitor(args.udp, flight, duration_s=args.duration, idle_timeout_s=args.idle_timeout,
                                window_s=args.window, reply_to=args.reply_to, ready=ready)
-    except KeyboardInterrupt:
-        return 3
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     print(json.dumps({"final": summary.final, "frames": summary.frames, "crc_failures": summary.crc_failures,
                       "foreign_system": summary.foreign_system, "samples": summary.samples,
-                      "signing": summary.signing}))
-    return EXIT_FAIL if summary.final["state"] in ("leg_broken", "leg_degraded") else EXIT_OK
+                      "signing": summary.signing, "interrupted": summary.interrupted,
+                      "data_quality": None if summary.quality is None else summary.quality.to_json()}), flush=True)
+    return _code([{"final": summary.final}])
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:

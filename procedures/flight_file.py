@@ -55,6 +55,9 @@ class FlightConfig:
     tracks : TrackSettings
     severity : int
         MAV_SEVERITY of the STATUSTEXT sent in live mode.
+    expected_rate_hz : float or None
+        The IMU rate the telemetry should carry (``[telemetry] rate_hz``, Hz); None: not stated (the data-quality
+        verdict then skips its rate-drift check, :mod:`procedures.flight_quality`).
     """
 
     source: str
@@ -65,6 +68,7 @@ class FlightConfig:
     health: HealthConfig
     tracks: TrackSettings
     severity: int = 4
+    expected_rate_hz: float | None = None
 
 
 def _band(f: Fields, key: str, default: tuple[float, float]) -> tuple[float, float]:
@@ -160,4 +164,5 @@ def load_flight(path: str | Path | None = None) -> FlightConfig:
                                                      message=message, streams=streams,
                                                      signing=signing_from_flight(root, p.parent)),
                         geometry=geometry, health=health, tracks=tracks,
-                        severity=live.integer("statustext_severity", 4, minimum=0))
+                        severity=live.integer("statustext_severity", 4, minimum=0),
+                        expected_rate_hz=tel.number("rate_hz", 0.0, minimum=0.0, maximum=1e6) or None)

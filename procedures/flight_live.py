@@ -17,6 +17,7 @@ from ident.health.diagnosis import HealthMonitor
 from ident.health.motion import align_imus, motion_channels
 from ident.model.formulation import system_matrices
 from procedures.flight_file import ROLES, FlightConfig, load_flight
+from procedures.flight_quality import DataQuality, StreamFigures, assess
 from procedures.flight_replay import bank_for
 
 
@@ -46,7 +47,11 @@ class _Buffer:
 
 @dataclass(frozen=True)
 class LiveSummary:
-    """What a live session saw: events, counts of frames, the final state."""
+    """What a live session saw: events, counts of frames, the final state and the data-quality verdict.
+
+    ``final`` is ``{"state": "unknown", "leg": None}`` when nothing was decided or when ``quality`` says
+    the data are insufficient; ``interrupted`` is True when SIGINT (or SIGTERM, see ``health live``) ended it.
+    """
 
     events: list[dict[str, object]]
     frames: int
@@ -55,6 +60,8 @@ class LiveSummary:
     samples: dict[str, int]
     final: dict[str, object]
     signing: dict[str, int] | None = None
+    quality: DataQuality | None = None
+    interrupted: bool = False
 
 
 def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: float | None = None,
@@ -65,6 +72,8 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
 
     The diagnosis runs every ``update_s`` of new data on the trailing ``window_s`` of samples; evidence
     accumulates block by block across updates (:class:`ident.health.diagnosis.HealthMonitor`).
+
+    A KeyboardInterrupt (SIGINT) ends the session like a timeout: the summary of what was seen is returned.
 
     Parameters
     ----------
@@ -86,6 +95,9 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
     frames = crc = foreign = 0
     samples = dict.fromkeys(ROLES, 0)
     signing: dict[str, int] = {}
+    span = {r: [np.inf, -np.inf] for r in ROLES}
+    rates: dict[str, list[float]] = {r: [] for r in ROLES}
+    interrupted = False
     sm = system_matrices(fl.spec.isolator, fl.formulation)
     start = time.monotonic()
     last_data = start
@@ -93,57 +105,69 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
     with UdpTelemetry(address, fl.selection, reply_to=reply_to) as link:
         if ready:
             ready(link.address)
-        while True:
-            now = time.monotonic()
-            if duration_s is not None and now - start >= duration_s:
-                break
-            if idle_timeout_s is not None and frames and now - last_data >= idle_timeout_s:
-                break
-            batch = link.poll(timeout_s=0.05)
-            if batch.counts.frames:
-                last_data = time.monotonic()
-            frames += batch.counts.frames
-            crc += batch.counts.crc_failures
-            foreign += batch.counts.foreign_system
-            if batch.counts.signing is not None:
-                signing = {k: signing.get(k, 0) + v for k, v in batch.counts.signing.items()}
-            for role, s in batch.streams.items():
-                if role not in offsets:
-                    offsets[role] = s.clock_offset_s
-                off = offsets["base"] if role == "payload" and "base" in offsets and \
-                    fl.selection.streams["payload"].component_id == fl.selection.streams["base"].component_id \
-                    else offsets[role]
-                buffers[role].add(s.time_s + off, s.accel, s.gyro)
-                samples[role] += len(s)
-            newest = min(buffers[r].last for r in ROLES)
-            if not np.isfinite(newest) or newest < next_update:
-                continue
-            next_update = newest + update_s
-            tb, ab, gb = buffers["base"].window(newest - window_s)
-            tp, ap, gp = buffers["payload"].window(newest - window_s)
-            try:
-                aligned = align_imus(tb, ab, gb, tp, ap, gp)
-            except InputError:
-                continue
-            if aligned.time_s[-1] - aligned.time_s[0] < 2.0 * fl.health.settle_s + fl.health.block_s:
-                continue
-            motion = motion_channels(aligned, fl.geometry["base"], fl.geometry["payload"],
-                                     fl.spec.isolator.layout.height, sm.reference_point, fl.health.band_hz)
-            if monitor is None:
-                monitor = HealthMonitor(bank_for(fl, aligned.rate_hz), origin_s=float(aligned.time_s[0]))
-            for ev in monitor.update(motion):
-                item = ev.to_json()
-                events.append(item)
-                say(item)
-                what = "intact" if ev.state == "intact" else (
-                    f"leg {ev.leg} {'broken' if ev.state == 'leg_broken' else 'degraded'}")
+        try:
+            while True:
+                now = time.monotonic()
+                if duration_s is not None and now - start >= duration_s:
+                    break
+                if idle_timeout_s is not None and frames and now - last_data >= idle_timeout_s:
+                    break
+                batch = link.poll(timeout_s=0.05)
+                if batch.counts.frames:
+                    last_data = time.monotonic()
+                frames += batch.counts.frames
+                crc += batch.counts.crc_failures
+                foreign += batch.counts.foreign_system
+                if batch.counts.signing is not None:
+                    signing = {k: signing.get(k, 0) + v for k, v in batch.counts.signing.items()}
+                for role, s in batch.streams.items():
+                    if role not in offsets:
+                        offsets[role] = s.clock_offset_s
+                    off = offsets["base"] if role == "payload" and "base" in offsets and \
+                        fl.selection.streams["payload"].component_id == fl.selection.streams["base"].component_id \
+                        else offsets[role]
+                    buffers[role].add(s.time_s + off, s.accel, s.gyro)
+                    samples[role] += len(s)
+                    if len(s):
+                        span[role] = [min(span[role][0], float(s.time_s[0])), max(span[role][1], float(s.time_s[-1]))]
+                    if len(s) >= 16 and np.isfinite(s.rate_hz):
+                        rates[role].append(s.rate_hz)
+                newest = min(buffers[r].last for r in ROLES)
+                if not np.isfinite(newest) or newest < next_update:
+                    continue
+                next_update = newest + update_s
+                tb, ab, gb = buffers["base"].window(newest - window_s)
+                tp, ap, gp = buffers["payload"].window(newest - window_s)
                 try:
-                    link.send_statustext(f"isobench: {what} p={ev.probability:.2f}", fl.severity)
-                except Exception as exc:  # noqa: BLE001 - a lost STATUSTEXT must not stop monitoring
-                    print(f"isobench: warning: STATUSTEXT not sent ({exc})", file=sys.stderr)
+                    aligned = align_imus(tb, ab, gb, tp, ap, gp)
+                except InputError:
+                    continue
+                if aligned.time_s[-1] - aligned.time_s[0] < 2.0 * fl.health.settle_s + fl.health.block_s:
+                    continue
+                motion = motion_channels(aligned, fl.geometry["base"], fl.geometry["payload"],
+                                         fl.spec.isolator.layout.height, sm.reference_point, fl.health.band_hz)
+                if monitor is None:
+                    monitor = HealthMonitor(bank_for(fl, aligned.rate_hz), origin_s=float(aligned.time_s[0]))
+                for ev in monitor.update(motion):
+                    item = ev.to_json()
+                    events.append(item)
+                    say(item)
+                    what = "intact" if ev.state == "intact" else (
+                        f"leg {ev.leg} {'broken' if ev.state == 'leg_broken' else 'degraded'}")
+                    try:
+                        link.send_statustext(f"isobench: {what} p={ev.probability:.2f}", fl.severity)
+                    except Exception as exc:  # noqa: BLE001 - a lost STATUSTEXT must not stop monitoring
+                        print(f"isobench: warning: STATUSTEXT not sent ({exc})", file=sys.stderr)
+        except KeyboardInterrupt:
+            interrupted = True
+    figs = {r: StreamFigures(samples=samples[r], span_s=max(span[r][1] - span[r][0], 0.0),
+                             rate_hz=float(np.median(rates[r])) if rates[r] else float("nan"), lost_in_gaps=0)
+            for r in ROLES if samples[r]}
+    sig = signing if fl.selection.signing is not None else None
+    quality = assess(frames, crc, figs, fl.expected_rate_hz, sig, tuple(r for r in ROLES if not samples[r]))
     final: dict[str, object] = {"state": "unknown", "leg": None}
-    if monitor is not None and monitor.best is not None:
+    if monitor is not None and monitor.best is not None and quality.sufficient:
         h = monitor.best
         final = {"state": h.state, "leg": h.leg}
     return LiveSummary(events=events, frames=frames, crc_failures=crc, foreign_system=foreign, samples=samples,
-                       final=final, signing=signing if fl.selection.signing is not None else None)
+                       final=final, signing=sig, quality=quality, interrupted=interrupted)

@@ -8,6 +8,7 @@ from its arrays.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from functools import lru_cache
@@ -17,12 +18,14 @@ from typing import Any
 import numpy as np
 
 from drivers.mavlink import ImuStream, TelemetryLog, read_tlog
+from drivers.onboard import detect_format
 from ident.errors import InputError
 from ident.health.diagnosis import HealthResult, HypothesisBank, diagnose
 from ident.health.motion import AlignedImus, MotionChannels, align_imus, motion_channels
 from ident.health.tracks import FrequencyTracks, frequency_tracks
 from ident.model.formulation import system_matrices
 from procedures.flight_file import ROLES, FlightConfig, load_flight
+from procedures.flight_quality import DataQuality, log_quality
 
 NO_STREAM = "no base/payload IMU stream"
 
@@ -60,6 +63,8 @@ class FlightAnalysis:
     motion : MotionChannels or None
     result : HealthResult or None
     tracks : FrequencyTracks or None
+    quality : DataQuality or None
+        The data-quality verdict; when insufficient there is no result and the final state is unknown.
     """
 
     file: str
@@ -69,9 +74,10 @@ class FlightAnalysis:
     motion: MotionChannels | None = None
     result: HealthResult | None = None
     tracks: FrequencyTracks | None = None
+    quality: DataQuality | None = None
 
     def to_json(self) -> dict[str, Any]:
-        """``{"file", "events", "final", "finding", "duration_s", "counts", "streams"}``."""
+        """``{"file", "events", "final", "finding", "duration_s", "counts", "streams", "data_quality"}``."""
         if self.result is None:
             events: list[dict[str, object]] = []
             final: dict[str, object] = {"state": "unknown", "leg": None}
@@ -88,7 +94,7 @@ class FlightAnalysis:
                              "lost": s.lost}
         return {"file": self.file, "events": events, "final": final, "finding": self.finding,
                 "duration_s": round(self.log.duration_s, 3), "counts": self.log.counts.to_json(),
-                "streams": streams}
+                "streams": streams, "data_quality": None if self.quality is None else self.quality.to_json()}
 
 
 def _log_time(stream: ImuStream, offset: float) -> np.ndarray:
@@ -96,13 +102,26 @@ def _log_time(stream: ImuStream, offset: float) -> np.ndarray:
 
 
 def analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool = True) -> FlightAnalysis:
-    """Diagnose a read log (see :func:`replay_file`)."""
+    """Diagnose a read log (see :func:`replay_file`).
+
+    The data-quality verdict (:mod:`procedures.flight_quality`) comes first: when it says the data are
+    insufficient the diagnosis is not run and the finding says why.
+    """
+    quality = log_quality(log, ROLES, flight.expected_rate_hz)
+
+    def undecided(finding: str, **kw: Any) -> FlightAnalysis:
+        q = quality if not quality.sufficient else dataclasses.replace(quality, sufficient=False,
+                                                                       reasons=(finding,))
+        return FlightAnalysis(file=log.source, log=log, finding=finding, quality=q, **kw)
+
     missing = log.missing(ROLES)
     sel = flight.selection
     if missing:
         want = ", ".join(f"{r}: {sel.message.message} from {sel.system_id}/{sel.streams[r].component_id}"
                          f" id {sel.streams[r].imu_id}" for r in missing)
-        return FlightAnalysis(file=log.source, log=log, finding=f"{NO_STREAM} ({want} absent)")
+        return undecided(f"{NO_STREAM} ({want} absent)")
+    if not quality.sufficient:
+        return FlightAnalysis(file=log.source, log=log, finding=quality.finding, quality=quality)
     base, pay = log.streams["base"], log.streams["payload"]
     off_b = base.clock_offset_s
     off_p = off_b if pay.component_id == base.component_id else pay.clock_offset_s
@@ -110,14 +129,17 @@ def analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool = Tru
         aligned = align_imus(_log_time(base, off_b), base.accel, base.gyro, _log_time(pay, off_p), pay.accel,
                              pay.gyro)
     except InputError as exc:
-        return FlightAnalysis(file=log.source, log=log, finding=f"{NO_STREAM} usable ({exc})")
+        return undecided(f"{NO_STREAM} usable ({exc})")
     min_s = flight.health.settle_s + 2 * flight.health.block_s
     if aligned.time_s[-1] - aligned.time_s[0] < min_s:
-        return FlightAnalysis(file=log.source, log=log, aligned=aligned,
-                              finding=f"{NO_STREAM} long enough (base and payload overlap less than {min_s:g} s)")
+        return undecided(f"{NO_STREAM} long enough (base and payload overlap less than {min_s:g} s)",
+                         aligned=aligned)
     sm = system_matrices(flight.spec.isolator, flight.formulation)
-    motion = motion_channels(aligned, flight.geometry["base"], flight.geometry["payload"],
-                             flight.spec.isolator.layout.height, sm.reference_point, flight.health.band_hz)
+    try:
+        motion = motion_channels(aligned, flight.geometry["base"], flight.geometry["payload"],
+                                 flight.spec.isolator.layout.height, sm.reference_point, flight.health.band_hz)
+    except InputError as exc:  # e.g. a rate too low for the band: nothing can be decided
+        return undecided(f"{NO_STREAM} usable ({exc})", aligned=aligned)
     bank = bank_for(flight, aligned.rate_hz)
     result = diagnose(motion, flight.spec.isolator, flight.health, bank)
     tracks = None
@@ -133,15 +155,22 @@ def analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool = Tru
         first = next(e for e in result.events if e.state == final.state and e.leg == final.leg)
         finding = f"leg {final.leg} {what} since t = {first.t_s:.2f} s (probability {p:.3f})"
     return FlightAnalysis(file=log.source, log=log, finding=finding, aligned=aligned, motion=motion,
-                          result=result, tracks=tracks)
+                          result=result, tracks=tracks, quality=quality)
 
 
 def replay_file(path: str | Path, flight: FlightConfig | None = None, with_tracks: bool = True) -> FlightAnalysis:
     """Read a .tlog as far as it goes and diagnose it.
 
-    Logs without both IMU streams give the counts and a plain "no base/payload IMU stream" finding.
+    Logs without both IMU streams give the counts and a plain "no base/payload IMU stream" finding; logs
+    whose data-quality verdict is insufficient give "unknown: insufficient data (…)".
+
+    Raises
+    ------
+    drivers.onboard.NotAFlightLog
+        The file holds no valid MAVLink frame (nor is it an onboard log): one line naming it.
     """
     fl = flight or load_flight()
+    detect_format(path)
     return analyse_log(read_tlog(path, fl.selection), fl, with_tracks)
 
 

@@ -115,9 +115,10 @@ def test_real_logs_give_the_plain_finding(capsys: pytest.CaptureFixture[str], sh
     paths = sorted(str(p) for p in (shared_data / "mavlink").glob("*.tlog"))
     assert len(paths) == 3
     code, out, _ = run(capsys, "health", "replay", *paths, "--json", "--report", str(tmp_path))
-    assert code == 0
+    assert code == 3  # valid MAVLink logs, but nothing could be decided (issue 12)
     for f in json.loads(out)["flights"]:
         assert f["finding"].startswith(NO_STREAM)
+        assert f["data_quality"]["verdict"] == "insufficient"
         assert f["events"] == [] and f["final"]["state"] == "unknown"
         assert f["counts"]["frames"] > 20000 and f["duration_s"] > 200
         assert (tmp_path / Path(f["file"]).stem / "index.html").exists()
@@ -173,11 +174,11 @@ axes = [[0.0, 1.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 0.0, 1.0]]
     assert f["streams"]["base"]["component_id"] == 200
     code, out, _ = run(capsys, "health", "replay", str(log), "--json")  # the default convention finds nothing
     f = json.loads(out)["flights"][0]
-    assert code == 0 and f["finding"].startswith(NO_STREAM) and f["counts"]["foreign_system"] > 0
+    assert code == 3 and f["finding"].startswith(NO_STREAM) and f["counts"]["foreign_system"] > 0
 
 
 @pytest.mark.parametrize(("argv", "needle"), [
-    (["health", "replay", "/nonexistent/x.tlog"], "no such telemetry log"),
+    (["health", "replay", "/nonexistent/x.tlog"], "/nonexistent/x.tlog: no such"),
     (["health", "simulate", "--duration", "5", "--fault", "degraded-leg:2:1.5@1", "-o", "/tmp/x.tlog"], "FRACTION"),
     (["health", "replay", "x.tlog", "--workers", "0"], "--workers"),
 ])

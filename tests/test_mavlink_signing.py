@@ -269,7 +269,8 @@ def test_cli_simulate_signed_and_replay(capsys: pytest.CaptureFixture[str], flig
     code, out, _ = run(capsys, "health", "replay", flights["spoof_intact_unsigned"], "--flight",
                        flights["flight_path"], "--json")
     s = json.loads(out)["flights"][0]
-    assert code == 0 and s["finding"].startswith("no base/payload IMU stream")
+    assert code == 3 and s["finding"].startswith("no base/payload IMU stream")
+    assert "no correctly signed frame" in " ".join(s["data_quality"]["reasons"])
     assert s["counts"]["signing"]["unsigned"] == s["counts"]["frames"]
     # the secret is in no output
     for text in (out, json.dumps(counts)):
@@ -332,6 +333,6 @@ def test_listening_sockets_are_local_unless_told_and_then_warn(capsys: pytest.Ca
     assert exposure_warning("127.0.0.1", 14550) is None
     assert "reachable from other machines" in (exposure_warning("0.0.0.0", 14550) or "")
     code, _, err = run(capsys, "health", "live", "--udp", "0.0.0.0:0", "--duration", "0.2")
-    assert code == 0 and "warning: listening on 0.0.0.0:" in err
+    assert code == 3 and "warning: listening on 0.0.0.0:" in err
     code, _, err = run(capsys, "health", "live", "--udp", "127.0.0.1:0", "--duration", "0.2")
-    assert code == 0 and "warning" not in err
+    assert code == 3 and "warning" not in err
