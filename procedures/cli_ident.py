@@ -115,7 +115,8 @@ def _estimate(args: argparse.Namespace) -> tuple[ModalEstimate, MeasuredFRF, Iso
     band = _band(args.band)
     frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method)
     spec = _spec(args)
-    est = estimate_modes(frf, max_order=args.max_order, label_weights=_label_weights(spec))
+    weights = _label_weights(spec)[[DOF_NAMES.index(o) for o in frf.outputs]]  # a UFF may hold fewer outputs
+    est = estimate_modes(frf, max_order=args.max_order, label_weights=weights)
     return est, frf, spec
 
 
