@@ -104,7 +104,8 @@ def mutated_toml(draw: st.DrawFn, text: str) -> str:
 
 
 ISO_TEXT = ISOLATOR.read_text()
-PROC_TEXT = PROCEDURE.read_text().replace('isolator = "isolators/paper.toml"', f'isolator = "{default_isolator_path()}"')
+PROC_TEXT = PROCEDURE.read_text().replace('isolator = "isolators/paper.toml"',
+                                         f'isolator = "{default_isolator_path()}"')
 
 
 def test_the_mutations_start_from_files_that_load() -> None:
