@@ -62,7 +62,11 @@ def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = T
     if not mcaps:
         if len(paths) != 1:
             raise InputError("give one UFF file, or one or more MCAP recordings")
-        frf = read_uff(paths[0])
+        import warnings
+
+        with warnings.catch_warnings():  # pyuff warns on damaged numbers; read_uff's own checks say what is wrong
+            warnings.simplefilter("ignore", RuntimeWarning)
+            frf = read_uff(paths[0])
         return (frf.band(*band) if band else frf), []
     if len(mcaps) != len(paths):
         bad = next(p for p in paths if p not in mcaps)
