@@ -62,7 +62,11 @@ def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = T
     if not mcaps:
         if len(paths) != 1:
             raise InputError("give one UFF file, or one or more MCAP recordings")
-        frf = read_uff(paths[0])
+        import warnings
+
+        with warnings.catch_warnings():  # pyuff warns on damaged numbers; read_uff's own checks say what is wrong
+            warnings.simplefilter("ignore", RuntimeWarning)
+            frf = read_uff(paths[0])
         return (frf.band(*band) if band else frf), []
     if len(mcaps) != len(paths):
         bad = next(p for p in paths if p not in mcaps)
@@ -115,7 +119,8 @@ def _estimate(args: argparse.Namespace) -> tuple[ModalEstimate, MeasuredFRF, Iso
     band = _band(args.band)
     frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method)
     spec = _spec(args)
-    est = estimate_modes(frf, max_order=args.max_order, label_weights=_label_weights(spec))
+    weights = _label_weights(spec)[[DOF_NAMES.index(o) for o in frf.outputs]]  # a UFF may hold fewer outputs
+    est = estimate_modes(frf, max_order=args.max_order, label_weights=weights)
     return est, frf, spec
 
 
