@@ -9,3 +9,7 @@ class BenchError(Exception):
 
 class RecordingError(BenchError):
     """An MCAP file that cannot be read, or is not an isobench recording; the message names the file."""
+
+
+class InsufficientData(BenchError):
+    """Data too damaged or too sparse to decide (exit code 3: "unknown: insufficient data (why)")."""

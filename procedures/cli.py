@@ -2,7 +2,7 @@
 
 Each command module exposes ``register(subparsers)``; the handlers it installs (``func`` default)
 take the parsed arguments and return the exit code.  Exit codes: 0 success / pass, 1 fail,
-2 bad input, 3 geometrically unstable or aborted.
+2 bad input, 3 geometrically unstable, aborted or unknown (data too damaged to decide).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from bench.errors import BenchError
+from bench.errors import BenchError, InsufficientData
 from drivers.errors import DriverError
 from ident.errors import InputError
 
@@ -66,6 +66,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         code = int(args.func(args))
+    except InsufficientData as exc:  # data too damaged to decide: unknown, not bad input
+        print(f"isobench: {exc}", file=sys.stderr)
+        return EXIT_ABORTED
     except USER_ERRORS as exc:
         message = str(exc) or exc.__class__.__name__
         if isinstance(exc, OSError) and exc.filename and str(exc.filename) not in message:

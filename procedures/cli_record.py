@@ -3,8 +3,9 @@
 isobench recordings: duration, channels with message counts and rates, sensors with sample rates
 and lost samples, events, metadata keys, attachments.  MCAP files from other writers are summarised
 generically and said plainly not to be isobench recordings.  A file cut short (a killed recorder) is
-summarised up to its last complete record, and the command then reports the truncation as a
-one-line error with exit code 2; garbage is a one-line error, exit 2.
+summarised up to its last complete record, a damaged chunk is skipped and the time range it lost
+listed (``DAMAGED:`` lines, ``lost_ranges`` and ``data_quality`` in JSON); the command then reports the
+truncation or damage as a one-line error with exit code 2; garbage is a one-line error, exit 2.
 """
 
 from __future__ import annotations
@@ -55,7 +56,10 @@ def summary_dict(summary: McapSummary, recording: Recording | None) -> dict[str,
         "kind": summary.metadata.get("isobench", {}).get("isobench.kind"),
         "profile": summary.profile, "library": summary.library, "size_bytes": ext.size,
         "truncated": ext.truncated, "incomplete_bytes": ext.lost_bytes, "incomplete_record": ext.incomplete_record,
-        "chunks": ext.chunks,
+        "chunks": ext.chunks, "corrupt_chunks": ext.corrupt_chunks, "summary_damaged": ext.summary_damaged,
+        "lost_ranges": [{"offset": d.offset, "bytes": d.length, "what": d.what, "reason": d.reason,
+                         "start_s": _finite(d.start_s), "end_s": _finite(d.end_s), "range_from": d.range_from}
+                        for d in ext.damage],
         "chunk_compressions": summary.chunk_compressions, "messages": summary.messages,
         "start_s": _finite(summary.start_s), "end_s": _finite(summary.end_s), "duration_s": summary.duration_s,
         "channels": [{"topic": c.topic, "message_encoding": c.message_encoding, "schema": c.schema_name,
@@ -79,6 +83,8 @@ def summary_dict(summary: McapSummary, recording: Recording | None) -> dict[str,
         out["commands"] = len(recording.commands)
         out["devices"] = list(recording.devices)
         out["excitation"] = recording.excitation
+        q = recording.quality
+        out["data_quality"] = {"verdict": q.verdict, "reasons": list(q.reasons), "lost_time_s": q.lost_time_s}
     return out
 
 
@@ -103,6 +109,15 @@ def _print_text(d: dict[str, Any], max_events: int) -> None:
     if d["truncated"]:
         cut = f" ({d['incomplete_record']})" if d["incomplete_record"] else " (no footer)"
         p(f"TRUNCATED: {d['incomplete_bytes']} bytes after the last complete record are unreadable{cut}")
+    for r in d["lost_ranges"]:
+        when = (f"{r['start_s']:.3f}-{r['end_s']:.3f} s lost ({r['range_from']})"
+                if r["start_s"] is not None and r["end_s"] is not None else "time range unknown")
+        p(f"DAMAGED: {r['what']} at byte {r['offset']} ({r['bytes']} bytes, {r['reason']}) skipped; {when}")
+    if d["summary_damaged"]:
+        p("DAMAGED: summary or footer (the data were read by a linear scan)")
+    if d.get("data_quality"):
+        q = d["data_quality"]
+        p(f"data quality: {q['verdict']}" + (f" ({'; '.join(q['reasons'])})" if q["reasons"] else ""))
     if d.get("excitation"):
         e = d["excitation"]
         p("excitation: " + ", ".join(f"{k}={e[k]}" for k in ("axis", "kind", "from_hz", "to_hz", "rate_oct_per_min",
@@ -150,5 +165,12 @@ def run_info(args: argparse.Namespace) -> int:
         print(f"isobench: error: {path}: truncated MCAP file ({summary.extent.lost_bytes} bytes incomplete"
               f" after {summary.extent.chunks} complete chunks; summarised up to the last complete record)",
               file=sys.stderr)
+        return EXIT_BAD_INPUT
+    ext = summary.extent
+    if ext.damaged or ext.summary_damaged:
+        lost = sum(x.duration_s for x in ext.damage)
+        what = (f"{len(ext.damage)} damaged stretch(es) skipped ({ext.corrupt_chunks} chunks, {lost:.3g} s lost)"
+                if ext.damaged else "damaged summary or footer")
+        print(f"isobench: error: {path}: damaged MCAP file: {what}; every intact chunk was read", file=sys.stderr)
         return EXIT_BAD_INPUT
     return EXIT_OK

@@ -65,7 +65,9 @@ class RunInputs:
 
 def _recording(path: str | Path) -> Recording:
     try:
-        return read_recording(path)
+        rec = read_recording(path)
+        rec.require_sufficient()  # InsufficientData: too damaged to analyse (exit 3)
+        return rec
     except RecordingError:
         raise
     except (OSError, ValueError) as exc:

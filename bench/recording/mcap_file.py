@@ -1,31 +1,28 @@
 """Reading any MCAP file, generically: where its complete part ends, its records, a summary.
 
-The file is first walked record by record (opcode, length) without decoding anything, to find where
-the last complete record ends (:func:`scan_extent`); a file cut short — a recorder killed mid-write —
-is then read by the ``mcap`` library's non-seeking stream reader up to that point
-(:func:`iter_complete_records`), and what was lost is counted.  :func:`read_mcap` collects the
-records once, for :func:`summarize_mcap` and for the isobench reader (:mod:`bench.recording.reader`).
+The file is walked record by record (:func:`scan_extent`, :mod:`bench.recording.mcap_salvage`): a file
+cut short — a recorder killed mid-write — is read up to its last complete record, a damaged chunk or
+damaged bytes are skipped and described with the time range they lost, and a damaged summary or footer
+costs nothing (the data are read by the linear scan).  :func:`read_mcap` collects the records once, for
+:func:`summarize_mcap` and for the isobench reader (:mod:`bench.recording.reader`).
 """
 
 from __future__ import annotations
 
-import io
 import os
 import struct
 from collections import defaultdict
-from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import IO, Any
 
-from mcap.exceptions import EndOfFile, McapError
 from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
-from mcap.stream_reader import MAGIC_SIZE, StreamReader
 
 from bench.errors import RecordingError
+from bench.recording.mcap_salvage import MCAP_MAGIC, Damage, Walk, compressions, iter_records, walk
 from bench.recording.schemas import KIND_KEY, METADATA_NAME
 
-MCAP_MAGIC = b"\x89MCAP0\r\n"
+MAGIC_SIZE = len(MCAP_MAGIC)
 _RECORD_HEADER = struct.Struct("<BQ")
 
 #: A file to read: a path or a seekable binary stream.
@@ -40,13 +37,21 @@ class Extent:
     size : int
         File size (bytes).
     complete_end : int
-        Offset just past the last complete record.
+        Offset just past the last complete record (intact or skipped as damaged).
     footer : bool
         Whether the file ends with a footer and closing magic (written by a finished writer).
     records : int
-        Complete records at top level.
+        Intact records at top level.
     chunks : int
-        Complete chunk records.
+        Intact chunk records.
+    incomplete_opcode, incomplete_length : int or None
+        The record cut by the end of the file.
+    damage : tuple of Damage
+        Damaged stretches of the data section that were skipped, with the time ranges they lost.
+    data_end : bool
+        The data-end record was read: the data section is complete.
+    summary_damaged : bool
+        The summary section after the data end did not validate (its chunk index is then not used).
     """
 
     size: int
@@ -56,11 +61,25 @@ class Extent:
     chunks: int
     incomplete_opcode: int | None = None
     incomplete_length: int | None = None
+    damage: tuple[Damage, ...] = ()
+    data_end: bool = False
+    summary_damaged: bool = False
 
     @property
     def truncated(self) -> bool:
-        """The file ends inside a record or without its footer."""
-        return not self.footer
+        """The file ends inside a record or without its footer (a damaged summary or footer after an intact
+        data-end record is :attr:`summary_damaged`, not a truncation)."""
+        return not self.footer and not (self.data_end and self.summary_damaged)
+
+    @property
+    def corrupt_chunks(self) -> int:
+        """Damaged chunks skipped."""
+        return sum(1 for d in self.damage if d.what == "chunk")
+
+    @property
+    def damaged(self) -> bool:
+        """Some stretch of the data section was skipped (:attr:`damage`)."""
+        return bool(self.damage)
 
     @property
     def lost_bytes(self) -> int:
@@ -87,93 +106,27 @@ def _name(source: Any) -> str:
     return str(source) if isinstance(source, str | os.PathLike) else getattr(source, "name", "<stream>")
 
 
-def scan_extent(stream: IO[bytes], name: str = "<stream>") -> Extent:
-    """Walk an MCAP file's top-level records by their length prefixes (nothing is decoded).
+def scan_extent(stream: IO[bytes], name: str = "<stream>") -> tuple[Extent, Walk]:
+    """Walk an MCAP file's records, salvaging every intact one (:func:`~bench.recording.mcap_salvage.walk`).
 
     Raises
     ------
     RecordingError
         When the stream does not start with the MCAP magic.
     """
-    stream.seek(0, io.SEEK_END)
-    size = stream.tell()
     stream.seek(0)
-    magic = stream.read(MAGIC_SIZE)
+    data = stream.read()
+    size = len(data)
+    magic = data[:MAGIC_SIZE]
     if magic != MCAP_MAGIC:
         if MCAP_MAGIC.startswith(magic) and magic:
             raise RecordingError(f"{name}: truncated MCAP file ({size} bytes, no complete header)")
         raise RecordingError(f"{name}: not an MCAP file (bad magic)")
-    pos = MAGIC_SIZE
-    records = chunks = 0
-    footer = False
-    cut_opcode: int | None = None
-    cut_length: int | None = None
-    while pos + _RECORD_HEADER.size <= size:
-        stream.seek(pos)
-        opcode, length = _RECORD_HEADER.unpack(stream.read(_RECORD_HEADER.size))
-        end = pos + _RECORD_HEADER.size + length
-        if end > size:
-            cut_opcode, cut_length = opcode, length
-            break
-        pos = end
-        records += 1
-        if opcode == Opcode.CHUNK:
-            chunks += 1
-        if opcode == Opcode.FOOTER:
-            stream.seek(pos)
-            footer = stream.read(MAGIC_SIZE) == MCAP_MAGIC
-            if footer:
-                pos += MAGIC_SIZE
-            break
-    stream.seek(0)
-    return Extent(size=size, complete_end=pos, footer=footer, records=records, chunks=chunks,
-                  incomplete_opcode=cut_opcode, incomplete_length=cut_length)
-
-
-class _Bounded(io.RawIOBase):
-    """Read-only view of the first ``limit`` bytes of a stream."""
-
-    def __init__(self, stream: IO[bytes], limit: int) -> None:
-        self._s = stream
-        self._limit = limit
-        self._pos = 0
-
-    def readable(self) -> bool:
-        return True
-
-    def read(self, n: int = -1) -> bytes:
-        left = self._limit - self._pos
-        n = left if n is None or n < 0 else min(n, left)
-        data = self._s.read(n) if n > 0 else b""
-        self._pos += len(data)
-        return data
-
-    def readinto(self, b: Any) -> int:
-        data = self.read(len(b))
-        b[:len(data)] = data
-        return len(data)
-
-
-def iter_complete_records(stream: IO[bytes], extent: Extent, name: str = "<stream>") -> Iterator[Any]:
-    """Records of the complete part of the file, chunks broken up (CRCs checked), via ``mcap``.
-
-    Raises
-    ------
-    RecordingError
-        When a complete record is corrupt (CRC mismatch, undecodable chunk).
-    """
-    stream.seek(0)
-    reader = StreamReader(_Bounded(stream, extent.complete_end), validate_crcs=True,
-                          record_size_limit=None)
-    try:
-        yield from reader.records
-    except EndOfFile:
-        if extent.footer:
-            raise RecordingError(f"{name}: unexpected end of MCAP data") from None
-    except (McapError, ValueError, struct.error, EOFError) as exc:
-        raise RecordingError(f"{name}: corrupt MCAP record ({exc.__class__.__name__}: {exc})") from exc
-    except Exception as exc:  # decompressor errors (zstandard.ZstdError, lz4 RuntimeError)
-        raise RecordingError(f"{name}: corrupt MCAP chunk ({exc.__class__.__name__}: {exc})") from exc
+    w = walk(data)
+    extent = Extent(size=size, complete_end=w.complete_end, footer=w.footer, records=w.top_records,
+                    chunks=w.chunks, incomplete_opcode=w.cut_opcode, incomplete_length=w.cut_length,
+                    damage=tuple(w.damage), data_end=w.data_end, summary_damaged=w.summary_damaged)
+    return extent, w
 
 
 @dataclass(frozen=True)
@@ -366,36 +319,17 @@ def read_mcap(source: McapSource, keep_payloads: bool = False) -> McapContents:
             stream: IO[bytes] = opened
         else:
             stream = source
-        extent = scan_extent(stream, name)
+        extent, w = scan_extent(stream, name)
         col = McapContents(name, extent, keep_payloads)
-        for record in iter_complete_records(stream, extent, name):
+        for record in iter_records(w):
             col.feed(record)
-        # chunk compressions from the top-level records, without decompressing twice
-        _count_compressions(stream, extent, col)
+        col.compressions.update(compressions(w))
         if col.header is None:
             raise RecordingError(f"{name}: MCAP file without a header record")
         return col
     finally:
         if opened is not None:
             opened.close()
-
-
-def _count_compressions(stream: IO[bytes], extent: Extent, col: McapContents) -> None:
-    stream.seek(MAGIC_SIZE)
-    pos = MAGIC_SIZE
-    while pos + _RECORD_HEADER.size <= extent.complete_end:
-        stream.seek(pos)
-        opcode, length = _RECORD_HEADER.unpack(stream.read(_RECORD_HEADER.size))
-        if opcode == Opcode.CHUNK:
-            # Chunk: start, end (u64), uncompressed size (u64), crc (u32), compression (prefixed str)
-            head = stream.read(8 + 8 + 8 + 4 + 4)
-            (clen,) = struct.unpack_from("<I", head, 28)
-            col.compressions[stream.read(clen).decode("utf-8", "replace")] += 1
-        elif opcode == Opcode.FOOTER:
-            break
-        pos += _RECORD_HEADER.size + length
-
-
 
 
 def summarize_mcap(source: McapSource) -> McapSummary:

@@ -2,7 +2,8 @@
 status columns, commands, events, raw frames).
 
 The file is walked by the generic layer (:mod:`bench.recording.mcap_file`), so a file cut short is read
-up to its last complete record; the isobench channels (docs/contracts.md) are then decoded.
+up to its last complete record and a damaged chunk is skipped; the isobench channels (docs/contracts.md)
+are then decoded, and :attr:`Recording.quality` says what was lost.
 """
 
 from __future__ import annotations
@@ -17,8 +18,9 @@ import can
 import numpy as np
 from numpy.typing import NDArray
 
-from bench.errors import RecordingError
+from bench.errors import InsufficientData, RecordingError
 from bench.recording.mcap_file import McapSource, McapSummary, read_mcap
+from bench.recording.quality import DataQuality, assess
 from bench.recording.schemas import (
     COMMAND_PREFIX,
     EVENTS_TOPIC,
@@ -176,6 +178,28 @@ class Recording:
         """Bytes of the incomplete tail that could not be read."""
         return self.summary.extent.lost_bytes
 
+    @cached_property
+    def quality(self) -> DataQuality:
+        """The data-quality verdict (lost chunks and time ranges, truncation, lost samples; thresholds in
+        :mod:`bench.recording.quality`)."""
+        ext = self.summary.extent
+        return assess(ext.damage, ext.truncated, ext.lost_bytes, self.summary.start_s, self.summary.end_s,
+                      {n: int(s.counter.size) for n, s in self.sensors.items()},
+                      {n: s.lost for n, s in self.sensors.items()}, ext.summary_damaged)
+
+    def require_sufficient(self) -> DataQuality:
+        """The data-quality verdict, raising when the data are insufficient for an analysis.
+
+        Raises
+        ------
+        InsufficientData
+            "unknown: insufficient data (why)" — exit code 3.
+        """
+        q = self.quality
+        if not q.sufficient:
+            raise InsufficientData(f"{self.source}: unknown: insufficient data ({q.why()})")
+        return q
+
     @property
     def excitation(self) -> dict[str, Any]:
         """The parsed ``excitation`` metadata (empty when absent)."""
@@ -271,6 +295,9 @@ def read_recording(source: McapSource) -> Recording:
     meta = col.metadata.get(METADATA_NAME, {})
     if KIND_KEY not in meta:
         assert col.header is not None
+        if extent.damaged and col.header.library.startswith("isobench"):
+            raise RecordingError(f"{name}: isobench recording whose metadata is damaged "
+                                 f"({extent.damage[0].describe()})")
         if extent.truncated and col.header.library.startswith("isobench"):
             raise RecordingError(f"{name}: isobench recording truncated before its metadata "
                                  f"({extent.complete_end} of {extent.size} bytes readable)")

@@ -176,9 +176,12 @@ def sweep_fft_run(samples: Sequence[SensorSamples], axis: str, height: float, *,
         raise InputError(f"axis: expected one of {', '.join(DOF_NAMES)}, got {axis!r}")
     base_s, pay_s = split_platforms(samples)
     fs = sample_rate_hz or min((s.time_s.size - 1) / (s.time_s[-1] - s.time_s[0]) for s in samples)
-    blocks = [b for b, _ in uniform_chunks(list(base_s) + list(pay_s), fs, chunk=1 << 62)]
-    data = np.vstack(blocks)
+    blocks = list(uniform_chunks(list(base_s) + list(pay_s), fs, chunk=1 << 62))
+    data = np.vstack([b for b, _ in blocks])
     data = data - data[:1]  # the record starts at rest: remove the static (gravity) reading
+    # a gap longer than a period of the band's top frequency (a damaged chunk skipped by the reader) is
+    # left out of both spectra, not bridged by an interpolation that would invent a response
+    data[_long_gaps(np.concatenate([v for _, v in blocks]), int(np.ceil(fs / band_hz[1])))] = 0.0
     spec = np.fft.rfft(data, axis=0)
     freqs = np.fft.rfftfreq(data.shape[0], 1.0 / fs)
     sel = np.flatnonzero((freqs >= band_hz[0]) & (freqs <= band_hz[1]) & (freqs > 0))
@@ -207,6 +210,16 @@ def sweep_fft_run(samples: Sequence[SensorSamples], axis: str, height: float, *,
     else:
         f_out = freqs[sel]
     return SineRunEstimate(f_out, base, pay, axis, "swept-sine-fft")
+
+
+def _long_gaps(valid: np.ndarray, min_len: int) -> np.ndarray:
+    """Mask of the runs of False in ``valid`` (n,) that are at least ``min_len`` samples long."""
+    edges = np.diff(np.concatenate([[0], (~valid).astype(np.int8), [0]]))
+    out = np.zeros(valid.size, dtype=bool)
+    for a, b in zip(np.flatnonzero(edges == 1), np.flatnonzero(edges == -1), strict=True):
+        if b - a >= min_len:
+            out[a:b] = True
+    return out
 
 
 def _interp_complex(x_new: FloatArray, x: FloatArray, y: ComplexArray) -> ComplexArray:
