@@ -11,5 +11,13 @@ class RecordingError(BenchError):
     """An MCAP file that cannot be read, or is not an isobench recording; the message names the file."""
 
 
-class InsufficientData(BenchError):
+class Undecided(BenchError):
+    """Ended without a verdict (exit code 3): aborted, unstable, or data insufficient to decide."""
+
+
+class SessionAborted(Undecided):
+    """A bench run aborted by a device fault or by a unit that cannot stand; the message says why."""
+
+
+class InsufficientData(Undecided):
     """Data too damaged or too sparse to decide (exit code 3: "unknown: insufficient data (why)")."""

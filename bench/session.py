@@ -24,21 +24,23 @@ from typing import IO, Any
 from tqdm import tqdm
 
 from bench.config import BenchConfig
-from bench.errors import BenchError
+from bench.errors import BenchError, SessionAborted
 from bench.faults import BENCH, Fault, apply_leg_faults, check_faults
 from bench.recording import SessionRecorder
-from bench.safety import SafetySupervisor
+from bench.recording.quality import MAX_LOST_SAMPLE_FRACTION
+from bench.safety import SafetyRefusal, SafetySupervisor
 from bench.sim.clock import RealTimeRunner, VirtualClock
 from bench.sim.devices import SimulatedBench
 from drivers.can.bus import open_bus
 from drivers.can.clock import Clock, MonotonicClock
 from drivers.can.device import DeviceClient, HostHeartbeat
-from drivers.can.errors import CanError
+from drivers.can.errors import BusError, CanError, CommandTimeout, DeviceAlarm, DeviceClosed, HeartbeatLost
 from drivers.can.network import CanNetwork
 from drivers.can.protocol import Amplitude, dbc_path
 from drivers.can.shaker import ShakerController
 from drivers.can.stage import RotaryStage
 from drivers.can.stream import SensorNode, SensorStream
+from ident.errors import GeometricallyUnstable
 from ident.model.isolator_file import IsolatorSpec, load_isolator
 
 KINDS = ("sweep", "stepped", "random")
@@ -154,6 +156,9 @@ class SessionResult:
     lost_samples, corrupt_frames, duplicate_frames, late_frames : dict
         Sensor → counts from the stream decoder.
     events : list of (time_s, kind, message)
+    insufficient : str or None
+        Why the recorded data are insufficient for an analysis (a sensor without samples, or losing more
+        than :data:`bench.recording.quality.MAX_LOST_SAMPLE_FRACTION` of them); None when usable.
     """
 
     output: str
@@ -168,15 +173,38 @@ class SessionResult:
     duplicate_frames: dict[str, int]
     late_frames: dict[str, int]
     events: list[tuple[float, str, str]]
+    insufficient: str | None = None
 
     @property
     def exit_code(self) -> int:
-        return EXIT_ABORTED if self.aborted else EXIT_OK
+        """0 when the excitation ran to its end and recorded usable data, 3 when aborted or when what was
+        recorded is insufficient (:attr:`insufficient`)."""
+        return EXIT_ABORTED if self.aborted or self.insufficient else EXIT_OK
 
     @property
     def speedup(self) -> float:
         """Bench time per wall time."""
         return self.bench_duration_s / self.wall_duration_s if self.wall_duration_s > 0 else float("inf")
+
+
+#: Errors that are a device's fault, not the user's: the run ends as aborted (exit code 3).
+DEVICE_FAULTS: tuple[type[BaseException], ...] = (HeartbeatLost, DeviceAlarm, CommandTimeout, DeviceClosed, BusError)
+
+
+def _insufficient(samples: dict[str, int], lost: dict[str, int], corrupt: dict[str, int]) -> str | None:
+    """Why the recorded samples cannot be analysed (None when they can); thresholds of
+    :mod:`bench.recording.quality`."""
+    empty = [k for k, n in samples.items() if n == 0]
+    if not samples or len(empty) == len(samples):
+        bad = sum(corrupt.values())
+        return "no samples recorded" + (f" ({bad} corrupt frames)" if bad else "")
+    if empty:
+        return f"no samples from {', '.join(empty)}"
+    for k, n in samples.items():
+        if lost.get(k, 0) > MAX_LOST_SAMPLE_FRACTION * (n + lost.get(k, 0)):
+            return (f"{k} lost {lost[k] / (n + lost[k]):.0%} of its samples "
+                    f"(limit {MAX_LOST_SAMPLE_FRACTION:.0%})")
+    return None
 
 
 class BenchSession:
@@ -258,7 +286,10 @@ class BenchSession:
         if self.simulate:
             bus_cfg = replace(cfg.bus, interface="virtual", channel=f"{cfg.bus.channel}-{uuid.uuid4().hex[:12]}")
             isolator = apply_leg_faults(self.isolator.isolator, self.faults)
-            sim = SimulatedBench(cfg, isolator, self.faults, seed=self.seed, channel=bus_cfg.channel)
+            try:
+                sim = SimulatedBench(cfg, isolator, self.faults, seed=self.seed, channel=bus_cfg.channel)
+            except GeometricallyUnstable as exc:  # nothing opened, nothing recorded
+                raise SessionAborted(f"aborted: the simulated unit cannot stand ({exc}); nothing was run") from None
             if self.realtime:
                 mclock = MonotonicClock()
                 clock = mclock
@@ -286,10 +317,16 @@ class BenchSession:
         except BaseException as exc:
             t = network.clock.now() if network is not None else 0.0
             message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            device_fault = isinstance(exc, DEVICE_FAULTS)
             try:
                 recorder.write_event(t, "error", message)
+                recorder.add_metadata("isobench.session", {
+                    "aborted": True, "refused": isinstance(exc, SafetyRefusal), "reason": message,
+                    "bench_duration_s": t})
             except Exception:
                 pass
+            if device_fault:
+                raise SessionAborted(f"aborted: device fault: {message}") from exc
             raise
         finally:
             if runner is not None:
@@ -408,9 +445,14 @@ class BenchSession:
         event(clock.now(), "session-end", "aborted" if reason else "complete")
         stats = stream.stats
         wall = time.perf_counter() - wall0
+        insufficient = _insufficient({k: v.samples for k, v in stats.items()},
+                                     {k: v.lost_samples for k, v in stats.items()},
+                                     {k: v.corrupt_frames for k, v in stats.items()})
+        if insufficient:
+            event(clock.now(), "insufficient", insufficient)
         recorder.add_metadata("isobench.session", {
             "aborted": reason is not None, "reason": reason or "", "bench_duration_s": clock.now(),
-            "stream_stats": {k: v.as_dict() for k, v in stats.items()}})
+            "insufficient": insufficient or "", "stream_stats": {k: v.as_dict() for k, v in stats.items()}})
         return SessionResult(
             output=output, aborted=reason is not None, reason=reason, bench_duration_s=clock.now(),
             wall_duration_s=wall, frames=recorder.frames_written,
@@ -418,7 +460,7 @@ class BenchSession:
             lost_samples={k: v.lost_samples for k, v in stats.items()},
             corrupt_frames={k: v.corrupt_frames for k, v in stats.items()},
             duplicate_frames={k: v.duplicate_frames for k, v in stats.items()},
-            late_frames={k: v.late_frames for k, v in stats.items()}, events=events)
+            late_frames={k: v.late_frames for k, v in stats.items()}, events=events, insufficient=insufficient)
 
     def _start(self, r: ExcitationRequest, shaker: ShakerController | None, stage: RotaryStage | None) -> None:
         drive = shaker if r.device == "shaker" else stage

@@ -12,7 +12,7 @@ import importlib
 import sys
 from collections.abc import Sequence
 
-from bench.errors import BenchError, InsufficientData
+from bench.errors import BenchError, Undecided
 from drivers.errors import DriverError
 from ident.errors import InputError
 
@@ -66,8 +66,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         code = int(args.func(args))
-    except InsufficientData as exc:  # data too damaged to decide: unknown, not bad input
-        print(f"isobench: {exc}", file=sys.stderr)
+    except Undecided as exc:  # aborted, unstable, data too damaged to decide: not bad input
+        print(f"isobench: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}", file=sys.stderr)
         return EXIT_ABORTED
     except USER_ERRORS as exc:
         message = str(exc) or exc.__class__.__name__

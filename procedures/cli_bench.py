@@ -5,8 +5,10 @@
     isobench bench sweep --axis Tx --from 1 --to 100 --rate 2 --amplitude 0.5g [--bench FILE] [--sim]
                          [--fault SPEC]... [--stepped | --random DURATION] [--seed N] -o RUN.mcap
 
-Exit codes: 0 the excitation ran to its end, 2 bad input (one line), 3 aborted by the bench's safety
-supervisor (the reason is printed and recorded).
+Exit codes: 0 the excitation ran to its end, 2 bad input (one line; a command refused by the safety
+supervisor too: the recording left behind says ``refused`` in its ``isobench.session`` metadata and events),
+3 aborted by the bench's safety supervisor or a device fault, or nothing useful recorded (the reason is
+printed and recorded).
 """
 
 from __future__ import annotations
@@ -94,6 +96,8 @@ def run_sweep(args: argparse.Namespace) -> int:
     if args.output.exists() and args.output.is_dir():
         raise SessionError(f"{args.output}: is a directory, expected the recording's file name")
     kind = "random" if args.random is not None else "stepped" if args.stepped else "sweep"
+    if kind != "random" and not args.to_hz > args.from_hz:
+        raise SessionError(f"--to {args.to_hz:g} Hz: must be above --from {args.from_hz:g} Hz")
     request = ExcitationRequest(axis=args.axis, kind=kind, from_hz=args.from_hz, to_hz=args.to_hz,
                                 rate_oct_per_min=args.rate, amplitude=amplitude,
                                 spacing="linear" if args.linear else "log", steps_per_octave=args.steps_per_octave,
@@ -109,4 +113,6 @@ def run_sweep(args: argparse.Namespace) -> int:
           f"{len(result.samples)} sensors, {lost} lost")
     if result.aborted:
         print(f"isobench: aborted: {result.reason}", file=sys.stderr)
+    elif result.insufficient:
+        print(f"isobench: unknown: nothing useful recorded ({result.insufficient})", file=sys.stderr)
     return result.exit_code

@@ -325,9 +325,9 @@ def walk(data: bytes) -> Walk:
             # resume at the next record that validates: a corrupt length must not swallow good chunks
             nxt = _resync(data, pos + 1)
             if nxt is not None and nxt < end:
-                d = w.damage[-1] if not w.data_end else None
-                if d is not None:
-                    w.damage[-1] = Damage(d.offset, nxt - pos, d.what, d.reason)
+                if not w.data_end:
+                    last = w.damage[-1]
+                    w.damage[-1] = Damage(last.offset, nxt - pos, last.what, last.reason)
                 pos = w.complete_end = nxt
                 continue
         w.top_records += 1

@@ -89,7 +89,8 @@ class DataQuality:
 
 
 def assess(damage: tuple[Damage, ...], truncated: bool, lost_bytes: int, start_s: float, end_s: float,
-           samples: dict[str, int], lost_samples: dict[str, int], summary_damaged: bool = False) -> DataQuality:
+           samples: dict[str, int], lost_samples: dict[str, int], summary_damaged: bool = False,
+           session: dict[str, str] | None = None) -> DataQuality:
     """The verdict from what the reader found (see the module docstring for the thresholds).
 
     Parameters
@@ -103,6 +104,9 @@ def assess(damage: tuple[Damage, ...], truncated: bool, lost_bytes: int, start_s
         Per sensor: samples read, samples the decoder found missing.
     summary_damaged : bool
         The summary section or footer is damaged (no data lost: the linear scan read them).
+    session : dict of str to str, optional
+        The recording's ``isobench.session`` metadata: a run refused by the safety supervisor, or one whose
+        recorder judged its samples insufficient, is insufficient; an aborted run is degraded.
     """
     reasons: list[str] = []
     bad: list[str] = []
@@ -120,6 +124,14 @@ def assess(damage: tuple[Damage, ...], truncated: bool, lost_bytes: int, start_s
         elif span > 0 and lost > MAX_LOST_TIME_FRACTION * span:
             bad.append(f"{lost / span:.0%} of the {span:.3g} s span lost in damaged chunks "
                        f"(limit {MAX_LOST_TIME_FRACTION:.0%})")
+    sess = session or {}
+    why = sess.get("reason", "")
+    if sess.get("refused") == "true":
+        bad.append(f"the run was refused ({why})")
+    elif sess.get("aborted") == "true":
+        reasons.append(f"the run was aborted ({why})")
+    if sess.get("insufficient"):
+        bad.append(f"the recorder found its samples insufficient ({sess['insufficient']})")
     if summary_damaged:
         reasons.append("summary or footer damaged (data read by a linear scan)")
     if truncated:

@@ -185,7 +185,8 @@ class Recording:
         ext = self.summary.extent
         return assess(ext.damage, ext.truncated, ext.lost_bytes, self.summary.start_s, self.summary.end_s,
                       {n: int(s.counter.size) for n, s in self.sensors.items()},
-                      {n: s.lost for n, s in self.sensors.items()}, ext.summary_damaged)
+                      {n: s.lost for n, s in self.sensors.items()}, ext.summary_damaged,
+                      self.summary.metadata.get("isobench.session"))
 
     def require_sufficient(self) -> DataQuality:
         """The data-quality verdict, raising when the data are insufficient for an analysis.
