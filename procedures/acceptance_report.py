@@ -47,11 +47,19 @@ def legs_table(a: CampaignAnalysis) -> Table:
     return Table("Per-leg model updating", ("leg", "k/k0", "std", "c/c0", "state"), rows, "legs")
 
 
+def partials_table(record: TestRecord) -> Table:
+    """Interruptions and every partial recording kept (none of them analysed)."""
+    rows = tuple((p.run, p.path, p.why, p.sha256[:16]) for p in record.partials)
+    return Table(f"Interruptions: {record.interruptions}; partial recordings kept (not analysed): "
+                 f"{len(record.partials)}", ("run", "recording", "why", "sha256 (first 16)"), rows, "partials")
+
+
 def render(record: TestRecord, analysis: CampaignAnalysis | None, leg_tolerance: float) -> str:
     """HTML of the report (``analysis`` is None when the campaign stopped before identification)."""
+    extra = [partials_table(record)] if record.interruptions or record.partials else []
     if analysis is None:
-        return render_report(record, [], [])
-    tables = [comparison_table(analysis), fit_table(analysis), legs_table(analysis)]
+        return render_report(record, extra, [])
+    tables = [comparison_table(analysis), fit_table(analysis), legs_table(analysis), *extra]
     figures = [
         Figure("Transmissibility overlays", report_plots.frf_overlay_png(analysis),
                "measured and model transmissibility, diagonal terms"),

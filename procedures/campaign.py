@@ -4,12 +4,15 @@ A campaign directory holds::
 
     campaign.json        how it was started and which runs are complete (written after each run)
     runs/<run>.mcap      one recording per completed run
-    runs/<run>.partial-N.mcap   what an interrupted run recorded (kept, never reused)
+    runs/<run>.partial-N.mcap   what an interrupted run recorded (kept, never reused, listed)
+    runs/<run>.aborted.mcap     what an aborted run recorded (kept, listed)
     record.json          the frozen test record (measurements, verdict)
     analysis.json        identification, comparison and updating results (what the report shows)
     report.html          self-contained report
 
-An interrupted or aborted campaign keeps everything it recorded and says why it stopped;
+An interrupted or aborted campaign keeps everything it recorded and says why it stopped; the state and
+the record count the interruptions (a killed campaign's are counted when it is resumed, from the partial
+recordings it left) and list every partial recording kept;
 :func:`resume_campaign` continues from the last completed run with the same settings.
 """
 
@@ -29,7 +32,7 @@ import numpy as np
 from tqdm import tqdm
 
 from bench.config import load_bench_config
-from bench.errors import BenchError
+from bench.errors import BenchError, SessionAborted
 from bench.faults import BENCH, parse_faults
 from bench.recording.analysis import frf_from_recordings, inner_band
 from bench.session import BenchSession, ExcitationRequest
@@ -39,7 +42,15 @@ from procedures.acceptance import analyse, judge_analysis
 from procedures.acceptance_report import write_report
 from procedures.campaign_results import read_analysis, write_analysis
 from procedures.procedure_file import Procedure, RunSpec, load_procedure
-from procedures.test_record import RecordingRef, TestRecord, Verdict, read_record, sha256_file, write_record
+from procedures.test_record import (
+    PartialRef,
+    RecordingRef,
+    TestRecord,
+    Verdict,
+    read_record,
+    sha256_file,
+    write_record,
+)
 
 STATE_FILE = "campaign.json"
 RECORD_FILE = "record.json"
@@ -195,6 +206,7 @@ def continue_campaign(directory: str | Path, *, progress: bool | None = None,
     bench = load_bench_config(settings.bench)
     unit = built_unit(spec, settings.leg_spread, settings.seed)
     faults = parse_faults(settings.faults, BENCH, spec.isolator.n_legs)
+    _adopt_orphans(out, state)
     done = {c["run"] for c in state["completed"]}
     show = sys.stderr.isatty() if progress is None else progress
     overall = tqdm(total=len(proc.runs), initial=len(done), desc="campaign", unit="run", disable=not show,
@@ -215,14 +227,23 @@ def continue_campaign(directory: str | Path, *, progress: bool | None = None,
             try:
                 result = session.run(_request(run), partial)
             except KeyboardInterrupt:
-                state["interruptions"] += 1
+                state["interruptions"] = state.get("interruptions", 0) + 1
+                _keep_partial(out, state, run.name, partial, "interrupted (SIGINT)")
                 _write_state(out, state)
                 return _stop(out, state, settings, proc, "interrupted", f"interrupted during run {run.name}")
-            if result.aborted:
+            except SessionAborted as exc:  # a device fault, a unit that cannot stand: nothing to judge
+                aborted = out / "runs" / f"{run.name}.aborted.mcap"
+                if partial.exists():
+                    partial.replace(aborted)
+                    _keep_partial(out, state, run.name, aborted, str(exc))
+                return _stop(out, state, settings, proc, "aborted", f"run {run.name} {exc}")
+            if result.aborted or result.insufficient:
                 aborted = out / "runs" / f"{run.name}.aborted.mcap"
                 partial.replace(aborted)
-                return _stop(out, state, settings, proc, "aborted",
-                             f"run {run.name} aborted by the bench: {result.reason}")
+                why = (f"aborted by the bench: {result.reason}" if result.aborted
+                       else f"recorded nothing useful: {result.insufficient}")
+                _keep_partial(out, state, run.name, aborted, why)
+                return _stop(out, state, settings, proc, "aborted", f"run {run.name} {why}")
             partial.replace(target)
             state["completed"].append({"run": run.name, "path": str(target.relative_to(out)),
                                        "sha256": sha256_file(target)})
@@ -233,6 +254,25 @@ def continue_campaign(directory: str | Path, *, progress: bool | None = None,
     finally:
         overall.close()
     return _finish(out, state, settings, proc, spec)
+
+
+def _keep_partial(out: Path, state: dict[str, Any], run: str, path: Path, why: str) -> None:
+    """List a partial recording kept in the campaign directory (campaign.json ``partials``)."""
+    rel = str(path.relative_to(out))
+    kept = state.setdefault("partials", [])
+    if path.is_file() and all(p["path"] != rel for p in kept):
+        kept.append({"run": run, "path": rel, "sha256": sha256_file(path), "why": why})
+
+
+def _adopt_orphans(out: Path, state: dict[str, Any]) -> None:
+    """Partial recordings not yet listed were left by a campaign killed mid-run: count and list them."""
+    listed = {p["path"] for p in state.get("partials", [])}
+    orphans = sorted(p for p in (out / "runs").glob("*.partial-*.mcap") if str(p.relative_to(out)) not in listed)
+    for p in orphans:
+        state["interruptions"] = state.get("interruptions", 0) + 1
+        _keep_partial(out, state, p.name.split(".partial-")[0], p, "interrupted (the campaign was killed)")
+    if orphans:
+        _write_state(out, state)
 
 
 def _fresh_partial(runs: Path, name: str) -> Path:
@@ -253,7 +293,9 @@ def _base_record(state: dict[str, Any], settings: CampaignSettings, proc: Proced
         formulation=proc.formulation, bench="simulated" if settings.simulate else settings.bench,
         faults=settings.faults,
         recordings=tuple(RecordingRef(c["run"], c["path"], c["sha256"]) for c in state["completed"]),
-        measurements=measurements, verdict=verdict, abort_reason=reason, failed_legs=failed_legs)
+        measurements=measurements, verdict=verdict, abort_reason=reason, failed_legs=failed_legs,
+        interruptions=int(state.get("interruptions", 0)),
+        partials=tuple(PartialRef(p["run"], p["path"], p["sha256"], p["why"]) for p in state.get("partials", [])))
 
 
 def _stop(out: Path, state: dict[str, Any], settings: CampaignSettings, proc: Procedure, status: str,

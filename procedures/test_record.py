@@ -33,6 +33,16 @@ class RecordingRef:
 
 
 @dataclass(frozen=True)
+class PartialRef:
+    """A partial recording kept in the campaign directory (an interrupted or aborted attempt), never analysed."""
+
+    run: str
+    path: str
+    sha256: str
+    why: str
+
+
+@dataclass(frozen=True)
 class TestRecord:
     """Everything the verdict of one acceptance test rests on.
 
@@ -55,6 +65,10 @@ class TestRecord:
     abort_reason : str
     failed_legs : tuple of int
         Legs named by the failed per-leg measurements.
+    interruptions : int
+        Times the campaign was interrupted (SIGINT, or killed: found when resumed).
+    partials : tuple of PartialRef
+        Every partial recording kept (interrupted or aborted attempts), none of them analysed.
     """
 
     __test__ = False  # not a pytest test class
@@ -76,6 +90,8 @@ class TestRecord:
     verdict: Verdict
     abort_reason: str = ""
     failed_legs: tuple[int, ...] = field(default=())
+    interruptions: int = 0
+    partials: tuple[PartialRef, ...] = field(default=())
 
     @property
     def exit_code(self) -> int:
@@ -97,6 +113,9 @@ class TestRecord:
             "recordings": [{"run": r.run, "path": r.path, "sha256": r.sha256} for r in self.recordings],
             "measurements": [m.to_json() for m in self.measurements],
             "verdict": self.verdict, "abort_reason": self.abort_reason, "failed_legs": list(self.failed_legs),
+            "interruptions": self.interruptions,
+            "partial_recordings": [{"run": r.run, "path": r.path, "sha256": r.sha256, "why": r.why}
+                                   for r in self.partials],
         }
 
     @classmethod
@@ -110,7 +129,8 @@ class TestRecord:
             recordings=tuple(RecordingRef(**r) for r in d["recordings"]),
             measurements=tuple(Measurement.from_json(m) for m in d["measurements"]),
             verdict=d["verdict"], abort_reason=d.get("abort_reason", ""),
-            failed_legs=tuple(d.get("failed_legs", ())),
+            failed_legs=tuple(d.get("failed_legs", ())), interruptions=int(d.get("interruptions", 0)),
+            partials=tuple(PartialRef(**r) for r in d.get("partial_recordings", ())),
         )
 
 
