@@ -430,10 +430,12 @@ def test_garbage_is_a_one_line_error(tmp_path, content):
 def test_corrupt_chunk_is_reported(tmp_path):
     buf = io.BytesIO()
     write_session(buf, chunk_size=4096, compression="none")
+    intact = read_recording(io.BytesIO(buf.getvalue()))
     data = bytearray(buf.getvalue())
     data[len(data) // 3] ^= 0xFF  # inside some chunk: its CRC no longer matches
-    with pytest.raises(RecordingError, match="corrupt"):
-        read_recording(io.BytesIO(bytes(data)))
+    rec = read_recording(io.BytesIO(bytes(data)))  # skipped, the rest read (tests/test_damaged_recordings.py)
+    assert rec.quality.corrupt_chunks == 1 and "CRC mismatch" in rec.quality.damage[0].reason
+    assert rec.summary.extent.chunks == intact.summary.extent.chunks - 1
 
 
 # --------------------------------------------------------------------------- record info

@@ -99,6 +99,10 @@ def test_killed_campaign_resumes_to_the_same_verdict(procedure: Path, workdir: P
              if abs(a.value - b.value) > 1e-9 * max(1.0, abs(b.value))}
     assert not diffs, diffs
     assert list((out / "runs").glob("Tz.partial-1.mcap"))
+    # the kill is counted and the orphan partial listed, in the state, the record and the report
+    assert json.loads((out / "campaign.json").read_text())["interruptions"] == 1
+    assert record.interruptions == 1 and [p.path for p in record.partials] == ["runs/Tz.partial-1.mcap"]
+    assert "runs/Tz.partial-1.mcap" in (out / "report.html").read_text()
 
 
 def test_report_rerenders_from_records(workdir: Path, nominal: TestRecord) -> None:
