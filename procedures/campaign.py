@@ -32,7 +32,7 @@ import numpy as np
 from tqdm import tqdm
 
 from bench.config import load_bench_config
-from bench.errors import BenchError, SessionAborted
+from bench.errors import BenchError, InsufficientData, SessionAborted
 from bench.faults import BENCH, parse_faults
 from bench.recording.analysis import frf_from_recordings, inner_band
 from bench.session import BenchSession, ExcitationRequest
@@ -319,7 +319,10 @@ def _finish(out: Path, state: dict[str, Any], settings: CampaignSettings, proc: 
     for c, p in zip(state["completed"], paths, strict=True):
         if sha256_file(p) != c["sha256"]:
             raise CampaignError(f"{p}: recording changed since it was recorded (hash mismatch)")
-    frf, _ = frf_from_recordings(paths, height=float(spec.isolator.layout.height))
+    try:
+        frf, _ = frf_from_recordings(paths, height=float(spec.isolator.layout.height))
+    except InsufficientData as exc:  # a recording too damaged to judge: unknown, never PASS
+        return _stop(out, state, settings, proc, "aborted", str(exc))
     analysis = analyse(frf, spec, proc.formulation, band_hz=_band(proc))
     measurements, failed_legs = judge_analysis(analysis, proc.limits)
     verdict: Verdict = "FAIL" if any(m.outcome == "FAIL" for m in measurements) else "PASS"
