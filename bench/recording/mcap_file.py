@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 import struct
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import IO, Any
 
@@ -19,7 +20,7 @@ from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 
 from bench.errors import RecordingError
-from bench.recording.mcap_salvage import MCAP_MAGIC, Damage, Walk, compressions, iter_records, walk
+from bench.recording.mcap_salvage import MCAP_MAGIC, Damage, Walk, walk
 from bench.recording.schemas import KIND_KEY, METADATA_NAME
 
 MAGIC_SIZE = len(MCAP_MAGIC)
@@ -106,8 +107,10 @@ def _name(source: Any) -> str:
     return str(source) if isinstance(source, str | os.PathLike) else getattr(source, "name", "<stream>")
 
 
-def scan_extent(stream: IO[bytes], name: str = "<stream>") -> tuple[Extent, Walk]:
-    """Walk an MCAP file's records, salvaging every intact one (:func:`~bench.recording.mcap_salvage.walk`).
+def scan_extent(stream: IO[bytes], name: str = "<stream>", sink: Callable[[Any], None] = lambda r: None
+                ) -> tuple[Extent, Walk]:
+    """Walk an MCAP file's records, salvaging every intact one (:func:`~bench.recording.mcap_salvage.walk`);
+    ``sink`` is called with each.
 
     Raises
     ------
@@ -122,7 +125,7 @@ def scan_extent(stream: IO[bytes], name: str = "<stream>") -> tuple[Extent, Walk
         if MCAP_MAGIC.startswith(magic) and magic:
             raise RecordingError(f"{name}: truncated MCAP file ({size} bytes, no complete header)")
         raise RecordingError(f"{name}: not an MCAP file (bad magic)")
-    w = walk(data)
+    w = walk(data, sink)
     extent = Extent(size=size, complete_end=w.complete_end, footer=w.footer, records=w.top_records,
                     chunks=w.chunks, incomplete_opcode=w.cut_opcode, incomplete_length=w.cut_length,
                     damage=tuple(w.damage), data_end=w.data_end, summary_damaged=w.summary_damaged)
@@ -319,11 +322,10 @@ def read_mcap(source: McapSource, keep_payloads: bool = False) -> McapContents:
             stream: IO[bytes] = opened
         else:
             stream = source
-        extent, w = scan_extent(stream, name)
-        col = McapContents(name, extent, keep_payloads)
-        for record in iter_records(w):
-            col.feed(record)
-        col.compressions.update(compressions(w))
+        col = McapContents(name, Extent(0, 0, False, 0, 0), keep_payloads)  # extent set after the walk
+        extent, w = scan_extent(stream, name, col.feed)
+        col.extent = extent
+        col.compressions.update(w.compressions)
         if col.header is None:
             raise RecordingError(f"{name}: MCAP file without a header record")
         return col

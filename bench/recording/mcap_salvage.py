@@ -21,8 +21,8 @@ import io
 import math
 import struct
 import zlib
-from collections.abc import Iterator
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import lz4.frame
@@ -105,9 +105,9 @@ class Walk:
 
     Attributes
     ----------
-    records : list
-        Intact ``mcap`` records in file order, chunks broken up into their records.
     damage : list of Damage
+    compressions : dict of str to int
+        Intact chunk count per compression ("" = uncompressed).
     chunks : int
         Intact chunks.
     complete_end : int
@@ -122,8 +122,8 @@ class Walk:
         Bytes of the summary section (after data end) did not validate.
     """
 
-    records: list[Any]
     damage: list[Damage]
+    compressions: dict[str, int] = field(default_factory=dict)
     chunks: int = 0
     complete_end: int = len(MCAP_MAGIC)
     footer: bool = False
@@ -260,9 +260,17 @@ def _resync(data: bytes, start: int) -> int | None:
     return None
 
 
-def walk(data: bytes) -> Walk:
-    """Walk an MCAP file (its bytes, magic already checked) and salvage every intact record."""
-    w = Walk(records=[], damage=[])
+def walk(data: bytes, sink: Callable[[Any], None]) -> Walk:
+    """Walk an MCAP file (its bytes, magic already checked) and salvage every intact record.
+
+    Parameters
+    ----------
+    data : bytes
+        The whole file.
+    sink : callable
+        Called with every intact ``mcap`` record in file order (chunks broken up into their records).
+    """
+    w = Walk(damage=[])
     size = len(data)
     pos = len(MCAP_MAGIC)
     chunk_spans: list[tuple[int, int, int]] = []  # intact chunks: (offset, start ns, end ns)
@@ -301,12 +309,13 @@ def walk(data: bytes) -> Walk:
         try:
             rec = _read_exact(opcode, body)
             if opcode == Opcode.CHUNK:
-                w.records.extend(chunk_records(rec))
+                for r in chunk_records(rec):
+                    sink(r)
                 w.chunks += 1
                 chunk_spans.append((pos, rec.message_start_time, rec.message_end_time))
-                w.records.append(_ChunkMark(rec.compression))
+                w.compressions[rec.compression] = w.compressions.get(rec.compression, 0) + 1
             elif rec is not None:
-                w.records.append(rec)
+                sink(rec)
                 if isinstance(rec, ChunkIndex):
                     index[rec.chunk_start_offset] = rec
         except _Bad as exc:
@@ -343,13 +352,6 @@ def walk(data: bytes) -> Walk:
     return w
 
 
-@dataclass(frozen=True)
-class _ChunkMark:
-    """Marks the end of an intact chunk's records in :attr:`Walk.records` (its compression)."""
-
-    compression: str
-
-
 def _with_range(d: Damage, head: Chunk | None, index: dict[int, ChunkIndex],
                 spans: list[tuple[int, int, int]]) -> Damage:
     """The damage with the time range it lost (chunk index, chunk header, or between neighbours)."""
@@ -378,17 +380,3 @@ def _with_range(d: Damage, head: Chunk | None, index: dict[int, ChunkIndex],
     if found is None:
         return d
     return Damage(d.offset, d.length, d.what, d.reason, found[0] * 1e-9, found[1] * 1e-9, found[2])
-
-
-def iter_records(w: Walk) -> Iterator[Any]:
-    """The intact records, chunk marks left out."""
-    return (r for r in w.records if not isinstance(r, _ChunkMark))
-
-
-def compressions(w: Walk) -> dict[str, int]:
-    """Intact chunk count per compression ("" = uncompressed)."""
-    out: dict[str, int] = {}
-    for r in w.records:
-        if isinstance(r, _ChunkMark):
-            out[r.compression] = out.get(r.compression, 0) + 1
-    return out
