@@ -20,6 +20,7 @@ from bench.recording.reader import Command, Event, Recording, SensorRecord, read
 from bench.recording.writer import SessionRecorder
 
 __all__ = [
-    "ChannelSummary", "Command", "Damage", "DataQuality", "Event", "Extent", "FrameCheck", "McapSummary", "Recording", "RecordingError",
-    "SensorRecord", "SessionRecorder", "read_recording", "summarize_mcap", "verify_raw_frames",
+    "ChannelSummary", "Command", "Damage", "DataQuality", "Event", "Extent", "FrameCheck", "McapSummary",
+    "Recording", "RecordingError", "SensorRecord", "SessionRecorder", "read_recording", "summarize_mcap",
+    "verify_raw_frames",
 ]
