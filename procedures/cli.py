@@ -2,7 +2,7 @@
 
 Each command module exposes ``register(subparsers)``; the handlers it installs (``func`` default)
 take the parsed arguments and return the exit code.  Exit codes: 0 success / pass, 1 fail,
-2 bad input, 3 geometrically unstable, aborted or unknown (data too damaged to decide).
+2 bad input, 3 geometrically unstable or aborted.
 """
 
 from __future__ import annotations
