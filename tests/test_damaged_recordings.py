@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import struct
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from mcap.opcode import Opcode
 
 from bench.recording import read_recording
 from bench.recording.quality import MAX_LOST_TIME_FRACTION
+from ident.model.isolator_file import IsolatorSpec
 from procedures.cli import main
 
 _HEAD = struct.Struct("<BQ")
@@ -82,6 +84,7 @@ def test_one_corrupt_chunk_costs_only_its_time_range(small_run: bytes, tmp_path:
         assert missing.size == missing[-1] - missing[0] + 1  # one contiguous stretch: the lost chunk's blocks
         assert missing.size < 0.1 * s.counter.size
         i = np.searchsorted(s.counter, kept)
+        assert s.accel is not None
         np.testing.assert_array_equal(rec.sensors[name].accel, s.accel[i])  # the rest read exactly
     # record info: shown, exit 2 with one line on stderr
     assert main(["record", "info", str(bad)]) == 2
@@ -154,7 +157,7 @@ AXES = ("Tx", "Ty", "Tz", "Rx", "Ry", "Rz")
 
 
 @pytest.mark.slow
-def test_identification_with_one_corrupt_chunk_gives_the_same_modes(tmp_path: Path, paper_spec) -> None:  # type: ignore[no-untyped-def]
+def test_identification_with_one_corrupt_chunk_gives_the_same_modes(tmp_path: Path, paper_spec: IsolatorSpec) -> None:
     """Six sweeps (2–30 Hz, 8 oct/min); one chunk in the middle of the Tz run (near the Tz mode) corrupt."""
     from bench.recording.analysis import frf_from_recordings
     from ident.identification.modal.estimate import estimate_modes
@@ -193,7 +196,7 @@ _MUTATION = st.one_of(
 )
 
 
-def _mutate(data: bytes, mutation: tuple) -> bytes:  # type: ignore[type-arg]
+def _mutate(data: bytes, mutation: tuple[str, Any]) -> bytes:
     kind, arg = mutation
     out = bytearray(data)
     if kind == "truncate":
@@ -212,7 +215,7 @@ def _mutate(data: bytes, mutation: tuple) -> bytes:  # type: ignore[type-arg]
 @given(mutation=_MUTATION)
 def test_fuzz_damaged_recordings_never_traceback_nor_confident(small_run: bytes, tmp_path: Path,
                                                                capsys: pytest.CaptureFixture[str],
-                                                               mutation: tuple) -> None:  # type: ignore[type-arg]
+                                                               mutation: tuple[str, Any]) -> None:
     path = _write(tmp_path, _mutate(small_run, mutation))
     capsys.readouterr()
     for argv in (["record", "info", str(path)], ["record", "info", str(path), "--json"],
