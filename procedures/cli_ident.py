@@ -235,7 +235,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     _common(md)
     md.add_argument("--json", action="store_true")
     md.add_argument("--plot", metavar="DIR", help="write stabilization.png and synthesis.png there")
-    md.add_argument("--max-order", type=int, default=24, help="highest pLSCF order (default 24)")
+    md.add_argument("--max-order", type=int, default=None,
+                    help="highest pLSCF order (default: automatic, grown until the stabilization diagram settles)")
     md.add_argument("--isolator", metavar="ISOLATOR.toml", help="for mass-weighted mode labels")
     md.set_defaults(func=run_modal)
     up = isub.add_parser("update", help="fit every leg's stiffness and damping to the FRF matrix")
@@ -249,7 +250,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     cp.add_argument("--isolator", metavar="ISOLATOR.toml", help="model isolator (default: the recording's)")
     cp.add_argument("--json", action="store_true")
     cp.add_argument("--plot", metavar="DIR", help="write MAC matrices and FRF overlays there")
-    cp.add_argument("--max-order", type=int, default=24)
+    cp.add_argument("--max-order", type=int, default=None, help="highest pLSCF order (default: automatic)")
     cp.set_defaults(func=run_compare)
     fr = isub.add_parser("frf", help="FRF matrix of recordings → UFF 58 / CSV")
     _common(fr)

@@ -6,7 +6,7 @@ See :mod:`ident.identification.modal` for which estimator gives the final number
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -17,12 +17,9 @@ from ident.identification.frf.types import MeasuredFRF
 from ident.identification.json_values import nan_to_none
 from ident.identification.modal.lsfd import LsfdFit, lsfd, refine_poles
 from ident.identification.modal.peaks import PeakEstimate, peak_picking
-from ident.identification.modal.plscf import (
-    PoleCluster,
-    StabilizationDiagram,
-    select_physical_poles,
-    stabilization_diagram,
-)
+from ident.identification.modal.order import OrderSearch, automatic_diagram, fixed_order_diagram
+from ident.identification.modal.plscf import PoleCluster, StabilizationDiagram
+from ident.identification.modal.weights import noise_sigma
 from ident.identification.modal.second_order import SecondOrderFit, second_order_fit
 from ident.linalg import ComplexArray, FloatArray
 
@@ -105,6 +102,8 @@ class ModalEstimate:
         CMIF peak-picking cross-check.
     structured : SecondOrderFit or None
         The structured second-order fit when it gave the modes (full 6×6 matrix, ``refine``).
+    search : OrderSearch or None
+        The pLSCF order search (orders tried, weighting, whether the diagram settled).
     """
 
     modes: tuple[IdentifiedMode, ...]
@@ -114,6 +113,16 @@ class ModalEstimate:
     frf: MeasuredFRF
     peaks: tuple[PeakEstimate, ...]
     structured: SecondOrderFit | None = None
+    search: OrderSearch | None = None
+
+    @property
+    def estimator(self) -> str:
+        """Which estimator gave the reported numbers."""
+        if self.structured is not None:
+            return "structured second-order fit"
+        if np.all(np.isnan([m.std_damped_hz for m in self.modes])):
+            return "pLSCF poles, LSFD shapes"
+        return "pLSCF poles refined by nonlinear least squares, LSFD shapes"
 
     def by_dof(self, dof: str) -> IdentifiedMode:
         """The mode labelled ``dof``."""
@@ -190,7 +199,23 @@ def _assign_labels(shapes: list[ComplexArray], outputs: Sequence[str],
     return labels
 
 
-def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = None, max_order: int = 20,
+def no_mode_reason(data: MeasuredFRF, search: OrderSearch) -> str:
+    """One line: why no physical pole was found (band, orders tried, noise or coherence, what to try)."""
+    lo, hi = float(data.frequencies_hz.min()), float(data.frequencies_hz.max())
+    level = np.abs(data.matrix)
+    snr = float(np.median(level / np.maximum(noise_sigma(data), 1e-300 * level.max())))
+    quality = f"median line SNR {snr:.3g}"
+    if data.coherence is not None and np.isfinite(data.coherence).any():
+        quality += f", median coherence {float(np.nanmedian(data.coherence)):.2f}"
+    orders = "/".join(str(o) for o in search.max_orders)
+    hint = ("try --band around the resonances or a higher --max-order" if search.automatic
+            else "try without --max-order (automatic order) or with --band around the resonances")
+    return (f"modal: no stable pole found in the band {lo:.4g}–{hi:.4g} Hz ({data.matrix.shape[0]} lines, "
+            f"{len(data.outputs)}×{len(data.inputs)}; pLSCF up to order {orders} "
+            f"with {search.weighting} weights; {quality}); {hint}")
+
+
+def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = None, max_order: int | None = None,
                    min_order: int = 2, min_fraction: float = 0.5, label_weights: FloatArray | None = None,
                    merge: float = 0.1, freq_tol: float = 0.01, damping_tol: float = 0.05,
                    mac_tol: float = 0.95, refine: bool = True) -> ModalEstimate:
@@ -207,7 +232,8 @@ def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = No
     band_hz
         Analysis band (Hz); default all lines.
     max_order, min_order
-        pLSCF order range.
+        pLSCF order range; ``max_order`` None (default): automatic, grown until the stabilization
+        diagram has settled (:mod:`~ident.identification.modal.order`).
     min_fraction
         A physical pole must be stable in at least this fraction of the orders.
     label_weights : (n_out,) array
@@ -223,17 +249,18 @@ def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = No
         (:func:`~ident.identification.modal.lsfd.refine_poles`).  False: pLSCF poles as selected.
     """
     data = frf.band(*band_hz) if band_hz is not None else frf
-    norms = np.linalg.norm(data.matrix, axis=2)
-    row_w = 1.0 / np.maximum(norms, 1e-3 * float(norms.max()))
-    diagram = stabilization_diagram(data, max_order, min_order, freq_tol, damping_tol, mac_tol, row_w)
-    clusters = select_physical_poles(diagram, min_fraction)
+    tol = (freq_tol, damping_tol, mac_tol)
+    if max_order is None:
+        diagram, clusters, search = automatic_diagram(data, min_order, min_fraction, tol)
+    else:
+        diagram, clusters, search = fixed_order_diagram(data, max_order, min_order, min_fraction, tol)
     if not clusters:
-        raise InputError("modal: no stable pole found in the band")
+        raise InputError(no_mode_reason(data, search))
     lams = np.concatenate([c.eigenvalues for c in clusters])
     parts = [p for c in clusters for p in c.participation]
     full = data.matrix.shape[1:] == (6, 6) and data.outputs == DOF_NAMES and data.inputs == DOF_NAMES
     if refine and full:
-        return _structured_estimate(data, diagram, clusters, label_weights)
+        return replace(_structured_estimate(data, diagram, clusters, label_weights), search=search)
     groups = _groups_for_lsfd(lams, merge)
     lo_hz, hi_hz = float(data.frequencies_hz.min()), float(data.frequencies_hz.max())
     # Refine the distinct poles; drop those that leave the band, exceed critical damping or merge.
@@ -281,7 +308,8 @@ def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = No
             std_damping=float(d_z), std_shape=_shape_spread(data, groups, c, shapes_all[k]),
             multiplicity=len(groups[gi]), n_orders=c.n_orders))
     modes.sort(key=lambda m: m.damped_hz)
-    return ModalEstimate(tuple(modes), diagram, tuple(clusters), fit, data, tuple(peak_picking(data)))
+    return ModalEstimate(tuple(modes), diagram, tuple(clusters), fit, data, tuple(peak_picking(data)),
+                         search=search)
 
 
 def _structured_estimate(data: MeasuredFRF, diagram: StabilizationDiagram, clusters: list[PoleCluster],
