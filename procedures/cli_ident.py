@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -71,13 +72,20 @@ def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = T
     if len(mcaps) != len(paths):
         bad = next(p for p in paths if p not in mcaps)
         raise InputError(f"{bad}: not an MCAP recording (mixing UFF and MCAP files is not supported)")
-    from bench.recording.analysis import frf_from_recordings
+    from bench.recording.analysis import CutShortWarning, frf_from_recordings
 
     show = not quiet and sys.stderr.isatty()
-    with tqdm(total=len(paths), desc="analysing recordings", disable=not show, file=sys.stderr) as bar:
+    with (tqdm(total=len(paths), desc="analysing recordings", disable=not show, file=sys.stderr) as bar,
+          warnings.catch_warnings(record=True) as caught):
+        warnings.simplefilter("always", CutShortWarning)
         frf, runs = frf_from_recordings([str(p) for p in paths], band_hz=band, bandwidth_hz=bandwidth_hz,
                                         sweep_method=sweep_method)
         bar.update(len(paths))
+    for w in caught:
+        if issubclass(w.category, CutShortWarning):
+            print(f"isobench: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return frf, runs
 
 

@@ -8,6 +8,8 @@ trace (device ``shaker`` for Tx/Ty/Tz, ``stage`` for Rx/Ry/Rz, field ``frequency
 
 from __future__ import annotations
 
+import warnings
+
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -235,9 +237,10 @@ def frf_from_recordings(paths: Sequence[str | Path], *, band_hz: tuple[float, fl
     for r in runs:
         if r.kind in ("sweep", "stepped"):
             assert r.drive is not None
-            lo_hi = band_hz or inner_band(r.band_hz)
+            excited = excited_band(r)
+            lo_hi = band_hz or inner_band(excited)
             if r.kind == "sweep" and sweep_method == "fft":
-                lo_hi = band_hz or r.band_hz  # the whole transient is transformed: ramps do no harm
+                lo_hi = band_hz or excited  # the whole transient is transformed: ramps do no harm
                 if lo_hi is None:
                     raise InputError(f"{r.source}: no sweep band in the excitation metadata; give --band")
                 sine.append(sweep_fft_run(r.samples, r.axis, h, band_hz=lo_hi))
@@ -265,6 +268,32 @@ def frf_from_recordings(paths: Sequence[str | Path], *, band_hz: tuple[float, fl
     coh = np.concatenate([c.coherence for c in random_cols if c.coherence is not None], axis=2)[:, :, order]
     return MeasuredFRF(f0, mat, DOF_NAMES, tuple(inputs_all[k] for k in order), coh,
                        method=random_cols[0].method), runs
+
+
+class CutShortWarning(UserWarning):
+    """A sine run whose drive did not cover its commanded band (a killed or interrupted run)."""
+
+
+def excited_band(run: RunInputs) -> tuple[float, float] | None:
+    """The band the drive actually covered: the commanded band cut to the recorded drive frequencies.
+
+    The drive trace is the controller's recorded status (or the reference channel).  When the drive
+    stopped short of the commanded end (by more than 2 %), a :class:`CutShortWarning` names the swept
+    band; the FRF is then computed over what was swept only.
+    """
+    if run.drive is None or run.band_hz is None:
+        return run.band_hz
+    lo, hi = run.band_hz
+    f = run.drive.frequency_hz[np.isfinite(run.drive.frequency_hz) & (run.drive.frequency_hz > 0)]
+    if f.size < 2:
+        return run.band_hz
+    f_lo, f_hi = max(lo, float(f.min())), min(hi, float(f.max()))
+    if f_hi <= f_lo:
+        raise InputError(f"{run.source}: the drive never reached the commanded band {lo:g}–{hi:g} Hz")
+    if f_hi < hi * 0.98 or f_lo > lo * 1.02:
+        warnings.warn(f"{run.source}: recording cut short: the drive swept {f_lo:.4g}–{f_hi:.4g} Hz of the "
+                      f"commanded {lo:g}–{hi:g} Hz; FRF over the swept band only", CutShortWarning, stacklevel=2)
+    return f_lo, f_hi
 
 
 def inner_band(band: tuple[float, float] | None) -> tuple[float, float] | None:

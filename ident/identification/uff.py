@@ -2,7 +2,9 @@
 
 Convention: response node 1 is the payload, reference node 2 the base, directions 1–6 are
 Tx Ty Tz Rx Ry Rz (a negative direction flips the sign).  Function type 5 (transmissibility) is
-written for transmissibilities and 4 (FRF) otherwise; both are read.  Ordinates are complex double
+written for transmissibilities and 4 (FRF) otherwise; both are read.  A type-4 dataset between the payload
+and base nodes is read as a transmissibility (what pyuff, which cannot write type 5, and other tools
+produce) unless its ordinate and denominator specific data types are known and differ.  Ordinates are complex double
 (ordinate data type 6); abscissa in Hz.
 """
 
@@ -78,6 +80,7 @@ def read_uff(path: str | Path) -> MeasuredFRF:
     entries: dict[tuple[int, int], np.ndarray] = {}
     freqs = None
     kinds = set()
+    quantities: set[tuple[int, int]] = set()
     for ds in sets:
         if ds.get("type") != 58 or int(ds.get("func_type", 0)) not in (FUNC_FRF, FUNC_TRANSMISSIBILITY):
             continue
@@ -93,6 +96,8 @@ def read_uff(path: str | Path) -> MeasuredFRF:
             raise InputError(f"{path}: dataset 58 {rd}/{fd} is on a different frequency axis")
         entries[(abs(rd) - 1, abs(fd) - 1)] = np.asarray(ds["data"], complex) * np.sign(rd) * np.sign(fd)
         kinds.add(int(ds["func_type"]))
+        quantities.add((int(ds.get("ordinate_spec_data_type", 0) or 0),
+                        int(ds.get("orddenom_spec_data_type", 0) or 0)))
     if not entries or freqs is None:
         raise InputError(f"{path}: no dataset 58 FRF between node 1 (payload) and node 2 (base)")
     outs = sorted({k[0] for k in entries})
@@ -102,9 +107,16 @@ def read_uff(path: str | Path) -> MeasuredFRF:
         h[:, outs.index(o), ins.index(i)] = d
     if np.isnan(h.real).any():
         raise InputError(f"{path}: the FRF matrix is incomplete (some response/reference pairs missing)")
-    kind = "transmissibility" if kinds == {FUNC_TRANSMISSIBILITY} else "frf"
+    kind = "transmissibility" if kinds == {FUNC_TRANSMISSIBILITY} or _same_quantity(quantities) else "frf"
     return MeasuredFRF(freqs, h, tuple(DOF_NAMES[o] for o in outs), tuple(DOF_NAMES[i] for i in ins),
                        kind=kind, method="uff")
+
+
+def _same_quantity(quantities: set[tuple[int, int]]) -> bool:
+    """Type-4 FRFs between payload (node 1) and base (node 2) are transmissibilities unless their
+    ordinate and denominator specific data types are both known (non-zero) and differ (e.g. 12
+    acceleration over 13 excitation force: an accelerance)."""
+    return all(o == 0 or d == 0 or o == d for o, d in quantities)
 
 
 def write_csv(path: str | Path, frf: MeasuredFRF) -> None:
