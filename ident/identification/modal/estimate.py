@@ -263,10 +263,13 @@ def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = No
         return replace(_structured_estimate(data, diagram, clusters, label_weights), search=search)
     groups = _groups_for_lsfd(lams, merge)
     lo_hz, hi_hz = float(data.frequencies_hz.min()), float(data.frequencies_hz.max())
+    # The refinement weights the data as the diagram kept did: uniformly when the diagram did (the
+    # data-derived noise weights would down-weight sharp resonance peaks), else by the noise level.
+    refine_w = np.ones(data.matrix.shape) if search.weighting == "uniform" else None
     # Refine the distinct poles; drop those that leave the band, exceed critical damping or merge.
     while True:
         distinct = np.array([np.mean(lams[g]) for g in groups])
-        refined = refine_poles(data, distinct) if refine else None
+        refined = refine_poles(data, distinct, refine_w) if refine else None
         new = refined.eigenvalues if refined is not None else distinct
         fd = new.imag / (2 * np.pi)
         zeta = -new.real / np.abs(new)
