@@ -7,8 +7,8 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pyuff
 import pytest
+import pyuff
 from scipy import signal
 
 from ident.identification.comparison import model_transmissibility_at_payload_centre
@@ -156,7 +156,9 @@ def test_update_on_pyuff_type4_matches_type5(paper_spec, tmp_path: Path, capsys:
         assert [leg["state"] for leg in legs] == ["nominal"] * 2 + ["degraded"] + ["nominal"] * 5
         ratios[name] = legs[2]["stiffness_ratio"]
     assert ratios["t4"] == pytest.approx(0.7, rel=0.03)
-    assert ratios["t4"] == pytest.approx(ratios["t5"], rel=1e-6)
+    # Same answer; the only difference is the evenly spaced abscissa (pyuff recomputes it from the
+    # start and increment) against the explicit one isobench writes.
+    assert ratios["t4"] == pytest.approx(ratios["t5"], rel=1e-4)
 
 
 def test_type4_accelerance_is_not_a_transmissibility(tmp_path: Path) -> None:

@@ -8,9 +8,8 @@ trace (device ``shaker`` for Tx/Ty/Tz, ``stage`` for Rx/Ry/Rz, field ``frequency
 
 from __future__ import annotations
 
-import warnings
-
 import tomllib
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path

@@ -16,11 +16,11 @@ from ident.errors import InputError
 from ident.identification.frf.types import MeasuredFRF
 from ident.identification.json_values import nan_to_none
 from ident.identification.modal.lsfd import LsfdFit, lsfd, refine_poles
-from ident.identification.modal.peaks import PeakEstimate, peak_picking
 from ident.identification.modal.order import OrderSearch, automatic_diagram, fixed_order_diagram
+from ident.identification.modal.peaks import PeakEstimate, peak_picking
 from ident.identification.modal.plscf import PoleCluster, StabilizationDiagram
-from ident.identification.modal.weights import noise_sigma
 from ident.identification.modal.second_order import SecondOrderFit, second_order_fit
+from ident.identification.modal.weights import noise_sigma
 from ident.linalg import ComplexArray, FloatArray
 
 
