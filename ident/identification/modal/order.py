@@ -6,11 +6,14 @@ Start
 Settled
     The physical poles selected from orders ``min_order`` … P equal (same count, natural frequencies
     within 1 %) those selected from ``min_order`` … ⌈0.7 P⌉ of the same diagram, so a settled range
-    costs one pLSCF run.  Otherwise P grows by 1.5 up to 4 p₀ (or the line bound).
-Weighting
+    costs one pLSCF run.  Otherwise P grows by 1.5 up to 2 p₀ (or the line bound).
+Weighting and basis
     Full 6×6 DOF matrix: relative-error weights first (each output row divided by its level), then
     uniform; any other shape: uniform first (plain PolyMAX, which follows the resonance peaks and is not
-    pulled by a noisy roll-off), then relative.  The first weighting whose diagram gives physical poles
+    pulled by a noisy roll-off), relative last.  In both, uniform weights with the z-domain Nyquist
+    frequency at twice the band top (``nyquist_factor`` 2 of :func:`~ident.identification.modal.plscf.plscf`),
+    for a heavily damped mode whose natural frequency lies near or above the band top (the isolator's
+    Rz, ζ ≈ 0.85, on a sweep that stops at 30 Hz).  The first variant whose diagram gives physical poles
     is kept.
 """
 
@@ -43,6 +46,8 @@ class OrderSearch:
         Highest order P of each pLSCF run, in the order tried.
     weighting : str
         ``"relative"`` or ``"uniform"``: the weighting of the diagram kept.
+    nyquist_factor : float
+        The z-domain basis of the diagram kept (1: band top at Nyquist).
     settled : bool
         Whether the kept diagram had settled (False: the last diagram with poles was kept).
     automatic : bool
@@ -53,6 +58,7 @@ class OrderSearch:
     weighting: str
     settled: bool
     automatic: bool = True
+    nyquist_factor: float = 1.0
 
 
 def relative_weights(frf: MeasuredFRF) -> FloatArray:
@@ -70,12 +76,12 @@ def start_order(n_in: int, n_freq: int) -> tuple[int, int]:
     """(p₀, cap) of the automatic search for ``n_in`` inputs on ``n_freq`` lines."""
     bound = max(2, (n_freq - 2) // (2 * n_in))
     p0 = min(math.ceil(24 * math.sqrt(6 / n_in)), bound)
-    return p0, max(p0, min(4 * p0, bound))
+    return p0, max(p0, min(2 * p0, bound))
 
 
-def _diagram(frf: MeasuredFRF, orders: list[int], weights: FloatArray | None, tol: tuple[float, float, float]
-             ) -> StabilizationDiagram:
-    ops = plscf(frf, orders, weights)
+def _diagram(frf: MeasuredFRF, orders: list[int], weights: FloatArray | None, tol: tuple[float, float, float],
+             nyquist_factor: float = 1.0) -> StabilizationDiagram:
+    ops = plscf(frf, orders, weights, nyquist_factor)
     labels = label_stability(ops, *tol)
     band = (float(frf.frequencies_hz.min()), float(frf.frequencies_hz.max()))
     return StabilizationDiagram(tuple(ops), tuple(labels), band, *tol)
@@ -115,27 +121,28 @@ def automatic_diagram(frf: MeasuredFRF, min_order: int, min_fraction: float, tol
     nf, _, ni = frf.matrix.shape
     p0, cap = start_order(ni, nf)
     tried: list[int] = []
-    weightings = ("relative", "uniform") if is_full_dof_matrix(frf) else ("uniform", "relative")
-    fallback: tuple[StabilizationDiagram, list[PoleCluster], str] | None = None
-    last: tuple[StabilizationDiagram, list[PoleCluster], str] | None = None
-    for weighting in weightings:
+    variants = ([("relative", 1.0), ("uniform", 1.0), ("uniform", 2.0)] if is_full_dof_matrix(frf)
+                else [("uniform", 1.0), ("uniform", 2.0), ("relative", 1.0)])
+    fallback: tuple[StabilizationDiagram, list[PoleCluster], str, float] | None = None
+    last: tuple[StabilizationDiagram, str, float] | None = None
+    for weighting, nyq in variants:
         w = relative_weights(frf) if weighting == "relative" else None
         top = max(p0, min_order + 2)
         while True:
             tried.append(top)
-            d = _diagram(frf, list(range(min_order, top + 1)), w, tol)
+            d = _diagram(frf, list(range(min_order, top + 1)), w, tol, nyq)
             clusters = select_physical_poles(d, min_fraction)
-            last = (d, clusters, weighting)
+            last = (d, weighting, nyq)
             if clusters:
-                fallback = (d, clusters, weighting)
+                fallback = (d, clusters, weighting, nyq)
                 early = select_physical_poles(_truncated(d, math.ceil(0.7 * top)), min_fraction)
                 if _same(clusters, early):
-                    return d, clusters, OrderSearch(tuple(tried), weighting, True)
+                    return d, clusters, OrderSearch(tuple(tried), weighting, True, True, nyq)
             if top >= cap:
                 break
             top = min(cap, math.ceil(1.5 * top))
         if fallback is not None:
-            d, clusters, weighting = fallback
-            return d, clusters, OrderSearch(tuple(tried), weighting, False)
+            d, clusters, weighting, nyq = fallback
+            return d, clusters, OrderSearch(tuple(tried), weighting, False, True, nyq)
     assert last is not None
-    return last[0], [], OrderSearch(tuple(tried), last[2], False)
+    return last[0], [], OrderSearch(tuple(tried), last[1], False, True, last[2])

@@ -120,7 +120,8 @@ class StabilizationPoints:
 
 
 
-def plscf(frf: MeasuredFRF, orders: Sequence[int], weights: FloatArray | None = None) -> list[OrderPoles]:
+def plscf(frf: MeasuredFRF, orders: Sequence[int], weights: FloatArray | None = None,
+          nyquist_factor: float = 1.0) -> list[OrderPoles]:
     """pLSCF poles for each model order.
 
     Parameters
@@ -131,6 +132,10 @@ def plscf(frf: MeasuredFRF, orders: Sequence[int], weights: FloatArray | None = 
         Polynomial orders p (each gives p·n_in poles).
     weights : (n_freq, n_out) array, optional
         Per-line, per-output weights (e.g. 1/σ); default 1.
+    nyquist_factor
+        The z-domain basis uses the sample interval Δt = 1/(2·nyquist_factor·f_max): 1 maps the band
+        top to the Nyquist frequency (the usual choice); 2 leaves room above the band for a heavily
+        damped pole whose natural frequency lies near or above the band top.
 
     Returns
     -------
@@ -144,7 +149,7 @@ def plscf(frf: MeasuredFRF, orders: Sequence[int], weights: FloatArray | None = 
     if nf < pmax + 2:
         raise InputError(f"pLSCF: {nf} frequency lines are too few for order {pmax}")
     f = frf.frequencies_hz
-    dt = 1.0 / (2.0 * float(f.max()))
+    dt = 1.0 / (2.0 * float(f.max()) * nyquist_factor)
     omega = 2 * np.pi * f
     basis = np.exp(1j * omega[:, None] * dt * np.arange(pmax + 1)[None, :])  # (nf, p+1)
     w = np.ones((nf, no)) if weights is None else np.asarray(weights, float)
