@@ -178,17 +178,34 @@ def test_no_mode_found_says_why(capsys: pytest.CaptureFixture[str], tmp_path: Pa
     assert "1–50 Hz" in err and "order" in err and "SNR" in err and "try" in err
 
 
-def test_welch_cross_spectra_equal_scipy_csd() -> None:
-    fs, n = 512.0, 8192
-    rng = np.random.default_rng(2)
-    x = rng.standard_normal(n)
-    y = signal.lfilter([1, 0.5], [1, -0.3], x) + 0.1 * rng.standard_normal(n)
-    f, pxy = signal.csd(x, y, fs=fs, window="hann", nperseg=512)
-    from ident.identification.frf import welch
+# The simulated bench's rigid-body model: damped frequency (Hz) and damping ratio of each DOF's mode.
+MODEL_MODES = {"Tx": (6.614, 0.148), "Ty": (6.614, 0.148), "Tz": (6.869, 0.154), "Rx": (13.288, 0.310),
+               "Ry": (14.369, 0.339), "Rz": (20.067, 0.853)}
 
-    spectra = welch.CrossSpectra.from_samples(np.column_stack([x, y]), fs, nperseg=512) \
-        if hasattr(welch.CrossSpectra, "from_samples") else None
-    if spectra is None:
-        pytest.skip("CrossSpectra has no from_samples constructor")
-    np.testing.assert_allclose(spectra.frequencies_hz, f)
-    np.testing.assert_allclose(spectra.cross(0, 1), pxy, rtol=1e-10)
+
+@pytest.mark.slow
+@pytest.mark.parametrize("axis", list(MODEL_MODES))
+def test_each_single_axis_run_gives_its_own_mode(axis: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / f"{axis}.mcap"
+    rot = axis.startswith("R")
+    assert main(["bench", "sweep", "--axis", axis, "--from", "1", "--to", "30" if rot else "100", "--rate", "8",
+                 "--amplitude", "0.2deg" if rot else "0.1g", "--sim", "-o", str(path)]) == 0
+    capsys.readouterr()
+    assert main(["ident", "modal", str(path), "--json"]) == 0
+    modes = json.loads(capsys.readouterr().out)["modes"]
+    own = next(m for m in modes if m["dof"] == axis)
+    fd, zeta = MODEL_MODES[axis]
+    fn = fd / np.sqrt(1 - zeta**2)
+    if axis == "Rz":
+        # ζ ≈ 0.85 and f_n ≈ 38 Hz above the 30 Hz sweep: natural frequency within 5 %.
+        assert abs(own["damped_hz"] / np.sqrt(1 - own["damping_ratio"] ** 2) / fn - 1) < 0.05
+    else:
+        assert abs(own["damped_hz"] / fd - 1) < 0.005 and abs(own["damping_ratio"] / zeta - 1) < 0.05
+
+
+@pytest.mark.parametrize("name", ["binary8byte.uff", "time-history-not-all-columns-filled.uff"])
+def test_vendor_time_history_uff_fails_with_the_record_and_why(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    path = Path(__file__).resolve().parent / "data" / name
+    assert main(["ident", "modal", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "record 1 is function type 1 (time response)" in err

@@ -25,6 +25,14 @@ PAYLOAD_NODE = 1
 BASE_NODE = 2
 FUNC_FRF = 4
 FUNC_TRANSMISSIBILITY = 5
+FUNCTION_TYPES = {0: "general", 1: "time response", 2: "auto-spectrum", 3: "cross-spectrum", 4: "FRF",
+                  5: "transmissibility", 6: "coherence", 7: "auto-correlation", 8: "cross-correlation",
+                  9: "power spectral density", 10: "energy spectral density", 11: "probability density",
+                  12: "spectrum", 13: "cumulative frequency distribution", 14: "peaks valley",
+                  15: "stress/cycles", 16: "strain/cycles", 17: "orbit", 18: "mode indicator function",
+                  19: "force pattern", 20: "partial power", 21: "partial coherence", 22: "eigenvalue",
+                  23: "eigenvector", 24: "shock response spectrum", 25: "finite impulse response filter",
+                  26: "multiple coherence", 27: "order function"}
 
 
 def write_uff(path: str | Path, frf: MeasuredFRF, binary: bool = True) -> None:
@@ -81,10 +89,15 @@ def read_uff(path: str | Path) -> MeasuredFRF:
     freqs = None
     kinds = set()
     quantities: set[tuple[int, int]] = set()
-    for ds in sets:
-        if ds.get("type") != 58 or int(ds.get("func_type", 0)) not in (FUNC_FRF, FUNC_TRANSMISSIBILITY):
+    skipped: list[str] = []
+    for k, ds in enumerate(sets, start=1):
+        func = int(ds.get("func_type", 0) or 0) if ds.get("type") == 58 else None
+        if func not in (FUNC_FRF, FUNC_TRANSMISSIBILITY):
+            skipped.append(f"record {k} is dataset {ds.get('type')}" if func is None else
+                           f"record {k} is function type {func} ({FUNCTION_TYPES.get(func, 'unknown')})")
             continue
         if int(ds["rsp_node"]) != PAYLOAD_NODE or int(ds["ref_node"]) != BASE_NODE:
+            skipped.append(f"record {k} is between nodes {ds['rsp_node']} and {ds['ref_node']}")
             continue
         rd, fd = int(ds["rsp_dir"]), int(ds["ref_dir"])
         if not (1 <= abs(rd) <= 6 and 1 <= abs(fd) <= 6):
@@ -99,7 +112,9 @@ def read_uff(path: str | Path) -> MeasuredFRF:
         quantities.add((int(ds.get("ordinate_spec_data_type", 0) or 0),
                         int(ds.get("orddenom_spec_data_type", 0) or 0)))
     if not entries or freqs is None:
-        raise InputError(f"{path}: no dataset 58 FRF between node 1 (payload) and node 2 (base)")
+        why = f": {skipped[0]}" + (f" (and {len(skipped) - 1} more)" if len(skipped) > 1 else "") if skipped else ""
+        raise InputError(f"{path}: no dataset 58 FRF (function type 4 or 5) between node 1 (payload) and "
+                         f"node 2 (base){why}")
     outs = sorted({k[0] for k in entries})
     ins = sorted({k[1] for k in entries})
     h = np.full((freqs.size, len(outs), len(ins)), np.nan + 0j)
