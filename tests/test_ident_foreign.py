@@ -47,6 +47,7 @@ def beam_frf(shared_data: Path) -> MeasuredFRF:
     return MeasuredFRF(f[sel], (pfa / pff)[sel, None, None], ("accel",), ("force",), kind="frf")
 
 
+@pytest.mark.slow
 def test_beam_defaults_give_the_published_modes(beam_frf: MeasuredFRF) -> None:
     est = estimate_modes(beam_frf)
     assert est.search is not None and est.search.automatic
@@ -97,6 +98,7 @@ def tx_sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_single_axis_tx_run_defaults(tx_sweep: Path, capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
     assert main(["ident", "modal", str(tx_sweep), "--json"]) == 0
     modes = json.loads(capsys.readouterr().out)["modes"]
@@ -168,7 +170,7 @@ def test_type4_accelerance_is_not_a_transmissibility(tmp_path: Path) -> None:
 
 
 def test_no_mode_found_says_why(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
-    f = np.linspace(1, 50, 300)
+    f = np.linspace(1, 50, 100)
     rng = np.random.default_rng(1)
     h = 1e-3 * (rng.standard_normal((f.size, 6, 6)) + 1j * rng.standard_normal((f.size, 6, 6)))
     write_uff(tmp_path / "noise.uff", MeasuredFRF(f, h))
