@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -62,8 +63,6 @@ def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = T
     if not mcaps:
         if len(paths) != 1:
             raise InputError("give one UFF file, or one or more MCAP recordings")
-        import warnings
-
         with warnings.catch_warnings():  # pyuff warns on damaged numbers; read_uff's own checks say what is wrong
             warnings.simplefilter("ignore", RuntimeWarning)
             frf = read_uff(paths[0])
@@ -73,13 +72,20 @@ def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = T
         raise InputError(f"{bad}: not an MCAP recording (mixing UFF and MCAP files is not supported)")
     from tqdm import tqdm
 
-    from bench.recording.analysis import frf_from_recordings
+    from bench.recording.analysis import CutShortWarning, frf_from_recordings
 
     show = not quiet and sys.stderr.isatty()
-    with tqdm(total=len(paths), desc="analysing recordings", disable=not show, file=sys.stderr) as bar:
+    with (tqdm(total=len(paths), desc="analysing recordings", disable=not show, file=sys.stderr) as bar,
+          warnings.catch_warnings(record=True) as caught):
+        warnings.simplefilter("always", CutShortWarning)
         frf, runs = frf_from_recordings([str(p) for p in paths], band_hz=band, bandwidth_hz=bandwidth_hz,
                                         sweep_method=sweep_method)
         bar.update(len(paths))
+    for w in caught:
+        if issubclass(w.category, CutShortWarning):
+            print(f"isobench: warning: {w.message}", file=sys.stderr)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
     return frf, runs
 
 
@@ -257,7 +263,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     _common(md)
     md.add_argument("--json", action="store_true")
     md.add_argument("--plot", metavar="DIR", help="write stabilization.png and synthesis.png there")
-    md.add_argument("--max-order", type=int, default=24, help="highest pLSCF order (default 24)")
+    md.add_argument("--max-order", type=int, default=None,
+                    help="highest pLSCF order (default: automatic, grown until the stabilization diagram settles)")
     md.add_argument("--isolator", metavar="ISOLATOR.toml", help="for mass-weighted mode labels")
     md.set_defaults(func=run_modal)
     up = isub.add_parser("update", help="fit every leg's stiffness and damping to the FRF matrix")
@@ -271,7 +278,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     cp.add_argument("--isolator", metavar="ISOLATOR.toml", help="model isolator (default: the recording's)")
     cp.add_argument("--json", action="store_true")
     cp.add_argument("--plot", metavar="DIR", help="write MAC matrices and FRF overlays there")
-    cp.add_argument("--max-order", type=int, default=24)
+    cp.add_argument("--max-order", type=int, default=None, help="highest pLSCF order (default: automatic)")
     cp.set_defaults(func=run_compare)
     fr = isub.add_parser("frf", help="FRF matrix of recordings → UFF 58 / CSV")
     _common(fr)

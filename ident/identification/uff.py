@@ -2,7 +2,9 @@
 
 Convention: response node 1 is the payload, reference node 2 the base, directions 1–6 are
 Tx Ty Tz Rx Ry Rz (a negative direction flips the sign).  Function type 5 (transmissibility) is
-written for transmissibilities and 4 (FRF) otherwise; both are read.  Ordinates are complex double
+written for transmissibilities and 4 (FRF) otherwise; both are read.  A type-4 dataset between the payload
+and base nodes is read as a transmissibility (what pyuff, which cannot write type 5, and other tools
+produce) unless its ordinate and denominator specific data types are known and differ.  Ordinates are complex double
 (ordinate data type 6); abscissa in Hz.
 """
 
@@ -23,6 +25,14 @@ PAYLOAD_NODE = 1
 BASE_NODE = 2
 FUNC_FRF = 4
 FUNC_TRANSMISSIBILITY = 5
+FUNCTION_TYPES = {0: "general", 1: "time response", 2: "auto-spectrum", 3: "cross-spectrum", 4: "FRF",
+                  5: "transmissibility", 6: "coherence", 7: "auto-correlation", 8: "cross-correlation",
+                  9: "power spectral density", 10: "energy spectral density", 11: "probability density",
+                  12: "spectrum", 13: "cumulative frequency distribution", 14: "peaks valley",
+                  15: "stress/cycles", 16: "strain/cycles", 17: "orbit", 18: "mode indicator function",
+                  19: "force pattern", 20: "partial power", 21: "partial coherence", 22: "eigenvalue",
+                  23: "eigenvector", 24: "shock response spectrum", 25: "finite impulse response filter",
+                  26: "multiple coherence", 27: "order function"}
 
 
 def write_uff(path: str | Path, frf: MeasuredFRF, binary: bool = True) -> None:
@@ -78,10 +88,16 @@ def read_uff(path: str | Path) -> MeasuredFRF:
     entries: dict[tuple[int, int], np.ndarray] = {}
     freqs = None
     kinds = set()
-    for ds in sets:
-        if ds.get("type") != 58 or int(ds.get("func_type", 0)) not in (FUNC_FRF, FUNC_TRANSMISSIBILITY):
+    quantities: set[tuple[int, int]] = set()
+    skipped: list[str] = []
+    for k, ds in enumerate(sets, start=1):
+        func = int(ds.get("func_type", 0) or 0) if ds.get("type") == 58 else None
+        if func not in (FUNC_FRF, FUNC_TRANSMISSIBILITY):
+            skipped.append(f"record {k} is dataset {ds.get('type')}" if func is None else
+                           f"record {k} is function type {func} ({FUNCTION_TYPES.get(func, 'unknown')})")
             continue
         if int(ds["rsp_node"]) != PAYLOAD_NODE or int(ds["ref_node"]) != BASE_NODE:
+            skipped.append(f"record {k} is between nodes {ds['rsp_node']} and {ds['ref_node']}")
             continue
         rd, fd = int(ds["rsp_dir"]), int(ds["ref_dir"])
         if not (1 <= abs(rd) <= 6 and 1 <= abs(fd) <= 6):
@@ -93,8 +109,12 @@ def read_uff(path: str | Path) -> MeasuredFRF:
             raise InputError(f"{path}: dataset 58 {rd}/{fd} is on a different frequency axis")
         entries[(abs(rd) - 1, abs(fd) - 1)] = np.asarray(ds["data"], complex) * np.sign(rd) * np.sign(fd)
         kinds.add(int(ds["func_type"]))
+        quantities.add((int(ds.get("ordinate_spec_data_type", 0) or 0),
+                        int(ds.get("orddenom_spec_data_type", 0) or 0)))
     if not entries or freqs is None:
-        raise InputError(f"{path}: no dataset 58 FRF between node 1 (payload) and node 2 (base)")
+        why = f": {skipped[0]}" + (f" (and {len(skipped) - 1} more)" if len(skipped) > 1 else "") if skipped else ""
+        raise InputError(f"{path}: no dataset 58 FRF (function type 4 or 5) between node 1 (payload) and "
+                         f"node 2 (base){why}")
     outs = sorted({k[0] for k in entries})
     ins = sorted({k[1] for k in entries})
     h = np.full((freqs.size, len(outs), len(ins)), np.nan + 0j)
@@ -102,9 +122,16 @@ def read_uff(path: str | Path) -> MeasuredFRF:
         h[:, outs.index(o), ins.index(i)] = d
     if np.isnan(h.real).any():
         raise InputError(f"{path}: the FRF matrix is incomplete (some response/reference pairs missing)")
-    kind = "transmissibility" if kinds == {FUNC_TRANSMISSIBILITY} else "frf"
+    kind = "transmissibility" if kinds == {FUNC_TRANSMISSIBILITY} or _same_quantity(quantities) else "frf"
     return MeasuredFRF(freqs, h, tuple(DOF_NAMES[o] for o in outs), tuple(DOF_NAMES[i] for i in ins),
                        kind=kind, method="uff")
+
+
+def _same_quantity(quantities: set[tuple[int, int]]) -> bool:
+    """Type-4 FRFs between payload (node 1) and base (node 2) are transmissibilities unless their
+    ordinate and denominator specific data types are both known (non-zero) and differ (e.g. 12
+    acceleration over 13 excitation force: an accelerance)."""
+    return all(o == 0 or d == 0 or o == d for o, d in quantities)
 
 
 def write_csv(path: str | Path, frf: MeasuredFRF) -> None:
