@@ -43,6 +43,10 @@ def json_keys(obj: Any, skip: frozenset[str] = frozenset()) -> set[str]:
     return out
 
 
+#: The keys of one ``lost_ranges`` item of ``record info --json`` (documented in docs/contracts.md).
+LOST_RANGE_KEYS = frozenset({"offset", "bytes", "what", "reason", "start_s", "end_s", "range_from"})
+
+
 def _run_json(capsys: pytest.CaptureFixture[str], *args: str) -> Any:
     assert main(list(args)) == 0
     return json.loads(capsys.readouterr().out)
@@ -73,5 +77,7 @@ def test_record_info_json_keys(tmp_path: Path, capsys: pytest.CaptureFixture[str
     keys = json_keys(out, data_maps)
     if not out["attachments"]:
         keys |= {"name", "media_type", "bytes"}
+    if not out["lost_ranges"]:  # an intact file; the keys of a lost range: tests/test_damaged_recordings.py
+        keys |= LOST_RANGE_KEYS
     assert keys == documented_keys("### `isobench record info RUN.mcap --json`")
     assert set(out["excitation"]) == documented_keys("### Excitation metadata")

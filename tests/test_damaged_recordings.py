@@ -14,6 +14,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from mcap.opcode import Opcode
+from test_contracts import LOST_RANGE_KEYS
 
 from bench.recording import read_recording
 from bench.recording.quality import MAX_LOST_TIME_FRACTION
@@ -94,6 +95,7 @@ def test_one_corrupt_chunk_costs_only_its_time_range(small_run: bytes, tmp_path:
     assert main(["record", "info", str(bad), "--json"]) == 2
     info = json.loads(capsys.readouterr().out)
     assert info["corrupt_chunks"] == 1 and info["lost_ranges"][0]["start_s"] == pytest.approx(t0 * 1e-9)
+    assert set(info["lost_ranges"][0]) == LOST_RANGE_KEYS  # as docs/contracts.md documents them
     assert info["data_quality"]["verdict"] == "degraded"
 
 
