@@ -2,7 +2,8 @@
 
 Physics (DESIGN.md §2, docs/contracts.md sensor physics)
     The base platform moves with a translation x_B(t) (random vibration drawn from the isolator file's
-    ``[random_vibration]`` PSD, plus slow manoeuvres) and small rotations θ_B(t) (slow manoeuvres).  The
+    ``[random_vibration]`` PSD, plus slow manoeuvres) and small rotations θ_B(t) (slow manoeuvres), or
+    with a real airframe's measured motion (:mod:`bench.sim.flight_base`, ``health simulate --base-from``).  The
     payload's answer comes from the bench's own plant, :class:`bench.sim.plant.IsolatorPlant` (built from
     M, K, C in absolute coordinates, stepped exactly with the cubic-Hermite hold), driven by the base
     twist about the model's reference point; it is not the health bank's relative-coordinate model.  A
@@ -37,15 +38,14 @@ from typing import TYPE_CHECKING, BinaryIO
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.fft import next_fast_len
 from scipy.signal import resample_poly
 from threadpoolctl import threadpool_limits
 
 from bench.errors import BenchError
 from bench.faults import FLIGHT, LegFault, check_faults
+from bench.sim.flight_base import BaseMotion, BaseMotionError, psd_base_motion
 from bench.sim.plant import IsolatorPlant, PlantResponse
 from drivers.mavlink.writer import TlogWriter
-from ident.dynamics.synthesis import random_phase_signal
 from ident.kinematics.frames import G0
 from ident.kinematics.sensors import angular_rate, specific_force
 from ident.linalg import FloatArray
@@ -178,12 +178,20 @@ class ImuTrace:
 
 @dataclass(frozen=True)
 class SimulatedFlight:
-    """A simulated flight: both IMU traces, the truth, the settings."""
+    """A simulated flight: both IMU traces, the truth, the settings.
+
+    ``base_source`` is ``"psd"`` or the log the base motion came from, ``log_start_s`` the flight's start
+    in that log (s since its first message) and ``assumptions`` what that base motion assumes
+    (:mod:`bench.sim.flight_base`).
+    """
 
     config: FlightSimConfig
     base: ImuTrace
     payload: ImuTrace
     isolator: Isolator
+    base_source: str = "psd"
+    log_start_s: float = 0.0
+    assumptions: tuple[str, ...] = ()
 
     def condition_at(self, time_s: float) -> tuple[str, int | None]:
         """True state and leg at ``time_s``: the latest fault that has begun (``"intact"``, None before)."""
@@ -206,24 +214,6 @@ def _check(config: FlightSimConfig, isolator: Isolator) -> tuple[int, int]:
         decim.append(int(round(ratio)))
     check_faults(config.faults, FLIGHT, isolator.n_legs)
     return decim[0], decim[1]
-
-
-def _manoeuvres(t: FloatArray, rms: float, rng: np.random.Generator, f_lo: float, f_hi: float,
-                ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Sum of 4 slow sinusoids per axis: value, first and second derivative, each (n, 3), exact."""
-    k = 4
-    f = rng.uniform(f_lo, f_hi, (3, k))
-    ph = rng.uniform(0, 2 * np.pi, (3, k))
-    amp = rms * np.sqrt(2.0 / k)
-    w = 2 * np.pi * f.reshape(-1)  # (3k,), axis-major
-    pick = np.kron(np.eye(3), np.ones((k, 1)))  # (3k, 3): sums each axis' k sinusoids
-    out = [np.empty((t.size, 3)) for _ in range(3)]
-    for lo in range(0, t.size, 65536):
-        e = np.exp(1j * (t[lo:lo + 65536, None] * w[None, :] + ph.reshape(-1)[None, :]))
-        out[0][lo:lo + 65536] = (amp * e.imag) @ pick
-        out[1][lo:lo + 65536] = (amp * w * e.real) @ pick
-        out[2][lo:lo + 65536] = (-amp * w**2 * e.imag) @ pick
-    return out[0], out[1], out[2]
 
 
 def _imu(spec: ImuModel, decim: int, t_int: FloatArray, force: FloatArray, rate: FloatArray,
@@ -286,7 +276,7 @@ def _condition_segments(iso: Isolator, config: FlightSimConfig, fs: float, n: in
 
 
 def flight_truth(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator | None = None,
-                 rng: np.random.Generator | None = None) -> FlightTruth:
+                 rng: np.random.Generator | None = None, base: BaseMotion | None = None) -> FlightTruth:
     """The base motion and the plant's payload answer of one flight (module docstring), internal grid.
 
     Parameters
@@ -296,6 +286,9 @@ def flight_truth(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator
     rng
         Random source (default: seeded with ``config.seed``); :func:`simulate_flight` goes on drawing the
         IMU errors from it.
+    base
+        The base platform's motion on the internal grid (:mod:`bench.sim.flight_base`, e.g. from a real
+        log); default the PSD and manoeuvres of the module docstring.
 
     Raises
     ------
@@ -304,31 +297,21 @@ def flight_truth(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator
     """
     iso = isolator or spec.isolator
     _check(config, iso)
-    if spec.random_vibration is None:
-        raise FlightSpecError(f"{spec.source}: no [random_vibration] table to excite a flight with")
-    psd = spec.random_vibration
     rng = np.random.default_rng(config.seed) if rng is None else rng
     fs = config.internal_rate_hz
     dt = 1.0 / fs
     n = int(round(config.duration_s * fs)) + 1
     t = np.arange(n) * dt
-    # base motion about B: random vibration on the PSD's translation axes (and its exact integrals) …
-    x_b = np.zeros((n, 6))
-    v_b = np.zeros((n, 6))
-    a_b = np.zeros((n, 6))
-    taxes = [("Tx", "Ty", "Tz").index(ax) for ax in psd.axes if ax in ("Tx", "Ty", "Tz")]
-    if taxes:
-        n_fft = next_fast_len(n, real=True)  # synthesised on a fast FFT length, the first n samples kept
-        disp, vel, acc = random_phase_signal(psd.evaluate_si, n_fft, dt, rng, orders=(-2, -1, 0),
-                                             n_signals=len(taxes), f_max_hz=0.45 * fs)
-        scale = config.excitation_scale
-        x_b[:, taxes], v_b[:, taxes], a_b[:, taxes] = scale * disp[:n], scale * vel[:n], scale * acc[:n]
-    # … plus slow manoeuvres: translations and small rotations
-    man = _manoeuvres(t, config.manoeuvre_accel_m_s2 / (2 * np.pi * 0.1) ** 2, rng, 0.03, 0.2)
-    tilt = _manoeuvres(t, config.tilt_rms_rad, rng, 0.03, 0.3)
-    for arr, m_tr, m_rot in zip((x_b, v_b, a_b), man, tilt, strict=True):
-        arr[:, :3] += m_tr
-        arr[:, 3:] = m_rot
+    if base is None:
+        try:
+            base = psd_base_motion(spec, n, fs, rng, config.excitation_scale, config.manoeuvre_accel_m_s2,
+                                   config.tilt_rms_rad)
+        except BaseMotionError as exc:
+            raise FlightSpecError(str(exc)) from None
+    elif base.time_s.size < n or abs(base.time_s[1] - base.time_s[0] - dt) > 1e-9 * dt:
+        raise FlightSpecError(f"base motion {base.source}: {base.time_s.size} samples at "
+                              f"{1.0 / (base.time_s[1] - base.time_s[0]):g} Hz, the flight needs {n} at {fs:g} Hz")
+    x_b, v_b, a_b = base.twist[:n], base.rate[:n], base.accel[:n]
     segments = _condition_segments(iso, config, fs, n)
     plant: IsolatorPlant | None = None
     p: FloatArray = x_b
@@ -357,7 +340,7 @@ def flight_truth(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator
 
 
 def simulate_flight(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator | None = None,
-                    ) -> SimulatedFlight:
+                    base: BaseMotion | None = None) -> SimulatedFlight:
     """Simulate one flight (see the module docstring for the physics).
 
     Parameters
@@ -368,6 +351,8 @@ def simulate_flight(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isola
         Flight settings.
     isolator
         The intact isolator to fly (default ``spec.isolator``).
+    base
+        The base platform's motion (default: from the PSD), as :func:`flight_truth`.
 
     Raises
     ------
@@ -377,21 +362,24 @@ def simulate_flight(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isola
         A fault a flight does not take, or a leg the isolator does not have.
     """
     with threadpool_limits(limits=1, user_api="blas"):
-        return _simulate(spec, config, isolator)
+        return _simulate(spec, config, isolator, base)
 
 
-def _simulate(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator | None) -> SimulatedFlight:
+def _simulate(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator | None,
+              base: BaseMotion | None) -> SimulatedFlight:
     iso = isolator or spec.isolator
     d_base, d_pay = _check(config, iso)
     rng = np.random.default_rng(config.seed)
-    truth = flight_truth(spec, config, iso, rng)
+    truth = flight_truth(spec, config, iso, rng, base)
     traces = []
     for imu, motion, decim in ((config.base_imu, truth.base, d_base), (config.payload_imu, truth.payload, d_pay)):
         rot = np.asarray(imu.orientation, float)
         force = specific_force(np.asarray(imu.position_m, float), rot, motion.twist, motion.accel)
         traces.append(_imu(imu, decim, truth.time_s, force, angular_rate(rot, motion.rate), rng,
                            config.boot_offset_s, config.clock_ppm))
-    return SimulatedFlight(config=config, base=traces[0], payload=traces[1], isolator=iso)
+    src = base or BaseMotion(truth.time_s[:0], truth.base.twist[:0], truth.base.rate[:0], truth.base.accel[:0])
+    return SimulatedFlight(config=config, base=traces[0], payload=traces[1], isolator=iso, base_source=src.source,
+                           log_start_s=src.log_start_s, assumptions=src.assumptions)
 
 
 def _losses(n: int, times: FloatArray, config: FlightSimConfig, rng: np.random.Generator) -> NDArray[np.bool_]:
