@@ -2,17 +2,22 @@
 
 A flight configuration (TOML, ``procedures/flights/default.toml`` by default) names the isolator file and
 formulation, the telemetry convention (system id, IMU message and fields, which component / IMU id is the
-base and which the payload), each IMU's position and axes, and the diagnosis settings.
+base and which the payload), each IMU's position and axes, and the diagnosis settings.  For onboard
+logs, ``[imu.<role>.ulog]`` and ``[imu.<role>.dataflash]`` say which PX4 topic / ArduPilot message and
+instance carry that IMU (:func:`drivers.onboard.onboard_imu_from_table`); the position and axes of
+``[imu.<role>]`` apply whatever the log's format.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from drivers.mavlink import ImuMessageSpec, StreamSource, TelemetrySelection
+from drivers.mavlink.errors import TelemetryConfigError
+from drivers.onboard import OnboardImu, OnboardSelection, onboard_imu_from_table
 from ident.errors import InputError
 from ident.health.bank import NoiseModel
 from ident.health.diagnosis import HealthConfig
@@ -55,6 +60,8 @@ class FlightConfig:
     tracks : TrackSettings
     severity : int
         MAV_SEVERITY of the STATUSTEXT sent in live mode.
+    onboard : OnboardSelection
+        The base and payload IMU streams of PX4 ULogs and ArduPilot DataFlash logs.
     """
 
     source: str
@@ -65,6 +72,28 @@ class FlightConfig:
     health: HealthConfig
     tracks: TrackSettings
     severity: int = 4
+    onboard: OnboardSelection = field(default_factory=OnboardSelection)
+
+    def describe_stream(self, role: str, log_format: str) -> str:
+        """Where the ``role`` IMU is looked for in a log of ``log_format`` (for findings)."""
+        if log_format in ("ulog", "dataflash"):
+            imu = next(s for s in getattr(self.onboard, log_format) if s.name == role)
+            gyro = "" if imu.combined else f" + {imu.gyro.label}"
+            return f"{role}: {'PX4 ULog' if log_format == 'ulog' else 'DataFlash'} {imu.accel.label}{gyro}"
+        sel = self.selection
+        return (f"{role}: {sel.message.message} from {sel.system_id}/{sel.streams[role].component_id}"
+                f" id {sel.streams[role].imu_id}")
+
+
+ONBOARD_DEFAULTS = {"ulog": OnboardImu.px4_sensor_combined, "dataflash": OnboardImu.ardupilot_imu}
+
+
+def analysis_band(band_hz: tuple[float, float], rate_hz: float) -> tuple[float, float]:
+    """The pre-filter band used on a stream of ``rate_hz``: the configured band, its top capped at 0.4 × rate.
+
+    A 50 Hz stream is analysed in 2–20 Hz, 100 Hz and above in the configured 2–40 Hz.
+    """
+    return band_hz[0], min(band_hz[1], 0.4 * rate_hz)
 
 
 def _band(f: Fields, key: str, default: tuple[float, float]) -> tuple[float, float]:
@@ -123,14 +152,28 @@ def load_flight(path: str | Path | None = None) -> FlightConfig:
     imu = root.table("imu", {})
     streams: dict[str, StreamSource] = {}
     geometry: dict[str, ImuGeometry] = {}
+    imu.reject_unknown(ROLES)
+    onboard: dict[str, list[OnboardImu]] = {"ulog": [], "dataflash": []}
     for role, default_id in (("base", 0), ("payload", 1)):
         t = imu.table(role, {})
+        t.reject_unknown(("component_id", "imu_id", "position_m", "axes", "ulog", "dataflash"))
+        for fmt, preset in ONBOARD_DEFAULTS.items():
+            sub = t.table(fmt, {})
+            try:
+                onboard[fmt].append(onboard_imu_from_table(role, sub.data, t.where(fmt)) if sub.data
+                                    else preset(role, default_id))
+            except TelemetryConfigError as exc:
+                raise InputError(str(exc)) from None
         streams[role] = StreamSource(component_id=t.integer("component_id", 154, minimum=0),
                                      imu_id=t.integer("imu_id", default_id, minimum=0))
         geometry[role] = ImuGeometry(position_m=t.vector("position_m", 3, default=[0.0, 0.0, 0.0]),
                                      orientation=_axes(t))
     if streams["base"] == streams["payload"]:
         raise imu.error("payload", "base and payload IMU name the same component and IMU id")
+    try:
+        onboard_sel = OnboardSelection(ulog=tuple(onboard["ulog"]), dataflash=tuple(onboard["dataflash"]))
+    except TelemetryConfigError as exc:
+        raise imu.error("payload", str(exc)) from None
     d = root.table("diagnosis", {})
     frac = d.number("degraded_fraction", 0.5, minimum=0.0, maximum=1.0)
     noise = NoiseModel(input_sigma=d.vector("input_sigma", 6, default=[0.03] * 3 + [0.15] * 3),
@@ -160,4 +203,4 @@ def load_flight(path: str | Path | None = None) -> FlightConfig:
                                                      message=message, streams=streams,
                                                      signing=signing_from_flight(root, p.parent)),
                         geometry=geometry, health=health, tracks=tracks,
-                        severity=live.integer("statustext_severity", 4, minimum=0))
+                        severity=live.integer("statustext_severity", 4, minimum=0), onboard=onboard_sel)

@@ -1,9 +1,9 @@
 """Health replays of recorded flights: one log → diagnosis, many logs on processes or a dask cluster.
 
-:func:`replay_file` reads a ``.tlog`` and diagnoses it; :func:`replay_many` does that for a fleet (in this
-process, on local worker processes or on dask.distributed), writing the per-flight HTML reports of
-:mod:`procedures.health_report` when asked; :func:`diagnose_arrays` diagnoses a simulated flight straight
-from its arrays.
+:func:`replay_file` reads a ``.tlog``, PX4 ULog or DataFlash log and diagnoses it; :func:`replay_many`
+does that for a fleet (in this process, on local worker processes or on dask.distributed), writing the
+per-flight HTML reports of :mod:`procedures.health_report` when asked; :func:`diagnose_arrays` diagnoses a
+simulated flight straight from its arrays.
 """
 
 from __future__ import annotations
@@ -16,13 +16,14 @@ from typing import Any
 
 import numpy as np
 
-from drivers.mavlink import ImuStream, TelemetryLog, read_tlog
+from drivers.mavlink import ImuStream, TelemetryLog
+from drivers.onboard import read_flight_log
 from ident.errors import InputError
 from ident.health.diagnosis import HealthResult, HypothesisBank, diagnose
 from ident.health.motion import AlignedImus, MotionChannels, align_imus, motion_channels
 from ident.health.tracks import FrequencyTracks, frequency_tracks
 from ident.model.formulation import system_matrices
-from procedures.flight_file import ROLES, FlightConfig, load_flight
+from procedures.flight_file import ROLES, FlightConfig, analysis_band, load_flight
 
 NO_STREAM = "no base/payload IMU stream"
 
@@ -98,10 +99,9 @@ def _log_time(stream: ImuStream, offset: float) -> np.ndarray:
 def analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool = True) -> FlightAnalysis:
     """Diagnose a read log (see :func:`replay_file`)."""
     missing = log.missing(ROLES)
-    sel = flight.selection
     if missing:
-        want = ", ".join(f"{r}: {sel.message.message} from {sel.system_id}/{sel.streams[r].component_id}"
-                         f" id {sel.streams[r].imu_id}" for r in missing)
+        fmt = str(getattr(log.counts, "format", "tlog"))
+        want = ", ".join(flight.describe_stream(r, fmt) for r in missing)
         return FlightAnalysis(file=log.source, log=log, finding=f"{NO_STREAM} ({want} absent)")
     base, pay = log.streams["base"], log.streams["payload"]
     off_b = base.clock_offset_s
@@ -117,7 +117,8 @@ def analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool = Tru
                               finding=f"{NO_STREAM} long enough (base and payload overlap less than {min_s:g} s)")
     sm = system_matrices(flight.spec.isolator, flight.formulation)
     motion = motion_channels(aligned, flight.geometry["base"], flight.geometry["payload"],
-                             flight.spec.isolator.layout.height, sm.reference_point, flight.health.band_hz)
+                             flight.spec.isolator.layout.height, sm.reference_point,
+                             analysis_band(flight.health.band_hz, aligned.rate_hz))
     bank = bank_for(flight, aligned.rate_hz)
     result = diagnose(motion, flight.spec.isolator, flight.health, bank)
     tracks = None
@@ -137,12 +138,13 @@ def analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool = Tru
 
 
 def replay_file(path: str | Path, flight: FlightConfig | None = None, with_tracks: bool = True) -> FlightAnalysis:
-    """Read a .tlog as far as it goes and diagnose it.
+    """Read a .tlog, PX4 ULog or ArduPilot DataFlash log (told apart by content) as far as it goes; diagnose it.
 
-    Logs without both IMU streams give the counts and a plain "no base/payload IMU stream" finding.
+    Logs without both IMU streams give the counts and a plain "no base/payload IMU stream" finding that
+    names where the missing stream was looked for (tlog message and ids, or onboard topic and instance).
     """
     fl = flight or load_flight()
-    return analyse_log(read_tlog(path, fl.selection), fl, with_tracks)
+    return analyse_log(read_flight_log(path, fl.selection, fl.onboard)[1], fl, with_tracks)
 
 
 def _replay_job(path: str, flight_path: str | None, report_dir: str | None) -> dict[str, Any]:
@@ -221,7 +223,7 @@ def diagnose_arrays(flight_sim: Any, flight: FlightConfig | None = None, with_tr
     aligned = align_imus(*parts[0], *parts[1])
     sm = system_matrices(fl.spec.isolator, fl.formulation)
     motion = motion_channels(aligned, fl.geometry["base"], fl.geometry["payload"], fl.spec.isolator.layout.height,
-                             sm.reference_point, fl.health.band_hz)
+                             sm.reference_point, analysis_band(fl.health.band_hz, aligned.rate_hz))
     result = diagnose(motion, fl.spec.isolator, fl.health, bank_for(fl, aligned.rate_hz))
     tracks = None
     if with_tracks:
