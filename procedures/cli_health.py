@@ -30,7 +30,8 @@ def register(subparsers: Any) -> None:
                        "convention on procedures/isolators/paper.toml, rigid-body)")
 
     def fleet_options(p: argparse.ArgumentParser) -> None:
-        p.add_argument("logs", nargs="+", metavar="FLIGHT.tlog")
+        p.add_argument("logs", nargs="+", metavar="LOG", help="tlog, PX4 ULog or DataFlash files (told apart by "
+                       "content), or directories: every file in them whose content is a flight log")
         common(p)
         p.add_argument("--json", action="store_true", help="print the result as JSON")
         p.add_argument("--report", metavar="DIR", help="write PNG plots and an HTML page per flight")
@@ -38,10 +39,11 @@ def register(subparsers: Any) -> None:
         p.add_argument("--dask", metavar="ADDRESS", help="run on a dask.distributed scheduler")
         p.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    replay = sub.add_parser("replay", help="diagnose .tlog files")
+    replay = sub.add_parser("replay", help="diagnose .tlog, PX4 ULog and DataFlash files")
     fleet_options(replay)
     replay.set_defaults(func=cmd_replay)
-    fleet = sub.add_parser("fleet", help="diagnose many .tlog files and summarise by final state")
+    fleet = sub.add_parser("fleet", help="diagnose many flight logs (files or directories) and summarise by "
+                           "final state")
     fleet_options(fleet)
     fleet.set_defaults(func=cmd_fleet)
 
@@ -54,13 +56,21 @@ def register(subparsers: Any) -> None:
     live.add_argument("--window", type=float, default=12.0, metavar="S", help="trailing analysis window (s)")
     live.set_defaults(func=cmd_live)
 
-    sim = sub.add_parser("simulate", help="write a simulated flight as a real .tlog")
+    sim = sub.add_parser("simulate", help="write a simulated flight as a real .tlog, ULog or DataFlash log")
     common(sim)
-    sim.add_argument("--duration", type=float, required=True, metavar="S")
+    sim.add_argument("--duration", type=float, metavar="S", help="flight length (required without --base-from; "
+                     "default with it: the whole log)")
+    sim.add_argument("--base-from", metavar="LOG", help="take the base platform's motion from this PX4 ULog or "
+                     "ArduPilot DataFlash log's airframe IMU (instance 0, FRD) instead of the isolator's PSD")
+    sim.add_argument("--imu-rate", type=float, metavar="HZ", help="rate of the simulated IMUs (default 200 Hz; "
+                     "with --format ulog the log's own IMU rate)")
+    sim.add_argument("--format", choices=("tlog", "ulog", "dataflash"), default="tlog",
+                     help="tlog (default), ulog (the --base-from ULog plus the payload IMU as sensor_combined[1]) "
+                          "or dataflash (IMU instances 0 = base, 1 = payload)")
     sim.add_argument("--fault", action="append", default=[], metavar="SPEC",
                      help="broken-leg:N[@T] or degraded-leg:N:FRACTION[@T], T in s (default 0; repeatable)")
     sim.add_argument("--seed", type=int, default=0, metavar="K")
-    sim.add_argument("-o", "--output", required=True, metavar="FLIGHT.tlog")
+    sim.add_argument("-o", "--output", required=True, metavar="FILE")
     sim.add_argument("--signing-key", metavar="FILE", help="sign every frame (MAVLink 2 signing) with this "
                      "32-byte secret (default: the flight file's [signing] key, if any)")
     sim.set_defaults(func=cmd_simulate)
@@ -78,11 +88,38 @@ def _replay(args: argparse.Namespace) -> list[dict[str, Any]]:
     from procedures.flight_replay import replay_many
     from procedures.health_report import write_fleet_index
 
-    summaries = replay_many(args.logs, args.flight, workers=_workers(args.workers), dask_address=args.dask,
+    summaries = replay_many(flight_logs(args.logs), args.flight, workers=_workers(args.workers), dask_address=args.dask,
                             report_dir=args.report, progress=progress_printer(args.quiet))
     if args.report:
         write_fleet_index(summaries, Path(args.report))
     return summaries
+
+
+def flight_logs(paths: list[str]) -> list[str]:
+    """Files to replay: the files named, plus every file under a named directory whose content is a flight log.
+
+    A directory's files are chosen by what they hold (MAVLink tlog, PX4 ULog or DataFlash, from their first
+    bytes), not by their extension, in sorted path order.
+    """
+    from drivers.mavlink.errors import TelemetryError
+    from drivers.onboard.detect import format_of, read_head
+    from ident.errors import InputError
+
+    out: list[str] = []
+    for p in paths:
+        d = Path(p)
+        if not d.is_dir():
+            out.append(p)
+            continue
+        for f in sorted(x for x in d.rglob("*") if x.is_file()):
+            try:
+                if format_of(read_head(f)[1]) is not None:
+                    out.append(str(f))
+            except TelemetryError:  # unreadable: not taken
+                continue
+    if not out:
+        raise InputError(f"{' '.join(paths)}: no flight log (tlog, ULog, DataFlash) found")
+    return out
 
 
 def progress_printer(quiet: bool) -> Callable[[int, int], None] | None:
@@ -183,22 +220,84 @@ def cmd_live(args: argparse.Namespace) -> int:
     return EXIT_FAIL if summary.final["state"] in ("leg_broken", "leg_degraded") else EXIT_OK
 
 
+def _internal_rate(imu_rate_hz: float) -> float:
+    """The physics rate: the smallest multiple of the IMU rate of at least 600 Hz."""
+    import math
+
+    return imu_rate_hz * max(1, math.ceil(600.0 / imu_rate_hz - 1e-9))
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     """``isobench health simulate``."""
     from bench.faults import FLIGHT, leg_faults, parse_faults
     from bench.sim.flight import FlightSimConfig, ImuModel, simulate_flight, write_flight_tlog
+    from ident.errors import InputError
     from procedures.flight_file import load_flight
 
     flight = load_flight(args.flight)
     faults = leg_faults(parse_faults(args.fault, FLIGHT, flight.spec.isolator.n_legs))
+    base = None
+    native = None
+    if args.format == "ulog" and not args.base_from:
+        raise InputError("--format ulog: needs --base-from LOG.ulg (the real log the payload IMU is added to)")
+    if args.base_from:
+        from drivers.onboard import detect_format
+
+        fmt = detect_format(args.base_from)
+        if args.format == "ulog" and fmt != "ulog":
+            raise InputError(f"--format ulog: --base-from {args.base_from} is a {fmt} log, not a PX4 ULog")
+        if args.format == "ulog" and args.imu_rate is None:
+            from drivers.onboard import airframe_motion_from_log
+
+            native = airframe_motion_from_log(args.base_from).rate_hz
+    elif args.duration is None:
+        raise InputError("--duration: required without --base-from")
+    rate = float(args.imu_rate or native or 200.0)
+    if not 10.0 <= rate <= 2000.0:
+        raise InputError(f"--imu-rate {rate:g}: expected 10 to 2000 Hz")
+    internal = _internal_rate(rate)
+    if args.base_from:
+        from bench.sim.flight_base import BaseMotionError, airframe_base_motion
+
+        try:
+            base = airframe_base_motion(args.base_from, internal, args.duration)
+        except BaseMotionError as exc:
+            raise InputError(str(exc)) from None
+    duration = args.duration if base is None or args.duration else float(base.time_s[-1])
+    if duration is None or not duration > 0:
+        raise InputError(f"--duration {duration}: must be positive")
     imus = {}
     for role in ("base", "payload"):
         g = flight.geometry[role]
-        imus[role] = ImuModel(position_m=tuple(float(v) for v in g.position_m),  # type: ignore[arg-type]
+        imus[role] = ImuModel(rate_hz=rate, position_m=tuple(float(v) for v in g.position_m),  # type: ignore[arg-type]
                               orientation=tuple(tuple(float(v) for v in row) for row in g.orientation))
-    cfg = FlightSimConfig(duration_s=args.duration, faults=faults, seed=args.seed, base_imu=imus["base"],
-                          payload_imu=imus["payload"], formulation=flight.formulation)
-    sim = simulate_flight(flight.spec, cfg)
+    onboard_clock = {} if base is None else {"clock_ppm": 0.0}  # one vehicle clock for the real and the simulated IMU
+    cfg = FlightSimConfig(duration_s=duration, faults=faults, seed=args.seed, base_imu=imus["base"],
+                          payload_imu=imus["payload"], formulation=flight.formulation, internal_rate_hz=internal,
+                          **onboard_clock)  # type: ignore[arg-type]
+    sim = simulate_flight(flight.spec, cfg, base=base)
+    extra: dict[str, Any] = {"format": args.format, "imu_rate_hz": rate}
+    if base is not None:
+        extra.update({"base_from": base.source, "log_start_s": round(base.log_start_s, 6),
+                      "assumptions": list(base.assumptions)})
+    if args.format == "dataflash":
+        from bench.sim.flight_logs import write_flight_dataflash
+
+        frames = write_flight_dataflash(sim, args.output)
+    elif args.format == "ulog":
+        from bench.sim.flight_logs import write_flight_ulog
+
+        frames = write_flight_ulog(sim, args.base_from, args.output)
+        extra["note"] = "base IMU = the log's sensor_combined[0]; payload IMU added as sensor_combined[1]"
+    else:
+        frames = _write_tlog(sim, flight, args.output, args.signing_key, write_flight_tlog)
+    print(json.dumps({"file": args.output, "frames": frames, "duration_s": duration, "seed": args.seed,
+                      "faults": [f.spec for f in faults], **extra}))
+    return EXIT_OK
+
+
+def _write_tlog(sim: Any, flight: Any, output: str, signing_key: str | None, writer: Callable[..., int]) -> int:
+    """The tlog of ``sim`` in ``flight``'s telemetry convention (HIGHRES_IMU from one component)."""
     sel = flight.selection
     if sel.message.message != "HIGHRES_IMU" or sel.streams["base"].component_id != sel.streams["payload"].component_id:
         from ident.errors import InputError
@@ -206,10 +305,6 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise InputError(f"{flight.source}: simulate writes HIGHRES_IMU from one component only")
     from procedures.flight_signing import simulate_signing
 
-    frames = write_flight_tlog(sim, args.output, system_id=sel.system_id,
-                               component_id=sel.streams["base"].component_id,
-                               base_id=sel.streams["base"].imu_id, payload_id=sel.streams["payload"].imu_id,
-                               signing=simulate_signing(args.signing_key, sel.signing))
-    print(json.dumps({"file": args.output, "frames": frames, "duration_s": args.duration, "seed": args.seed,
-                      "faults": [f.spec for f in faults]}))
-    return EXIT_OK
+    return writer(sim, output, system_id=sel.system_id, component_id=sel.streams["base"].component_id,
+                  base_id=sel.streams["base"].imu_id, payload_id=sel.streams["payload"].imu_id,
+                  signing=simulate_signing(signing_key, sel.signing))

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from drivers.mavlink import ImuStream, TelemetryLog
+from drivers.mavlink import ImuStream, TelemetryLog, read_tlog
 from drivers.onboard import read_flight_log
 from ident.errors import InputError
 from ident.health.diagnosis import HealthResult, HypothesisBank, diagnose
@@ -144,6 +144,8 @@ def replay_file(path: str | Path, flight: FlightConfig | None = None, with_track
     names where the missing stream was looked for (tlog message and ids, or onboard topic and instance).
     """
     fl = flight or load_flight()
+    if not Path(path).is_file():  # missing: the tlog reader's message, as before onboard logs were read
+        return analyse_log(read_tlog(path, fl.selection), fl, with_tracks)
     return analyse_log(read_flight_log(path, fl.selection, fl.onboard)[1], fl, with_tracks)
 
 
