@@ -124,7 +124,8 @@ def analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool = Tru
     tracks = None
     if with_tracks:
         ts = flight.tracks
-        tracks = frequency_tracks(motion, flight.spec.isolator, flight.formulation, ts.window_s, ts.hop_s, ts.band_hz)
+        tracks = frequency_tracks(motion, flight.spec.isolator, flight.formulation, ts.window_s, ts.hop_s,
+                                  analysis_band(ts.band_hz, aligned.rate_hz))
     final = result.final
     if final.state == "intact":
         finding = "isolator intact" if not result.events else "isolator intact at the end of the log"
@@ -230,5 +231,6 @@ def diagnose_arrays(flight_sim: Any, flight: FlightConfig | None = None, with_tr
     tracks = None
     if with_tracks:
         ts = fl.tracks
-        tracks = frequency_tracks(motion, fl.spec.isolator, fl.formulation, ts.window_s, ts.hop_s, ts.band_hz)
+        tracks = frequency_tracks(motion, fl.spec.isolator, fl.formulation, ts.window_s, ts.hop_s,
+                                  analysis_band(ts.band_hz, aligned.rate_hz))
     return result, tracks
