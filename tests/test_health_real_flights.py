@@ -1,0 +1,179 @@
+"""In-flight health on onboard logs and on real base motion (issue 13): replays of PX4 ULog and DataFlash logs
+through the CLI, the flight TOML's onboard mapping, fleets chosen by content, detection at 200/100/50 Hz
+on flights whose base motion is a real ULog's airframe IMU.  The full statistics are in
+``benchmarks/bench_real_flights.py``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench.faults import LegFault
+from bench.sim.flight import FlightSimConfig, ImuModel, simulate_flight
+from bench.sim.flight_base import ASSUMPTIONS, airframe_base_motion, base_motion_from_airframe
+from drivers.onboard import airframe_motion_from_log, read_flight_log
+from procedures.cli import main
+from procedures.flight_file import analysis_band, load_flight
+from procedures.flight_replay import NO_STREAM, diagnose_arrays
+
+REPO = Path(__file__).resolve().parents[1]
+PX4_FLIGHT = REPO / "procedures" / "flights" / "px4.toml"
+ULOGS = ("sample.ulg", "sample_px4_events.ulg")
+
+
+def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
+    code = main(list(argv))
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+def _ulog(shared_data: Path, name: str) -> Path:
+    p = shared_data / "ulog" / name
+    if not p.exists():
+        pytest.skip(f"{p} absent")
+    return p
+
+
+# ------------------------------------------------------------------------------------ replays through the CLI
+
+
+def test_ulog_replay_of_a_real_log_with_a_simulated_payload(capsys: pytest.CaptureFixture[str], shared_data: Path,
+                                                              tmp_path: Path) -> None:
+    src = _ulog(shared_data, "sample_px4_events.ulg")
+    out = tmp_path / "flight.ulg"
+    code, o, _ = run(capsys, "health", "simulate", "--flight", str(PX4_FLIGHT), "--base-from", str(src),
+                     "--duration", "16", "--fault", "broken-leg:6@6", "--format", "ulog", "--seed", "4", "-o", str(out))
+    sim = json.loads(o)
+    assert code == 0 and sim["format"] == "ulog" and sim["imu_rate_hz"] == 250.0
+    assert sim["assumptions"] == list(ASSUMPTIONS) and "sensor_combined[0]" in sim["base_from"]
+    renamed = tmp_path / "flight.dat"  # the format comes from the content, not the name
+    renamed.write_bytes(out.read_bytes())
+    code, o, _ = run(capsys, "health", "replay", str(renamed), "--flight", str(PX4_FLIGHT), "--json")
+    f = json.loads(o)["flights"][0]
+    assert code == 1 and f["counts"]["format"] == "ulog"
+    assert (f["final"]["state"], f["final"]["leg"]) == ("leg_broken", 6)
+    first = next(e for e in f["events"] if e["state"] != "intact")
+    assert first["leg"] == 6 and 6.0 <= first["t_s"] <= 11.0
+    base, pay = f["streams"]["base"], f["streams"]["payload"]
+    assert base["imu_id"] == 0 and pay["imu_id"] == 1 and base["rate_hz"] == pytest.approx(250.0, rel=1e-3)
+
+
+def test_dataflash_replay_through_the_cli(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    out = tmp_path / "flight.bin"
+    code, o, _ = run(capsys, "health", "simulate", "--duration", "14", "--fault", "broken-leg:2@5", "--imu-rate",
+                     "100", "--format", "dataflash", "--seed", "7", "-o", str(out))
+    assert code == 0 and json.loads(o)["imu_rate_hz"] == 100.0
+    fmt, log = read_flight_log(out)
+    assert fmt == "dataflash" and log.streams["payload"].rate_hz == pytest.approx(100.0, rel=1e-3)
+    from pymavlink import DFReader  # pymavlink's own reader sees the same IMU records
+
+    df = DFReader.DFReader_binary(str(out))
+    n = 0
+    while (m := df.recv_match(type="IMU")) is not None:
+        n += 1
+    assert n == len(log.streams["base"]) + len(log.streams["payload"])
+    code, o, _ = run(capsys, "health", "replay", str(out), "--json")
+    f = json.loads(o)["flights"][0]
+    assert code == 1 and f["counts"]["format"] == "dataflash"
+    assert (f["final"]["state"], f["final"]["leg"]) == ("leg_broken", 2)
+    first = next(e for e in f["events"] if e["state"] != "intact")
+    assert first["leg"] == 2 and 5.0 <= first["t_s"] <= 11.0
+
+
+def test_missing_onboard_stream_names_the_topic(capsys: pytest.CaptureFixture[str], shared_data: Path) -> None:
+    src = _ulog(shared_data, "sample.ulg")  # only the airframe IMU: no payload stream
+    code, o, _ = run(capsys, "health", "replay", str(src), "--flight", str(PX4_FLIGHT), "--json")
+    f = json.loads(o)["flights"][0]
+    assert code == 0 and f["final"]["state"] == "unknown"
+    assert f["finding"].startswith(NO_STREAM) and "payload: PX4 ULog sensor_combined[1]" in f["finding"]
+
+
+def test_fleet_picks_logs_by_content(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    d = tmp_path / "fleet"
+    (d / "sub").mkdir(parents=True)
+    for name, fmt, fault in (("a.log", "tlog", "broken-leg:4@4"), ("sub/b", "dataflash", "")):
+        argv = ["health", "simulate", "--duration", "10", "--format", fmt, "--seed", "3", "-o", str(d / name)]
+        assert run(capsys, *argv, *(["--fault", fault] if fault else []))[0] == 0
+    (d / "notes.tlog").write_text("not a log\n")
+    code, o, _ = run(capsys, "health", "fleet", str(d), "--json")
+    js = json.loads(o)
+    assert [Path(f["file"]).name for f in js["flights"]] == ["a.log", "b"]
+    assert code == 1 and js["summary"] == {"leg_broken 4": 1, "intact": 1}
+    code, _, err = run(capsys, "health", "fleet", str(d / "sub" / "nothing"), "--json")
+    assert code == 2 and err.count("\n") == 1
+
+
+def test_onboard_mapping_in_the_flight_file(tmp_path: Path) -> None:
+    fl = load_flight(PX4_FLIGHT)
+    assert [s.accel.label for s in fl.onboard.ulog] == ["sensor_combined[0]", "sensor_combined[1]"]
+    assert [s.accel.label for s in fl.onboard.dataflash] == ["IMU[0]", "IMU[1]"]
+    np.testing.assert_array_equal(fl.geometry["base"].orientation, np.diag([1.0, -1.0, -1.0]))
+    default = load_flight()  # the default file: sensor_combined / IMU instances 0 and 1
+    assert [s.name for s in default.onboard.ulog] == ["base", "payload"]
+    text = PX4_FLIGHT.read_text().replace('instance = 1\n[imu.payload.dataflash]', 'instnace = 1\n[imu.payload.dataflash]')
+    text = text.replace('file = "../isolators/paper.toml"', f'file = "{REPO / "procedures/isolators/paper.toml"}"')
+    bad = tmp_path / "bad.toml"
+    bad.write_text(text)
+    from ident.errors import InputError
+
+    with pytest.raises(InputError, match=r"imu.payload.ulog.*'instnace'.*'instance'"):
+        load_flight(bad)
+    bad.write_text(text.replace("instnace = 1", "instance = 0"))
+    with pytest.raises(InputError, match="sensor_combined"):  # base and payload on the same instance
+        load_flight(bad)
+
+
+def test_analysis_band_follows_the_rate() -> None:
+    assert analysis_band((2.0, 40.0), 200.0) == (2.0, 40.0)
+    assert analysis_band((2.0, 40.0), 100.0) == (2.0, 40.0)
+    assert analysis_band((2.0, 40.0), 50.0) == (2.0, 20.0)
+
+
+# ---------------------------------------------------------------------------------------- real base motion
+
+
+def test_base_motion_from_a_real_log_is_consistent(shared_data: Path) -> None:
+    src = _ulog(shared_data, "sample.ulg")
+    motion = airframe_motion_from_log(src, 600.0)
+    base = base_motion_from_airframe(motion, 6001, start_s=10.0)
+    dt = 1.0 / 600.0
+    # the three arrays are derivatives of one another (central differences agree to their truncation error)
+    for lo, hi in ((base.twist, base.rate), (base.rate, base.accel)):
+        d = np.gradient(lo, dt, axis=0)[600:-600]
+        scale = np.abs(hi[600:-600]).max(axis=0)
+        assert np.all(np.abs(d - hi[600:-600]).max(axis=0) <= 0.02 * scale)
+    # in the monitor's band the base acceleration and rotation rate are the log's, gravity and bias removed
+    from scipy.signal import butter, sosfiltfilt
+
+    sos = butter(4, [2.0, 40.0], "bandpass", fs=600.0, output="sos")
+    i0 = int(round(10.0 * 600.0))
+    for ours, log in ((base.accel[:, :3], motion.specific_force[i0:i0 + 6001]),
+                      (base.rate[:, 3:], motion.angular_rate[i0:i0 + 6001])):
+        a, b = sosfiltfilt(sos, ours, axis=0)[900:-900], sosfiltfilt(sos, log, axis=0)[900:-900]
+        assert np.abs(a - b).max() <= 1e-3 * np.abs(b).max() + 1e-9
+    assert base.log_start_s == pytest.approx(motion.time_s[0] + 10.0) and base.assumptions == ASSUMPTIONS
+    with pytest.raises(Exception, match="the flight needs"):
+        airframe_base_motion(src, 600.0, duration_s=500.0)
+
+
+@pytest.mark.parametrize("name", ULOGS)
+@pytest.mark.parametrize("rate", [200.0, 100.0, 50.0])
+def test_detection_on_real_base_motion(shared_data: Path, name: str, rate: float) -> None:
+    """A broken leg and a leg at 60 % named, an intact flight without alarm, on a real log's vibration."""
+    src = _ulog(shared_data, name)
+    flight = load_flight()
+    base = airframe_base_motion(src, 600.0, duration_s=24.0)
+    imu = ImuModel(rate_hz=rate)
+    found = {}
+    for case, faults in (("broken", (LegFault.stiffness_fault(3, 0.0, 8.0),)),
+                         ("degraded", (LegFault.stiffness_fault(7, 0.6, 8.0),)), ("intact", ())):
+        cfg = FlightSimConfig(duration_s=24.0, faults=faults, seed=11, base_imu=imu, payload_imu=imu, clock_ppm=0.0)
+        result, _ = diagnose_arrays(simulate_flight(flight.spec, cfg, base=base), flight)
+        found[case] = (result.final.state, result.final.leg, [e.state for e in result.events])
+    assert found["broken"][:2] == ("leg_broken", 3)
+    assert found["degraded"][:2] == ("leg_degraded", 7)
+    assert found["intact"] == ("intact", None, [])
