@@ -1,9 +1,10 @@
 """Health detection on flights whose base motion comes from the real PX4 ULogs in ``../shared/data/ulog/``.
 
 For each real log and each IMU rate (200, 100, 50 Hz), ``ISOBENCH_REAL_FLIGHT_CASES`` seeded cases (40 by
-default, the issue's figure).  Case k takes a 24 s stretch of the log's airframe IMU (its start drawn from
-the seed) as the base platform's motion (:func:`bench.sim.flight_base.base_motion_from_airframe`), the
-payload's answer from the bench plant, and flies it three times:
+default, the issue's figure).  Case k takes a 40 s stretch of the log's airframe IMU (its start drawn from
+the seed; the whole log less 0.5 s when it is shorter) as the base platform's motion
+(:func:`bench.sim.flight_base.base_motion_from_airframe`), the payload's answer from the bench plant,
+and flies it three times:
 
 * a broken leg (leg drawn from the seed) from t = 8 s: named correctly when the final state is that leg
   broken; the delay is the time of the first event naming it, less 8 s;
@@ -31,7 +32,7 @@ import numpy as np
 from benchmarks.framework import BenchmarkResult
 
 RATES = (200.0, 100.0, 50.0)
-FLIGHT_S = 24.0
+FLIGHT_S = 40.0  # at most: a flight is the log's length less 0.5 s when the log is shorter (31 s → 30.6 s)
 FAULT_S = 8.0
 LOGS = ("sample.ulg", "sample_px4_events.ulg")
 ULOG_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "ulog"
@@ -49,6 +50,11 @@ def _airframe(path: str) -> Any:
     return airframe_motion_from_log(path, 600.0)
 
 
+def flight_length(log_s: float) -> float:
+    """Flight length (s) on a log of ``log_s`` seconds: :data:`FLIGHT_S`, or the log less 0.5 s."""
+    return float(min(FLIGHT_S, np.floor((log_s - 0.5) * 10) / 10))
+
+
 def fly_case(path: str, rate_hz: float, seed: int) -> dict[str, Any]:
     """One seeded case (three flights) on the log ``path`` at ``rate_hz``: what each one found."""
     from bench.faults import LegFault
@@ -60,15 +66,16 @@ def fly_case(path: str, rate_hz: float, seed: int) -> dict[str, Any]:
     flight = load_flight()
     motion = _airframe(path)
     rng = np.random.default_rng([seed, 0x5EA1])
-    n = int(round(FLIGHT_S * 600.0)) + 1
-    start = float(rng.uniform(0.0, max(0.0, motion.duration_s - FLIGHT_S - 0.1)))
+    flight_s = flight_length(motion.duration_s)
+    n = int(round(flight_s * 600.0)) + 1
+    start = float(rng.uniform(0.0, max(0.0, motion.duration_s - flight_s - 0.1)))
     base = base_motion_from_airframe(motion, n, start_s=start)
     leg_b, leg_d = int(rng.integers(1, 9)), int(rng.integers(1, 9))
     imu = ImuModel(rate_hz=rate_hz)
     out: dict[str, Any] = {"start_s": start}
     for name, faults in (("broken", (LegFault.stiffness_fault(leg_b, 0.0, FAULT_S),)),
                          ("degraded", (LegFault.stiffness_fault(leg_d, 0.6, FAULT_S),)), ("intact", ())):
-        cfg = FlightSimConfig(duration_s=FLIGHT_S, faults=faults, seed=seed, base_imu=imu, payload_imu=imu,
+        cfg = FlightSimConfig(duration_s=flight_s, faults=faults, seed=seed, base_imu=imu, payload_imu=imu,
                               clock_ppm=0.0)
         sim = simulate_flight(flight.spec, cfg, base=base)
         result, tracks = diagnose_arrays(sim, flight, with_tracks=name == "degraded")
@@ -85,7 +92,7 @@ def fly_case(path: str, rate_hz: float, seed: int) -> dict[str, Any]:
             out["fraction"] = frac
         else:
             out["false_alarms"] = sum(1 for e in result.events if e.state != "intact")
-            out["intact_s"] = FLIGHT_S
+            out["intact_s"] = flight_s
     return out
 
 
@@ -127,9 +134,9 @@ def run() -> list[BenchmarkResult]:
     for (log, rate), rows in sorted(table.items()):
         s = summarise(rows)
         tag = f"{log} {rate:g} Hz"
-        note = (f"{n} seeded cases, {FLIGHT_S:g} s flights, fault at {FAULT_S:g} s; broken-leg delay median "
-                f"{s['delay_median_s']:.2f} s, max {s['delay_max_s']:.2f} s; 60 % fraction median "
-                f"{s['fraction_median']:.2f}; study wall {wall:.0f} s")
+        note = (f"{n} seeded cases, {s['intact_s'] / s['cases']:g} s flights, fault at {FAULT_S:g} s; "
+                f"broken-leg delay median {s['delay_median_s']:.2f} s, max {s['delay_max_s']:.2f} s; "
+                f"60 % fraction median {s['fraction_median']:.2f}; study wall {wall:.0f} s")
         results += [
             BenchmarkResult(name=f"real flight {tag}: broken leg named", figure=s["broken_ok"], baseline=0.95,
                             unit="fraction", ratio=s["broken_ok"] / 0.95, target_ratio=1.0, higher_is_better=True,

@@ -73,7 +73,7 @@ def test_dataflash_replay_through_the_cli(capsys: pytest.CaptureFixture[str], tm
 
     df = DFReader.DFReader_binary(str(out))
     n = 0
-    while (m := df.recv_match(type="IMU")) is not None:
+    while df.recv_match(type="IMU") is not None:
         n += 1
     assert n == len(log.streams["base"]) + len(log.streams["payload"])
     code, o, _ = run(capsys, "health", "replay", str(out), "--json")
@@ -114,7 +114,8 @@ def test_onboard_mapping_in_the_flight_file(tmp_path: Path) -> None:
     np.testing.assert_array_equal(fl.geometry["base"].orientation, np.diag([1.0, -1.0, -1.0]))
     default = load_flight()  # the default file: sensor_combined / IMU instances 0 and 1
     assert [s.name for s in default.onboard.ulog] == ["base", "payload"]
-    text = PX4_FLIGHT.read_text().replace('instance = 1\n[imu.payload.dataflash]', 'instnace = 1\n[imu.payload.dataflash]')
+    text = PX4_FLIGHT.read_text().replace("instance = 1\n[imu.payload.dataflash]",
+                                          "instnace = 1\n[imu.payload.dataflash]")
     text = text.replace('file = "../isolators/paper.toml"', f'file = "{REPO / "procedures/isolators/paper.toml"}"')
     bad = tmp_path / "bad.toml"
     bad.write_text(text)
@@ -141,14 +142,16 @@ def test_base_motion_from_a_real_log_is_consistent(shared_data: Path) -> None:
     motion = airframe_motion_from_log(src, 600.0)
     base = base_motion_from_airframe(motion, 6001, start_s=10.0)
     dt = 1.0 / 600.0
-    # the three arrays are derivatives of one another (central differences agree to their truncation error)
-    for lo, hi in ((base.twist, base.rate), (base.rate, base.accel)):
-        d = np.gradient(lo, dt, axis=0)[600:-600]
-        scale = np.abs(hi[600:-600]).max(axis=0)
-        assert np.all(np.abs(d - hi[600:-600]).max(axis=0) <= 0.02 * scale)
-    # in the monitor's band the base acceleration and rotation rate are the log's, gravity and bias removed
     from scipy.signal import butter, sosfiltfilt
 
+    # the three arrays are derivatives of one another: below 30 Hz (where central differences at 600 Hz
+    # are exact to 1 %) the differences of one equal the next; filtering commutes with differentiation
+    low = butter(6, 30.0, fs=600.0, output="sos")
+    for lo, hi in ((base.twist, base.rate), (base.rate, base.accel)):
+        d = np.gradient(sosfiltfilt(low, lo, axis=0), dt, axis=0)[600:-600]
+        ref = sosfiltfilt(low, hi, axis=0)[600:-600]
+        assert np.all(np.abs(d - ref).max(axis=0) <= 0.02 * np.abs(ref).max(axis=0))
+    # in the monitor's band the base acceleration and rotation rate are the log's, gravity and bias removed
     sos = butter(4, [2.0, 40.0], "bandpass", fs=600.0, output="sos")
     i0 = int(round(10.0 * 600.0))
     for ours, log in ((base.accel[:, :3], motion.specific_force[i0:i0 + 6001]),
@@ -166,12 +169,12 @@ def test_detection_on_real_base_motion(shared_data: Path, name: str, rate: float
     """A broken leg and a leg at 60 % named, an intact flight without alarm, on a real log's vibration."""
     src = _ulog(shared_data, name)
     flight = load_flight()
-    base = airframe_base_motion(src, 600.0, duration_s=24.0)
+    base = airframe_base_motion(src, 600.0, duration_s=30.0)
     imu = ImuModel(rate_hz=rate)
     found = {}
     for case, faults in (("broken", (LegFault.stiffness_fault(3, 0.0, 8.0),)),
                          ("degraded", (LegFault.stiffness_fault(7, 0.6, 8.0),)), ("intact", ())):
-        cfg = FlightSimConfig(duration_s=24.0, faults=faults, seed=11, base_imu=imu, payload_imu=imu, clock_ppm=0.0)
+        cfg = FlightSimConfig(duration_s=30.0, faults=faults, seed=11, base_imu=imu, payload_imu=imu, clock_ppm=0.0)
         result, _ = diagnose_arrays(simulate_flight(flight.spec, cfg, base=base), flight)
         found[case] = (result.final.state, result.final.leg, [e.state for e in result.events])
     assert found["broken"][:2] == ("leg_broken", 3)
