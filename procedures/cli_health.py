@@ -7,6 +7,7 @@ plain finding), 1 when at least one flight ends with a leg broken or degraded, 2
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from collections.abc import Callable
@@ -271,10 +272,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         g = flight.geometry[role]
         imus[role] = ImuModel(rate_hz=rate, position_m=tuple(float(v) for v in g.position_m),  # type: ignore[arg-type]
                               orientation=tuple(tuple(float(v) for v in row) for row in g.orientation))
-    onboard_clock = {} if base is None else {"clock_ppm": 0.0}  # one vehicle clock for the real and the simulated IMU
     cfg = FlightSimConfig(duration_s=duration, faults=faults, seed=args.seed, base_imu=imus["base"],
-                          payload_imu=imus["payload"], formulation=flight.formulation, internal_rate_hz=internal,
-                          **onboard_clock)  # type: ignore[arg-type]
+                          payload_imu=imus["payload"], formulation=flight.formulation, internal_rate_hz=internal)
+    if base is not None:  # one vehicle clock for the real and the simulated IMUs
+        cfg = dataclasses.replace(cfg, clock_ppm=0.0)
     sim = simulate_flight(flight.spec, cfg, base=base)
     extra: dict[str, Any] = {"format": args.format, "imu_rate_hz": rate}
     if base is not None:

@@ -335,8 +335,8 @@ def flight_truth(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator
             q[i0 + 1:hi], qd[i0 + 1:hi], qdd[i0 + 1:hi] = r.twist, r.rate, r.accel
     assert plant is not None
     payload = plant.payload_about_centre(PlantResponse(time_s=t, twist=q, rate=qd, accel=qdd, jerk=None))
-    base = PlantResponse(time_s=t, twist=x_b, rate=v_b, accel=a_b, jerk=None)
-    return FlightTruth(time_s=t, base=base, payload=payload, plant=plant)
+    base_response = PlantResponse(time_s=t, twist=x_b, rate=v_b, accel=a_b, jerk=None)
+    return FlightTruth(time_s=t, base=base_response, payload=payload, plant=plant)
 
 
 def simulate_flight(spec: IsolatorSpec, config: FlightSimConfig, isolator: Isolator | None = None,
