@@ -42,9 +42,10 @@ def _ulog(shared_data: Path, name: str) -> Path:
 # ------------------------------------------------------------------------------------ replays through the CLI
 
 
+@pytest.mark.parametrize("name", ULOGS)
 def test_ulog_replay_of_a_real_log_with_a_simulated_payload(capsys: pytest.CaptureFixture[str], shared_data: Path,
-                                                              tmp_path: Path) -> None:
-    src = _ulog(shared_data, "sample_px4_events.ulg")
+                                                              tmp_path: Path, name: str) -> None:
+    src = _ulog(shared_data, name)
     out = tmp_path / "flight.ulg"
     code, o, _ = run(capsys, "health", "simulate", "--flight", str(PX4_FLIGHT), "--base-from", str(src),
                      "--duration", "16", "--fault", "broken-leg:6@6", "--format", "ulog", "--seed", "4", "-o", str(out))
