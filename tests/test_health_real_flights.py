@@ -174,7 +174,8 @@ SLOW_60 = pytest.mark.xfail(strict=True, reason="50 Hz on sample.ulg's vigorous 
 
 @pytest.mark.parametrize("case", list(CASES))
 @pytest.mark.parametrize("name", ULOGS)
-@pytest.mark.parametrize("rate", [200.0, 100.0, 50.0])
+@pytest.mark.parametrize("rate", [200.0, pytest.param(100.0, marks=pytest.mark.slow),
+                                  pytest.param(50.0, marks=pytest.mark.slow)])
 def test_detection_on_real_base_motion(shared_data: Path, name: str, rate: float, case: str,
                                        request: pytest.FixtureRequest) -> None:
     """A broken leg and a leg at 60 % named, an intact flight without alarm, on a real log's vibration."""
