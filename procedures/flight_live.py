@@ -16,7 +16,7 @@ from ident.errors import InputError
 from ident.health.diagnosis import HealthMonitor
 from ident.health.motion import align_imus, motion_channels
 from ident.model.formulation import system_matrices
-from procedures.flight_file import ROLES, FlightConfig, load_flight
+from procedures.flight_file import ROLES, FlightConfig, analysis_band, load_flight
 from procedures.flight_quality import DataQuality, StreamFigures, assess
 from procedures.flight_replay import bank_for
 
@@ -145,7 +145,8 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
                 if aligned.time_s[-1] - aligned.time_s[0] < 2.0 * fl.health.settle_s + fl.health.block_s:
                     continue
                 motion = motion_channels(aligned, fl.geometry["base"], fl.geometry["payload"],
-                                         fl.spec.isolator.layout.height, sm.reference_point, fl.health.band_hz)
+                                         fl.spec.isolator.layout.height, sm.reference_point,
+                                         analysis_band(fl.health.band_hz, aligned.rate_hz))
                 if monitor is None:
                     monitor = HealthMonitor(bank_for(fl, aligned.rate_hz), origin_s=float(aligned.time_s[0]))
                 for ev in monitor.update(motion):
