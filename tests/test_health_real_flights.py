@@ -90,7 +90,7 @@ def test_missing_onboard_stream_names_the_topic(capsys: pytest.CaptureFixture[st
     src = _ulog(shared_data, "sample.ulg")  # only the airframe IMU: no payload stream
     code, o, _ = run(capsys, "health", "replay", str(src), "--flight", str(PX4_FLIGHT), "--json")
     f = json.loads(o)["flights"][0]
-    assert code == 0 and f["final"]["state"] == "unknown"
+    assert code == 3 and f["final"]["state"] == "unknown"  # nothing could be decided: exit 3 (docs/contracts.md)
     assert f["finding"].startswith(NO_STREAM) and "payload: PX4 ULog sensor_combined[1]" in f["finding"]
 
 
