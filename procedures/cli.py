@@ -21,6 +21,7 @@ EXIT_OK, EXIT_FAIL, EXIT_BAD_INPUT, EXIT_ABORTED = 0, 1, 2, 3
 COMMAND_MODULES: tuple[str, ...] = (
     "procedures.cli_model",
     "procedures.cli_bench",
+    "procedures.cli_sim",
     "procedures.cli_record",
     "procedures.cli_ident",
     "procedures.cli_campaign",

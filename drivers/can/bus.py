@@ -10,8 +10,32 @@ import can
 
 from drivers.can.errors import BusError
 
-#: Interfaces whose python-can constructor takes the bit timing as ``bitrate`` / ``data_bitrate``.
-_NO_BITRATE = {"virtual", "socketcan"}
+#: Interfaces whose python-can constructor takes the bit timing as ``bitrate`` / ``data_bitrate``
+#: (the ``remote`` bridge's server opens its own bus with its own bit timing).
+_NO_BITRATE = {"virtual", "socketcan", "remote"}
+
+
+def _interface_errors() -> tuple[type[BaseException], ...]:
+    errors: list[type[BaseException]] = [can.CanError, OSError]
+    try:  # the python-can-remote bridge reports a closed connection with its own exception
+        from can_remote.websocket import WebsocketClosed
+    except ImportError:  # pragma: no cover - the bridge is optional
+        pass
+    else:
+        errors.append(WebsocketClosed)
+    return tuple(errors)
+
+
+#: What an interface raises when the bus itself fails (adapter unplugged, bridge connection lost).
+BUS_ERRORS: tuple[type[BaseException], ...] = _interface_errors()
+
+
+def describe_bus_error(exc: BaseException) -> str:
+    """One line naming a bus failure (the bridge's closed connection gets a readable name)."""
+    text = str(exc).splitlines()[0] if str(exc) else ""
+    if type(exc).__name__ == "WebsocketClosed":
+        return f"connection to the bridge lost ({text or 'closed'})"
+    return text or type(exc).__name__
 
 
 @dataclass(frozen=True)
@@ -60,6 +84,6 @@ def open_bus(config: BusConfig) -> can.BusABC:
     """Open the bus described by ``config`` (raises :class:`BusError` with one line on failure)."""
     try:
         return can.Bus(**config.kwargs())
-    except (can.CanError, OSError, ValueError, ImportError, TypeError) as exc:
+    except (*BUS_ERRORS, ValueError, ImportError, TypeError) as exc:
         msg = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
         raise BusError(f"bus {config.interface}:{config.channel}: cannot open ({msg})") from None

@@ -40,12 +40,15 @@ class Ack:
     seq : int
     time_s : float
         Bench time at which the answer was received (s).
+    detail : float
+        The answer's ``Detail`` value (``PING``: the device's protocol version).
     """
 
     device: str
     command: str
     seq: int
     time_s: float
+    detail: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -240,7 +243,7 @@ class DeviceClient:
                 ans = self._answers.pop(seq)
                 if ans.result != "ACK":
                     raise CommandRejected(self.device, command, seq, ans.reason, ans.detail)
-                return Ack(self.device, command, seq, ans.time_s)
+                return Ack(self.device, command, seq, ans.time_s, ans.detail)
         raise CommandTimeout(self.device, command, seq, self.ack_timeout_s, attempts)
 
     def send_nowait(self, command: str, guarded: bool = True, **fields: Any) -> int:
@@ -253,7 +256,7 @@ class DeviceClient:
         return seq
 
     def ping(self) -> Ack:
-        """A command that does nothing but must be acknowledged."""
+        """A command that does nothing but must be acknowledged (its ``detail``: the protocol version)."""
         return self.command("PING")
 
     # ------------------------------------------------------------------ health

@@ -21,6 +21,7 @@ from itertools import count
 
 import can
 
+from drivers.can.bus import BUS_ERRORS, describe_bus_error
 from drivers.can.clock import Clock, MonotonicClock
 from drivers.can.errors import BusError, DeviceClosed, ProtocolError
 from drivers.can.protocol import Codec
@@ -131,8 +132,8 @@ class CanNetwork:
         message.timestamp = self.clock.now()
         try:
             self.bus.send(message)
-        except (can.CanError, OSError) as exc:
-            raise BusError(f"frame 0x{message.arbitration_id:03X}: send failed ({exc})") from None
+        except BUS_ERRORS as exc:
+            raise BusError(f"frame 0x{message.arbitration_id:03X}: send failed ({describe_bus_error(exc)})") from None
         self.frames_sent += 1
         for tap in self._taps:
             tap((message,))
@@ -156,8 +157,8 @@ class CanNetwork:
                     if m is None:
                         break
                     batch.append(m)
-        except (can.CanError, OSError) as exc:
-            raise BusError(f"bus receive failed ({exc})") from None
+        except BUS_ERRORS as exc:
+            raise BusError(f"bus receive failed ({describe_bus_error(exc)})") from None
         now = self.clock.now()
         if batch:
             self._dispatch(batch, now)
@@ -175,10 +176,13 @@ class CanNetwork:
 
         Interfaces stamp frames on their own clock (a virtual bus of the simulator with bench time, a
         real interface with the host's epoch or its hardware clock); the offset to bench time is
-        learnt as the smallest receipt delay seen, and the result is never later than now.
+        learnt as the smallest receipt delay seen, and the result is never later than now.  With
+        ``rebase_timestamps`` the frames received already carry bench time.
         """
-        t = message.timestamp + self._ts_offset
         now = self.clock.now()
+        if self.rebase_timestamps:  # already rewritten into bench time on receipt
+            return min(now, message.timestamp)
+        t = message.timestamp + self._ts_offset
         return now if not t <= now else t
 
     def _dispatch(self, batch: list[can.Message], now: float) -> None:
@@ -237,7 +241,10 @@ class CanNetwork:
         self.closed = True
         self._handlers.clear()
         if self.owns_bus:
-            self.bus.shutdown()
+            try:
+                self.bus.shutdown()
+            except BUS_ERRORS:  # a bus already gone (bridge down) has nothing left to close
+                pass
 
     def __enter__(self) -> CanNetwork:
         return self

@@ -109,6 +109,14 @@ class Codec:
         self._by_name: dict[str, DbcMessage] = {m.name: m for m in self.db.messages}
         self._defaults: dict[str, dict[str, Any]] = {m.name: {s.name: 0 for s in m.signals} for m in self.db.messages}
 
+    @property
+    def protocol_version(self) -> float:
+        """The protocol's version: the DBC's ``VERSION`` (``"1.0"`` → 1.0; 0.0 when it names none)."""
+        try:
+            return float(self.db.version or 0.0)
+        except ValueError:
+            return 0.0
+
     def message(self, name: str) -> DbcMessage:
         """The DBC message ``name`` (raises :class:`ProtocolError` when unknown)."""
         try:

@@ -22,7 +22,7 @@ from bench.faults import DeviceFault, Fault, FrameFault, SensorFault, TimedFault
 from bench.sim.devices.device import SimDevice
 from bench.sim.devices.drives import SimDrive, SimShaker, SimStage
 from bench.sim.devices.frame_faults import FrameFaultInjector
-from bench.sim.devices.sender import SenderBus
+from bench.sim.devices.sender import BusSender, FrameSender, SenderBus
 from bench.sim.devices.sensor_node import NodeFrames, SimSensorNode, encode_stream_frames
 from bench.sim.plant import IsolatorPlant
 from bench.sim.sensors import base_platform_motion
@@ -78,10 +78,13 @@ class SimulatedBench:
         Virtual channel (default the configuration's).
     host_watchdog : bool
         Devices stop their drive when the host heartbeat (once seen) stops for 0.5 s.
+    bus : can.BusABC, optional
+        Send and receive through this open bus instead of the virtual ``channel`` (devices in their own
+        process, :mod:`bench.sim.serve`); the bench owns it and shuts it down on :meth:`close`.
     """
 
     def __init__(self, config: BenchConfig, isolator: Isolator, faults: Sequence[Fault] = (), seed: int = 0,
-                 channel: str | None = None, host_watchdog: bool = True) -> None:
+                 channel: str | None = None, host_watchdog: bool = True, bus: can.BusABC | None = None) -> None:
         self.config = config
         self.isolator = isolator
         self.faults = list(faults)
@@ -111,7 +114,8 @@ class SimulatedBench:
             self._routes.setdefault(self.codec.frame_id(d.command_frame), []).append(d)
         self._host_hb_id = self.codec.frame_id("HOST_HEARTBEAT")
         # connect last: a bench refused above (a fault naming no device) leaves no bus open
-        self.bus = SenderBus(channel=self.channel, preserve_timestamps=True, protocol=can.CanProtocol.CAN_FD)
+        self.bus: FrameSender = BusSender(bus) if bus is not None else \
+            SenderBus(channel=self.channel, preserve_timestamps=True, protocol=can.CanProtocol.CAN_FD)
         self.closed = False
 
     def _apply_device_faults(self) -> None:
@@ -188,6 +192,8 @@ class SimulatedBench:
                 if drive is not None:
                     lim = drive.abort_limits[1] if drive.abort_limits else 0.0
                     drive.raise_alarm(ot, "OVER_TRAVEL", "ABORT", lim * 1.05 if lim else 1.0, lim)
+        for d in self.drives:
+            d.watch_host(t0, t)
         self._step_plant(t)
         for d in self.drives:
             d.periodic(t0, t)

@@ -112,8 +112,8 @@ class SimDevice:
         return handler(self, s, t)
 
     def ping(self, s: dict[str, Any], t: float) -> Reply:
-        """``PING``: nothing to do but answer."""
-        return OK
+        """``PING``: nothing to do but answer, with the protocol version as ``Detail``."""
+        return Reply("NONE", self.codec.protocol_version)
 
     def on_host_heartbeat(self, t: float) -> None:
         self.host_heartbeat_s = t

@@ -267,7 +267,7 @@ class SimDrive(SimDevice):
         raise NotImplementedError
 
     def periodic(self, t0: float, t1: float) -> None:
-        """Send the heartbeats and status frames due in (t0, t1]; watch the host heartbeat."""
+        """Send the heartbeats and status frames due in (t0, t1]."""
         self.heartbeats(t0, t1)
         times = []
         while self._next_status <= t1 + 1e-12:
@@ -292,9 +292,17 @@ class SimDrive(SimDevice):
         for i, tk in enumerate(times):
             self.last_status = self.status_signals(tk, m, i)
             self.send(tk, self.status_frame, self.last_status)
-        if self.bench.host_watchdog and self.host_heartbeat_s is not None and self.running(t1) \
-                and t1 - self.host_heartbeat_s > HOST_WATCHDOG_S and not self.fault:
-            self.raise_alarm(t1, "HOST_HEARTBEAT_LOST", "ABORT", t1 - self.host_heartbeat_s, HOST_WATCHDOG_S)
+
+    def watch_host(self, t0: float, t1: float) -> None:
+        """The host watchdog over the step (t0, t1]: a drive running when the host heartbeat (once seen) has
+        been silent for :data:`HOST_WATCHDOG_S` raises ``HOST_HEARTBEAT_LOST`` and ramps down at that instant
+        (a device's timer fires at its deadline, not at the end of the simulation step)."""
+        hb = self.host_heartbeat_s
+        if not self.bench.host_watchdog or hb is None or self.fault:
+            return
+        t_fire = max(hb + HOST_WATCHDOG_S, t0)
+        if t_fire <= t1 and self.running(t_fire):
+            self.raise_alarm(t_fire, "HOST_HEARTBEAT_LOST", "ABORT", t_fire - hb, HOST_WATCHDOG_S)
 
     def _common_status(self, t: float, m: Any, i: int) -> tuple[dict[str, Any], float, float]:
         if self.fault:

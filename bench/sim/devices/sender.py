@@ -1,11 +1,72 @@
-"""The simulated devices' end of the python-can virtual channel."""
+"""The simulated devices' end of the bus: a virtual channel in-process, any python-can bus across processes.
+
+The simulated bench sends through one interface, :class:`FrameSender` (python-can's ``recv`` /
+``shutdown`` plus ``send_many``).  Two peers implement it: :class:`SenderBus`, the in-process fast path
+that hands frames straight to the receivers' queues of a virtual channel, and :class:`BusSender`, which
+sends through any open python-can bus (the ``remote`` bridge, SocketCAN, PCAN, Kvaser …) when the
+devices run in their own process (``isobench sim serve``).
+"""
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Sequence
+from typing import Protocol
 
 import can
 from can.interfaces.virtual import VirtualBus
+
+
+class FrameSender(Protocol):
+    """What the simulated bench needs of its bus."""
+
+    def send_many(self, msgs: Sequence[can.Message]) -> None:
+        """Send frames in order."""
+        ...
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """The next frame received (None after ``timeout`` s)."""
+        ...
+
+    def shutdown(self) -> None:
+        """Disconnect (idempotent)."""
+        ...
+
+
+class BusSender:
+    """The devices' end of an ordinary python-can bus, counting every frame sent by arbitration id.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        An open bus (owned: :meth:`shutdown` shuts it down).
+
+    Attributes
+    ----------
+    sent : collections.Counter
+        Arbitration id → frames sent.
+    """
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+        self.sent: Counter[int] = Counter()
+        self._closed = False
+
+    def send_many(self, msgs: Sequence[can.Message]) -> None:
+        """Send frames in order through the bus (errors of the interface propagate: the bus is gone)."""
+        send = self.bus.send
+        sent = self.sent
+        for msg in msgs:
+            send(msg)
+            sent[msg.arbitration_id] += 1
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        return self.bus.recv(timeout)
+
+    def shutdown(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self.bus.shutdown()
 
 
 class SenderBus(VirtualBus):
