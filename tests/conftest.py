@@ -13,8 +13,10 @@ SHARED_DATA = REPO_ROOT.parent / "shared" / "data"
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
-    parser.addoption("--hardware", action="store_true", default=False,
-                     help="run tests marked 'hardware' against real CAN devices")
+    parser.addoption("--hardware", nargs="?", const=True, default=None, metavar="BENCH.toml",
+                     help="run tests marked 'hardware' against real CAN devices; with a bench file, the "
+                          "hardware-in-the-loop tests (tests/test_hil_*.py) talk to the devices of that file "
+                          "instead of a served simulation")
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
@@ -24,6 +26,13 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if "hardware" in item.keywords:
             item.add_marker(skip)
+
+
+@pytest.fixture(scope="session")
+def hardware_bench(request: pytest.FixtureRequest) -> Path | None:
+    """The real bench file given with ``--hardware FILE`` (None: the tests serve a simulation)."""
+    value = request.config.getoption("--hardware")
+    return Path(value).resolve() if isinstance(value, str) else None
 
 
 @pytest.fixture(scope="session")
