@@ -168,14 +168,11 @@ class BenchServer:
             # the ramp-down and its status frames go out before the bus closes
             self._run_until(None, t + ramp + 0.1)
         except BUS_ERRORS as exc:
-            error = f"bus {self.where}: {describe_bus_error(exc)}"
+            error = f"bus {self.where}: {describe_bus_error(exc, self.sender.bus)}"
         except BusError as exc:
             error = str(exc)
         finally:
-            try:
-                self.sim.close()
-            except BUS_ERRORS:
-                pass
+            self.sim.close()
         return self.summary(error)
 
     def summary(self, error: str | None = None) -> ServeSummary:

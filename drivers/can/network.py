@@ -21,7 +21,7 @@ from itertools import count
 
 import can
 
-from drivers.can.bus import BUS_ERRORS, describe_bus_error
+from drivers.can.bus import BUS_ERRORS, close_bus, describe_bus_error
 from drivers.can.clock import Clock, MonotonicClock
 from drivers.can.errors import BusError, DeviceClosed, ProtocolError
 from drivers.can.protocol import Codec
@@ -133,7 +133,7 @@ class CanNetwork:
         try:
             self.bus.send(message)
         except BUS_ERRORS as exc:
-            raise BusError(f"frame 0x{message.arbitration_id:03X}: send failed ({describe_bus_error(exc)})") from None
+            raise BusError(f"frame 0x{message.arbitration_id:03X}: send failed ({describe_bus_error(exc, self.bus)})") from None
         self.frames_sent += 1
         for tap in self._taps:
             tap((message,))
@@ -158,7 +158,7 @@ class CanNetwork:
                         break
                     batch.append(m)
         except BUS_ERRORS as exc:
-            raise BusError(f"bus receive failed ({describe_bus_error(exc)})") from None
+            raise BusError(f"bus receive failed ({describe_bus_error(exc, self.bus)})") from None
         now = self.clock.now()
         if batch:
             self._dispatch(batch, now)
@@ -241,10 +241,7 @@ class CanNetwork:
         self.closed = True
         self._handlers.clear()
         if self.owns_bus:
-            try:
-                self.bus.shutdown()
-            except BUS_ERRORS:  # a bus already gone (bridge down) has nothing left to close
-                pass
+            close_bus(self.bus)
 
     def __enter__(self) -> CanNetwork:
         return self

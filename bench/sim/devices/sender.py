@@ -16,6 +16,8 @@ from typing import Protocol
 import can
 from can.interfaces.virtual import VirtualBus
 
+from drivers.can.bus import close_bus
+
 
 class FrameSender(Protocol):
     """What the simulated bench needs of its bus."""
@@ -66,7 +68,7 @@ class BusSender:
     def shutdown(self) -> None:
         if not self._closed:
             self._closed = True
-            self.bus.shutdown()
+            close_bus(self.bus)
 
 
 class SenderBus(VirtualBus):
