@@ -39,6 +39,48 @@ def describe_bus_error(exc: BaseException, bus: can.BusABC | None = None) -> str
     return text
 
 
+@dataclass(frozen=True)
+class BusConfig:
+    """How to open the bench bus.
+
+    Attributes
+    ----------
+    interface : str
+        python-can interface name (``virtual``, ``socketcan``, ``pcan``, ``kvaser``, ``vector`` …).
+    channel : str
+        Interface channel (``can0``, ``PCAN_USBBUS1``, a virtual channel name …).
+    bitrate : int
+        Nominal (arbitration) bit rate (bit/s).
+    data_bitrate : int
+        CAN FD data-phase bit rate (bit/s).
+    fd : bool
+        Open the bus in CAN FD mode (the bench protocol needs it).
+    options : dict
+        Further keyword arguments passed to ``can.Bus`` unchanged.
+    """
+
+    interface: str = "virtual"
+    channel: str = "isobench"
+    bitrate: int = 1_000_000
+    data_bitrate: int = 5_000_000
+    fd: bool = True
+    options: Mapping[str, Any] = field(default_factory=dict)
+
+    def kwargs(self) -> dict[str, Any]:
+        """Keyword arguments for ``can.Bus``."""
+        kw: dict[str, Any] = {"interface": self.interface, "channel": self.channel, "fd": self.fd}
+        if self.interface == "virtual":
+            kw["protocol"] = can.CanProtocol.CAN_FD if self.fd else can.CanProtocol.CAN_20
+            kw["preserve_timestamps"] = True
+            kw.pop("fd")
+        elif self.interface not in _NO_BITRATE:
+            kw["bitrate"] = self.bitrate
+            if self.fd:
+                kw["data_bitrate"] = self.data_bitrate
+        kw.update(self.options)
+        return kw
+
+
 def open_bus(config: BusConfig) -> can.BusABC:
     """Open the bus described by ``config`` (raises :class:`BusError` with one line on failure)."""
     try:
