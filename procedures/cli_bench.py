@@ -5,8 +5,13 @@
     isobench bench sweep --axis Tx --from 1 --to 100 --rate 2 --amplitude 0.5g [--bench FILE] [--sim]
                          [--fault SPEC]... [--stepped | --random DURATION] [--seed N] -o RUN.mcap
 
-Exit codes: 0 the excitation ran to its end, 2 bad input (one line), 3 aborted by the bench's safety
-supervisor (the reason is printed and recorded).
+    isobench bench status  --bench FILE [--json]                  ping every device, measure the bus
+    isobench bench stop    --bench FILE                           every drive to rest (STOP, then ABORT)
+    isobench bench monitor --bench FILE [--record F.mcap] [--json] [--duration S] [--interval S]
+
+Exit codes: 0 the excitation ran to its end (status: every device answered; stop: every drive
+acknowledged), 2 bad input (one line), 3 aborted by the bench's safety supervisor (the reason is printed
+and recorded; status: a device did not answer; stop: a drive acknowledged neither STOP nor ABORT).
 """
 
 from __future__ import annotations
@@ -83,6 +88,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     sw.add_argument("-o", "--output", type=Path, required=True, metavar="RUN.mcap", help="recording to write")
     sw.set_defaults(func=run_sweep)
 
+    st = bsub.add_parser("status", help="ping every device: protocol, state, alarms, heartbeat age; bus load, errors")
+    st.add_argument("--bench", type=Path, required=True, metavar="FILE", help="bench configuration TOML")
+    st.add_argument("--listen", type=_positive, default=None, metavar="S",
+                    help="listening window for the bus figures (default 5 heartbeat periods)")
+    st.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    st.set_defaults(func=run_status)
+    sp = bsub.add_parser("stop", help="every drive to rest now (STOP, then ABORT when a drive does not acknowledge)")
+    sp.add_argument("--bench", type=Path, required=True, metavar="FILE", help="bench configuration TOML")
+    sp.set_defaults(func=run_stop)
+    mo = bsub.add_parser("monitor", help="live per-sensor RMS levels and drive state")
+    mo.add_argument("--bench", type=Path, required=True, metavar="FILE", help="bench configuration TOML")
+    mo.add_argument("--record", type=Path, default=None, metavar="FILE.mcap", help="record while monitoring")
+    mo.add_argument("--json", action="store_true", help="one JSON line per refresh instead of the live display")
+    mo.add_argument("--interval", type=_positive, default=0.25, metavar="S", help="refresh period (default 0.25 s)")
+    mo.add_argument("--duration", type=_positive, default=None, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    mo.set_defaults(func=run_monitor)
+
 
 def run_sweep(args: argparse.Namespace) -> int:
     """Handler of ``isobench bench sweep``."""
@@ -110,3 +132,50 @@ def run_sweep(args: argparse.Namespace) -> int:
     if result.aborted:
         print(f"isobench: aborted: {result.reason}", file=sys.stderr)
     return result.exit_code
+
+
+def run_status(args: argparse.Namespace) -> int:
+    """Handler of ``isobench bench status``."""
+    import json
+
+    from procedures.bench_commands import bench_status
+
+    report = bench_status(load_bench_config(args.bench), args.listen)
+    print(json.dumps(report.as_json()) if args.json else report.text())
+    return 0 if report.all_answered else 3
+
+
+def run_stop(args: argparse.Namespace) -> int:
+    """Handler of ``isobench bench stop``."""
+    from procedures.bench_commands import bench_stop
+
+    result = bench_stop(load_bench_config(args.bench))
+    print(result.text())
+    return 0 if result.all_acknowledged else 3
+
+
+def run_monitor(args: argparse.Namespace) -> int:
+    """Handler of ``isobench bench monitor``."""
+    import json
+
+    from procedures import bench_commands
+
+    monitor = bench_commands.BenchMonitor(load_bench_config(args.bench), args.interval, args.record)
+    shown = 0
+
+    def emit(reading: dict[str, object]) -> None:
+        nonlocal shown
+        if args.json:
+            print(json.dumps(reading), flush=True)
+            return
+        lines = bench_commands.format_reading(reading)  # type: ignore[arg-type]
+        if shown:
+            sys.stdout.write(f"\x1b[{shown}F")       # back to the first line of the previous display
+        sys.stdout.write("".join(f"\x1b[2K{line}\n" for line in lines))
+        sys.stdout.flush()
+        shown = len(lines)
+
+    bench_commands.run_monitor(monitor, args.duration, emit)
+    if args.record is not None:
+        print(f"recorded {args.record}", file=sys.stderr)
+    return 0
