@@ -359,7 +359,7 @@ class BenchSession:
         t_start = clock.now()
         bar = tqdm(total=round(expected, 1), unit="s", desc=f"{request.kind} {request.axis}", disable=not show,
                    file=sys.stderr, leave=False,
-                   bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]")
+                   bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}{postfix}]")
         reason: str | None = None
         # a virtual clock jumps to the next frame or watchdog deadline; in real time, look at least every 20 ms
         poll_s = self.max_step_s if isinstance(clock, VirtualClock) else 0.02
@@ -368,6 +368,11 @@ class BenchSession:
             while True:
                 network.poll(poll_s)
                 bar.n = round(min(expected, clock.now() - t_start), 1)
+                if show and drive.status:   # the drive frequency and the level the controller measures
+                    st = drive.status
+                    level = f"{st['control_accel_g']:.3g} g" if "control_accel_g" in st else \
+                        f"{st.get('rate_deg_s', 0.0):.3g} deg/s"
+                    bar.set_postfix_str(f"{st.get('frequency_hz', 0.0):.2f} Hz, {level}", refresh=False)
                 bar.refresh()
                 state = drive.status.get("state") if drive.status else None
                 if state in ("RAMP_UP", "RUNNING", "RAMP_DOWN"):
