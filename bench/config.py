@@ -341,11 +341,15 @@ def parse_bench_config(data: dict[str, object], source: str, text: str = "",
     root.reject_unknown(("name", "description", "bus", "timing", "shaker", "stage", "safety", "sensors", "sim",
                          "signing"))
     bus_f = root.table("bus", {})
-    bus_f.reject_unknown(("interface", "channel", "bitrate", "data_bitrate", "fd"))
+    bus_f.reject_unknown(("interface", "channel", "bitrate", "data_bitrate", "fd", "options"))
+    opts = bus_f.table("options", {})
+    for key, value in opts.data.items():   # interface-specific keyword arguments of can.Bus (PCAN FD timing …)
+        if not isinstance(value, (str, int, float, bool)):
+            raise opts.error(key, "expected a string, number or boolean")
     bus = BusConfig(interface=bus_f.string("interface", "virtual"), channel=bus_f.string("channel", "isobench"),
                     bitrate=bus_f.integer("bitrate", 1_000_000, minimum=10_000),
                     data_bitrate=bus_f.integer("data_bitrate", 5_000_000, minimum=10_000),
-                    fd=bus_f.boolean("fd", True))
+                    fd=bus_f.boolean("fd", True), options=dict(opts.data))
     if not bus.fd:
         raise bus_f.error("fd", "the bench protocol is CAN FD (64-byte frames): set fd = true")
     t = root.table("timing", {})
