@@ -28,7 +28,7 @@ from bench.config import BenchConfig
 from bench.recording import SessionRecorder
 from drivers.can.bus import open_bus
 from drivers.can.clock import MonotonicClock
-from drivers.can.device import DeviceClient
+from drivers.can.device import Alarm, DeviceClient
 from drivers.can.errors import CanError
 from drivers.can.network import CanNetwork
 from drivers.can.protocol import dbc_path
@@ -178,7 +178,7 @@ def bench_status(config: BenchConfig, listen_s: float | None = None) -> StatusRe
         clients = {**drives, **stream.nodes}
         alarms: dict[str, list[str]] = {name: [] for name in clients}
         for name, c in clients.items():
-            c.add_alarm_listener(lambda a, name=name: alarms[name].append(f"{a.code} ({a.severity})"))
+            c.add_alarm_listener(_alarm_collector(alarms[name]))
         network.run_for(listen)
         out = []
         for name, c in clients.items():
@@ -197,6 +197,12 @@ def bench_status(config: BenchConfig, listen_s: float | None = None) -> StatusRe
                             out, meter.reading(), getattr(state, "name", "") if state is not None else "")
     finally:
         network.close()
+
+
+def _alarm_collector(into: list[str]) -> Callable[[Alarm], None]:
+    def collect(alarm: Alarm) -> None:
+        into.append(f"{alarm.code} ({alarm.severity})")
+    return collect
 
 
 def _age(c: DeviceClient) -> float | None:

@@ -102,7 +102,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     mo.add_argument("--record", type=Path, default=None, metavar="FILE.mcap", help="record while monitoring")
     mo.add_argument("--json", action="store_true", help="one JSON line per refresh instead of the live display")
     mo.add_argument("--interval", type=_positive, default=0.25, metavar="S", help="refresh period (default 0.25 s)")
-    mo.add_argument("--duration", type=_positive, default=None, metavar="S", help="stop after S seconds (default: Ctrl-C)")
+    mo.add_argument("--duration", type=_positive, default=None, metavar="S",
+                    help="stop after S seconds (default: Ctrl-C)")
     mo.set_defaults(func=run_monitor)
 
 
@@ -168,7 +169,7 @@ def run_monitor(args: argparse.Namespace) -> int:
         if args.json:
             print(json.dumps(reading), flush=True)
             return
-        lines = bench_commands.format_reading(reading)  # type: ignore[arg-type]
+        lines = bench_commands.format_reading(reading)
         if shown:
             sys.stdout.write(f"\x1b[{shown}F")       # back to the first line of the previous display
         sys.stdout.write("".join(f"\x1b[2K{line}\n" for line in lines))

@@ -83,9 +83,10 @@ class BusConfig:
 
 def open_bus(config: BusConfig) -> can.BusABC:
     """Open the bus described by ``config`` (raises :class:`BusError` with one line on failure)."""
+    errors: tuple[type[BaseException], ...] = (*BUS_ERRORS, ValueError, ImportError, TypeError)
     try:
         return can.Bus(**config.kwargs())
-    except (*BUS_ERRORS, ValueError, ImportError, TypeError) as exc:
+    except errors as exc:
         msg = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
         raise BusError(f"bus {config.interface}:{config.channel}: cannot open ({msg})") from None
 

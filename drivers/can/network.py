@@ -133,7 +133,8 @@ class CanNetwork:
         try:
             self.bus.send(message)
         except BUS_ERRORS as exc:
-            raise BusError(f"frame 0x{message.arbitration_id:03X}: send failed ({describe_bus_error(exc, self.bus)})") from None
+            why = describe_bus_error(exc, self.bus)
+            raise BusError(f"frame 0x{message.arbitration_id:03X}: send failed ({why})") from None
         self.frames_sent += 1
         for tap in self._taps:
             tap((message,))
