@@ -126,6 +126,9 @@ def test_served_sweep_loses_no_frame_and_matches_the_in_process_frf(served: Serv
     assert f_ref.size == 5 and np.allclose(f_ref, f_hil)
     k = int(np.argmax(h_ref))
     assert 6.4 < f_ref[k] < 7.0
+    print(f"[hil] {sum(sent[n] for n in session_frames)} session frames sent, all recorded; {rate:.0f} frames/s; "
+          f"|T_TxTx| at {f_ref[k]:.3f} Hz: {h_hil[k]:.5f} served vs {h_ref[k]:.5f} in process "
+          f"({100 * (h_hil[k] / h_ref[k] - 1):+.3f} %)")
     assert h_hil[k] == pytest.approx(h_ref[k], rel=0.005)
 
 
@@ -162,6 +165,7 @@ def test_host_killed_mid_sweep_the_devices_ramp_down_within_the_watchdog(served:
     assert any("HOST_HEARTBEAT_LOST" in a for a in shaker["alarms"])
     # measured on the devices' clock: from the last host heartbeat received to the start of the ramp-down
     delay = shaker["ramp_down_s"] - shaker["last_host_heartbeat_s"]
+    print(f"[hil] watchdog: ramp-down {delay:.4f} s after the last host heartbeat (device clock)")
     assert 0 < delay <= summary["host_watchdog_s"] + 1e-9
     # the stage was not driven: nothing to ramp down
     assert summary["drives"]["stage"]["ramp_down_s"] is None
