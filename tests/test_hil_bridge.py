@@ -107,10 +107,11 @@ def test_served_sweep_loses_no_frame_and_matches_the_in_process_frf(served: Serv
         if name == "HOST_HEARTBEAT":
             continue
         assert np.all(np.diff(counters) % 256 == 1), name
-    # while the nodes stream, the bench's ~800 frames/s (bench time: the host rebased the timestamps)
+    # while the nodes stream: their ~800 frames/s, the heartbeats and the driving shaker's 50 Hz status
+    # (bench time: the host rebased the timestamps)
     t0, t1 = min(stream_times), max(stream_times)
     rate = np.count_nonzero((np.array(device_times) >= t0) & (np.array(device_times) <= t1)) / (t1 - t0)
-    assert 750 < rate < 850, rate
+    assert 750 < rate < 1000, rate
     assert all(s.lost == 0 for s in rec.sensors.values())
     # the same run in process on the virtual clock: the same transmissibility at the Tx peak
     cfg = load_bench_config(SIM_BENCH)
