@@ -21,6 +21,7 @@ from itertools import count
 
 import can
 
+from drivers.can.bus import BUS_ERRORS, close_bus, describe_bus_error
 from drivers.can.clock import Clock, MonotonicClock
 from drivers.can.errors import BusError, DeviceClosed, ProtocolError
 from drivers.can.protocol import Codec
@@ -131,8 +132,9 @@ class CanNetwork:
         message.timestamp = self.clock.now()
         try:
             self.bus.send(message)
-        except (can.CanError, OSError) as exc:
-            raise BusError(f"frame 0x{message.arbitration_id:03X}: send failed ({exc})") from None
+        except BUS_ERRORS as exc:
+            why = describe_bus_error(exc, self.bus)
+            raise BusError(f"frame 0x{message.arbitration_id:03X}: send failed ({why})") from None
         self.frames_sent += 1
         for tap in self._taps:
             tap((message,))
@@ -156,8 +158,8 @@ class CanNetwork:
                     if m is None:
                         break
                     batch.append(m)
-        except (can.CanError, OSError) as exc:
-            raise BusError(f"bus receive failed ({exc})") from None
+        except BUS_ERRORS as exc:
+            raise BusError(f"bus receive failed ({describe_bus_error(exc, self.bus)})") from None
         now = self.clock.now()
         if batch:
             self._dispatch(batch, now)
@@ -175,10 +177,13 @@ class CanNetwork:
 
         Interfaces stamp frames on their own clock (a virtual bus of the simulator with bench time, a
         real interface with the host's epoch or its hardware clock); the offset to bench time is
-        learnt as the smallest receipt delay seen, and the result is never later than now.
+        learnt as the smallest receipt delay seen, and the result is never later than now.  With
+        ``rebase_timestamps`` the frames received already carry bench time.
         """
-        t = message.timestamp + self._ts_offset
         now = self.clock.now()
+        if self.rebase_timestamps:  # already rewritten into bench time on receipt
+            return min(now, message.timestamp)
+        t = message.timestamp + self._ts_offset
         return now if not t <= now else t
 
     def _dispatch(self, batch: list[can.Message], now: float) -> None:
@@ -237,7 +242,7 @@ class CanNetwork:
         self.closed = True
         self._handlers.clear()
         if self.owns_bus:
-            self.bus.shutdown()
+            close_bus(self.bus)
 
     def __enter__(self) -> CanNetwork:
         return self
