@@ -180,9 +180,9 @@ def test_bridge_restarted_mid_sweep_is_a_one_line_error_and_the_recording_is_kep
     _wait_for_sweep(out)
     bridge.restart()
     _, err = host.communicate(timeout=60)
-    assert host.returncode == 2
+    assert host.returncode == 3, err  # the run was aborted by a lost bus (DESIGN §7: 3 aborted), not bad input
     lines = [ln for ln in err.splitlines() if ln.strip()]
-    assert len(lines) == 1 and lines[0].startswith("isobench: error:") and "bridge" in lines[0], err
+    assert len(lines) == 1 and lines[0].startswith("isobench: aborted:") and "bridge" in lines[0], err
     # the device side says it too, in one line, and stops
     assert served.process.wait(20) == 1
     served.stop()

@@ -130,9 +130,12 @@ def _free_port() -> int:
 
 def _live(port: int) -> subprocess.Popen[str]:
     env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(REPO))
+    # A shell that starts a job in the background hands it SIGINT ignored, and Python then installs no
+    # KeyboardInterrupt handler: give the monitor the default disposition, as a terminal would.
     proc = subprocess.Popen([sys.executable, "-m", "procedures.cli", "health", "live", "--udp", f"127.0.0.1:{port}",
                              "--duration", "120"], cwd=REPO, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert proc.stderr is not None
     assert f"listening on 127.0.0.1:{port}" in proc.stderr.readline()
     return proc
