@@ -137,13 +137,20 @@ class SimDrive(SimDevice):
     def _axis(self, s: dict[str, Any]) -> str:
         return self.dof_prefix + str(s["Axis"]).lower()
 
-    def _check_start(self, s: dict[str, Any], t: float) -> Reply | None:
+    def _refuse_start(self, t: float) -> Reply | None:
+        """Why no drive may start now (an active alarm, not enabled, already running), or None."""
         if self.fault:
             return Reply("ALARM_ACTIVE")
         if not self.enabled:
             return Reply("NOT_ENABLED")
         if self.running(t):
             return Reply("BUSY")
+        return None
+
+    def _check_start(self, s: dict[str, Any], t: float) -> Reply | None:
+        refused = self._refuse_start(t)
+        if refused is not None:
+            return refused
         if str(s["Axis"]) not in ("X", "Y", "Z") or self._axis(s) not in self.axes:
             return Reply("BAD_AXIS")
         for k in ("FreqStart", "FreqEnd"):
@@ -373,12 +380,9 @@ class SimShaker(SimDrive):
 
     def random_drive(self, s: dict[str, Any], t: float) -> Reply:
         """``RANDOM``: random drive of ``Duration`` s shaped by the PSD points received."""
-        if self.fault:
-            return Reply("ALARM_ACTIVE")
-        if not self.enabled:
-            return Reply("NOT_ENABLED")
-        if self.running(t):
-            return Reply("BUSY")
+        refused = self._refuse_start(t)
+        if refused is not None:
+            return refused
         n = int(s["PsdCount"])
         if n < 2 or sorted(self._psd) != list(range(n)):
             return Reply("PSD_INCOMPLETE", float(len(self._psd)))

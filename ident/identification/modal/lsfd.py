@@ -51,10 +51,9 @@ class LsfdFit:
         return np.asarray(out)
 
 
-def lsfd(frf: MeasuredFRF, eigenvalues: ComplexArray, lower: bool = True, upper: bool = True) -> LsfdFit:
-    """Least-squares residues for given poles (one full residue matrix per distinct pole)."""
-    lam = np.asarray(eigenvalues, complex)
-    s = 2j * np.pi * frf.frequencies_hz
+def _design_matrix(s: ComplexArray, lam: ComplexArray, *, upper: bool, lower: bool) -> ComplexArray:
+    """LSFD basis (n_freq, n_col): per pole 1/(s−λ) + 1/(s−λ̄) and i(1/(s−λ) − 1/(s−λ̄)) (real and imaginary
+    residue parts), then the upper (constant) and lower (1/s²) residual terms when asked."""
     cols = []
     for lk in lam:
         a = 1.0 / (s - lk)
@@ -64,7 +63,13 @@ def lsfd(frf: MeasuredFRF, eigenvalues: ComplexArray, lower: bool = True, upper:
         cols.append(np.ones_like(s))
     if lower:
         cols.append(1.0 / s**2)
-    design = np.column_stack(cols)
+    return np.column_stack(cols)
+
+
+def lsfd(frf: MeasuredFRF, eigenvalues: ComplexArray, lower: bool = True, upper: bool = True) -> LsfdFit:
+    """Least-squares residues for given poles (one full residue matrix per distinct pole)."""
+    lam = np.asarray(eigenvalues, complex)
+    design = _design_matrix(2j * np.pi * frf.frequencies_hz, lam, upper=upper, lower=lower)
     a_real = np.vstack([design.real, design.imag])
     nf, no, ni = frf.matrix.shape
     rhs = frf.matrix.reshape(nf, no * ni)
@@ -110,15 +115,7 @@ class RefinedPoles:
 def _weighted_lsfd(frf: MeasuredFRF, lam: ComplexArray, w: FloatArray, residuals: bool = True
                    ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Weighted residues (per element) → (coef (n_el, n_col), residual (2 n_freq, n_el), design)."""
-    s = 2j * np.pi * frf.frequencies_hz
-    cols = []
-    for lk in lam:
-        a = 1.0 / (s - lk)
-        b = 1.0 / (s - np.conj(lk))
-        cols += [a + b, 1j * (a - b)]
-    if residuals:
-        cols += [np.ones_like(s), 1.0 / s**2]
-    design = np.column_stack(cols)
+    design = _design_matrix(2j * np.pi * frf.frequencies_hz, lam, upper=residuals, lower=residuals)
     a_real = np.vstack([design.real, design.imag])  # (2nf, ncol)
     nf, no, ni = frf.matrix.shape
     rhs = frf.matrix.reshape(nf, no * ni)
