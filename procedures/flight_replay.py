@@ -152,7 +152,7 @@ def analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool = Tru
         finding = "isolator intact" if not result.events else "isolator intact at the end of the log"
     else:
         p = float(result.posterior[-1].max())
-        what = "broken" if final.state == "leg_broken" else f"degraded (about {final.fraction:.0%} stiffness)"
+        what = "broken" if final.state == "leg_broken" else "degraded"  # the hypothesis' fraction is no estimate
         first = next(e for e in result.events if e.state == final.state and e.leg == final.leg)
         finding = f"leg {final.leg} {what} since t = {first.t_s:.2f} s (probability {p:.3f})"
     return FlightAnalysis(file=log.source, log=log, finding=finding, aligned=aligned, motion=motion,
@@ -183,7 +183,7 @@ def _replay_job(path: str, flight_path: str | None, report_dir: str | None) -> d
     if report_dir is not None:
         from procedures.health_report import write_flight_report
 
-        write_flight_report(analysis, Path(report_dir))
+        write_flight_report(analysis, Path(report_dir), window_s=flight.tracks.window_s)
     return analysis.to_json()
 
 

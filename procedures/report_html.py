@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import base64
 import html
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from procedures.test_record import TestRecord
@@ -48,6 +48,9 @@ h1 { margin-bottom: 0.2em; }
 .verdict { display: inline-block; padding: 0.3em 0.9em; border-radius: 0.3em; font-weight: bold;
            font-size: 1.4em; color: white; }
 .PASS { background: #1b7f3b; } .FAIL { background: #b3261e; } .ABORTED { background: #8a6d00; }
+.intact { background: #1b7f3b; } .leg_broken { background: #b3261e; } .leg_degraded { background: #c25e00; }
+.leg_degrading { background: #8a6d00; } .unknown { background: #666; }
+p.finding { font-size: 1.25em; margin: 0.4em 0; } p.detail { color: #555; margin-top: 0; }
 table { border-collapse: collapse; margin: 0.8em 0 1.6em; font-size: 0.92em; }
 th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
 th { background: #f0f0f0; } td:first-child, th:first-child { text-align: left; }
@@ -89,6 +92,18 @@ def image_file_html(src: str, title: str) -> str:
             f'<img alt="{html.escape(title)}" src="{html.escape(src)}"></figure>')
 
 
+def verdict_html(text: str, css_class: str, element_id: str) -> str:
+    """The coloured verdict badge (``css_class``: PASS, FAIL, ABORTED or a health state such as leg_broken)."""
+    return (f'<span class="verdict {html.escape(css_class)}" id="{html.escape(element_id)}">'
+            f"{html.escape(text)}</span>")
+
+
+def meta_html(items: Mapping[str, str]) -> str:
+    """A definition list of ``name: value`` lines (the report's metadata block)."""
+    body = "".join(f"<dt>{html.escape(k)}</dt><dd>{html.escape(str(v))}</dd>" for k, v in items.items())
+    return f'<dl class="meta">{body}</dl>'
+
+
 def preformatted_html(title: str, text: str) -> str:
     """``<h2>`` title and ``text`` verbatim (escaped) in a ``<pre>``."""
     return f"<h2>{html.escape(title)}</h2><pre>{html.escape(text)}</pre>"
@@ -121,7 +136,6 @@ def render_report(record: TestRecord, tables: Sequence[Table], figures: Sequence
         "procedure sha256": record.procedure_sha256, "software": record.software_version,
         "started (UTC)": record.started_utc, "finished (UTC)": record.finished_utc,
     }
-    meta_html = "".join(f"<dt>{html.escape(k)}</dt><dd>{html.escape(str(v))}</dd>" for k, v in meta.items())
     summary = (f"{len(record.measurements)} measurements, {len(failed)} failed"
                + (f"; legs named: {', '.join(map(str, record.failed_legs))}" if record.failed_legs else ""))
     if record.abort_reason:
@@ -132,9 +146,9 @@ def render_report(record: TestRecord, tables: Sequence[Table], figures: Sequence
               for m in record.measurements), "measurements")
     return page_html(f"isobench acceptance {record.serial}: {record.verdict}", [
         f"<h1>Acceptance test — {html.escape(record.isolator)} serial {html.escape(record.serial)}</h1>",
-        f'<p><span class="verdict {record.verdict}" id="verdict">{record.verdict}</span> '
+        f'<p>{verdict_html(record.verdict, record.verdict, "verdict")} '
         f'<span id="summary">{html.escape(summary)}</span></p>',
-        f'<dl class="meta">{meta_html}</dl>',
+        meta_html(meta),
         *(table_html(t) for t in tables),
         *(figure_html(f) for f in figures),
         table_html(measurements),
