@@ -46,11 +46,12 @@ _STYLE = """
 body { font-family: system-ui, sans-serif; margin: 2em auto; max-width: 1200px; color: #222; }
 h1 { margin-bottom: 0.2em; }
 .verdict { display: inline-block; padding: 0.3em 0.9em; border-radius: 0.3em; font-weight: bold;
-           font-size: 1.4em; color: white; }
+           font-size: 1.4em; color: white; background: #444; }
 .PASS { background: #1b7f3b; } .FAIL { background: #b3261e; } .ABORTED { background: #8a6d00; }
 .intact { background: #1b7f3b; } .leg_broken { background: #b3261e; } .leg_degraded { background: #c25e00; }
 .leg_degrading { background: #8a6d00; } .unknown { background: #666; }
 p.finding { font-size: 1.25em; margin: 0.4em 0; } p.detail { color: #555; margin-top: 0; }
+table.flights td:last-child, table.quality td:nth-child(2) { text-align: left; }
 table { border-collapse: collapse; margin: 0.8em 0 1.6em; font-size: 0.92em; }
 th, td { border: 1px solid #ccc; padding: 0.25em 0.6em; text-align: right; }
 th { background: #f0f0f0; } td:first-child, th:first-child { text-align: left; }
