@@ -51,9 +51,12 @@ def _is_mcap(path: Path) -> bool:
 
 
 def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = True,
-             bandwidth_hz: float = 1.0, sweep_method: str = "fft") -> tuple[MeasuredFRF, list[Any]]:
-    """The FRF matrix of FILE...: a UFF file, or MCAP recordings (analysed)."""
+             bandwidth_hz: float = 1.0, sweep_method: str = "fft", dof_map: str | None = None,
+             reference: str | None = None, nperseg: int | None = None) -> tuple[MeasuredFRF, list[Any]]:
+    """The FRF matrix of FILE...: a UFF file (``dof_map``, ``reference`` and ``nperseg`` apply to it), or
+    MCAP recordings (analysed)."""
     from ident.identification.uff import read_uff
+    from ident.identification.uff_channels import load_dof_map
 
     paths = [Path(f) for f in files]
     for p in paths:
@@ -63,10 +66,14 @@ def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = T
     if not mcaps:
         if len(paths) != 1:
             raise InputError("give one UFF file, or one or more MCAP recordings")
+        dmap = load_dof_map(dof_map) if dof_map is not None else None
         with warnings.catch_warnings():  # pyuff warns on damaged numbers; read_uff's own checks say what is wrong
             warnings.simplefilter("ignore", RuntimeWarning)
-            frf = read_uff(paths[0])
+            frf = read_uff(paths[0], dmap, reference, nperseg=nperseg)
         return (frf.band(*band) if band else frf), []
+    for opt, value in (("--dof-map", dof_map), ("--reference", reference), ("--nperseg", nperseg)):
+        if value is not None:
+            raise InputError(f"{opt}: applies to a UFF file, not to MCAP recordings")
     if len(mcaps) != len(paths):
         bad = next(p for p in paths if p not in mcaps)
         raise InputError(f"{bad}: not an MCAP recording (mixing UFF and MCAP files is not supported)")
@@ -119,13 +126,27 @@ def _label_weights(spec: IsolatorSpec) -> np.ndarray:
     return np.diag(spec.isolator.mass.mass_matrix(np.zeros(3))).copy()
 
 
+def _load(args: argparse.Namespace) -> tuple[MeasuredFRF, list[Any]]:
+    """:func:`load_frf` with the command's options."""
+    return load_frf(args.files, _band(args.band), args.quiet, args.bandwidth, args.sweep_method,
+                    args.dof_map, args.reference, args.nperseg)
+
+
+def frf_json(frf: MeasuredFRF) -> dict[str, object]:
+    """What the FRF is: shape labels, quantity and units (``ident modal --json`` key ``frf``)."""
+    return {"outputs": list(frf.outputs), "inputs": list(frf.inputs), "kind": frf.kind, "quantity": frf.quantity or None,
+            "units": [u or None for u in frf.units], "method": frf.method or None,
+            "lines": int(frf.frequencies_hz.size)}
+
+
 def _estimate(args: argparse.Namespace) -> tuple[ModalEstimate, MeasuredFRF, IsolatorSpec]:
     from ident.identification.modal.estimate import estimate_modes
 
-    band = _band(args.band)
-    frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method)
+    frf, _ = _load(args)
     spec = _spec(args)
-    weights = _label_weights(spec)[[DOF_NAMES.index(o) for o in frf.outputs]]  # a UFF may hold fewer outputs
+    weights = None  # channel names (not DOFs): equal weights
+    if all(o in DOF_NAMES for o in frf.outputs):
+        weights = _label_weights(spec)[[DOF_NAMES.index(o) for o in frf.outputs]]  # a UFF may hold fewer outputs
     est = estimate_modes(frf, max_order=args.max_order, label_weights=weights)
     return est, frf, spec
 
@@ -146,14 +167,15 @@ def run_modal(args: argparse.Namespace) -> int:
                                data.outputs, data.inputs, _diagonal(data), "measured vs synthesized transmissibility",
                                phase=True), Path(args.plot) / "synthesis.png")
     if args.json:
-        print(json.dumps(est.to_json()))
+        print(json.dumps(dict(est.to_json(), frf=frf_json(frf))))
         return 0
-    print(f"identified modes ({frf.method or 'FRF'}, {frf.frequencies_hz[0]:.3g}–{frf.frequencies_hz[-1]:.3g} Hz,"
-          f" {len(frf.inputs)} input(s))")
-    print(f"{'DOF':<5}{'f_d Hz':>10}{'± Hz':>8}{'f_n Hz':>10}{'ζ':>8}{'± ζ':>8}  shape (Tx Ty Tz Rx Ry Rz)")
+    print(f"identified modes ({frf.method or 'FRF'}, {_what(frf)}, {frf.frequencies_hz[0]:.3g}–"
+          f"{frf.frequencies_hz[-1]:.3g} Hz, {len(frf.inputs)} input(s))")
+    width = max([5] + [len(m.dof) + 1 for m in est.modes])
+    print(f"{'DOF':<{width}}{'f_d Hz':>10}{'± Hz':>8}{'f_n Hz':>10}{'ζ':>8}{'± ζ':>8}  shape ({' '.join(frf.outputs)})")
     for m in est.modes:
         shape = " ".join(f"{v:+.3f}" for v in real_shape(m.shape))
-        print(f"{m.dof:<5}{m.damped_hz:>10.4f}{m.std_damped_hz:>8.4f}{m.undamped_hz:>10.4f}"
+        print(f"{m.dof:<{width}}{m.damped_hz:>10.4f}{m.std_damped_hz:>8.4f}{m.undamped_hz:>10.4f}"
               f"{m.damping_ratio:>8.4f}{m.std_damping:>8.4f}  {shape}")
     if est.peaks:
         print("peak picking (CMIF, half-power damping): " + ", ".join(
@@ -161,13 +183,18 @@ def run_modal(args: argparse.Namespace) -> int:
     return 0
 
 
+def _what(frf: MeasuredFRF) -> str:
+    """``accelerance (g/N)`` / ``transmissibility`` / ``FRF``: the quantity and units for messages."""
+    units = f" ({frf.units[0] or '?'}/{frf.units[1] or '?'})" if any(frf.units) else ""
+    return (frf.quantity or "FRF of unknown quantity") + units
+
+
 def run_update(args: argparse.Namespace) -> int:
     """``isobench ident update``."""
     from ident.identification.updating import BROKEN_BELOW, DEGRADED_BELOW, update_legs
     from ident.model.isolator_file import load_isolator
 
-    band = _band(args.band)
-    frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method)
+    frf, _ = _load(args)
     spec = load_isolator(args.isolator)
     res = update_legs(frf, spec.isolator, args.formulation)
     if args.json:
@@ -198,6 +225,9 @@ def run_compare(args: argparse.Namespace) -> int:
     )
 
     est, frf, spec = _estimate(args)
+    if not all(d in DOF_NAMES for d in frf.outputs + frf.inputs):
+        raise InputError("ident compare: the FRF's channels are not isolator DOFs ("
+                         + ", ".join((frf.outputs + frf.inputs)[:4]) + " …); map them with --dof-map")
     cmp = compare_formulations(est, spec.isolator, frf)
     if args.plot:
         from ident.plots.modal_plots import plot_frf_overlay, plot_mac
@@ -231,14 +261,14 @@ def run_frf(args: argparse.Namespace) -> int:
     """``isobench ident frf``."""
     from ident.identification.uff import write_csv, write_uff
 
-    frf, _ = load_frf(args.files, _band(args.band), args.quiet, args.bandwidth, args.sweep_method)
+    frf, _ = _load(args)
     if args.output is None and args.csv is None:
         raise InputError("ident frf: give -o FRF.uff and/or --csv FILE")
     if args.output is not None:
         write_uff(args.output, frf)
     if args.csv is not None:
         write_csv(args.csv, frf)
-    print(f"FRF {len(frf.outputs)}×{len(frf.inputs)} ({frf.method}), {frf.frequencies_hz.size} lines "
+    print(f"FRF {len(frf.outputs)}×{len(frf.inputs)} ({frf.method}, {_what(frf)}), {frf.frequencies_hz.size} lines "
           f"{frf.frequencies_hz[0]:.3g}–{frf.frequencies_hz[-1]:.3g} Hz"
           + (f" → {args.output}" if args.output else "") + (f", {args.csv}" if args.csv else ""))
     return 0
@@ -252,6 +282,14 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="swept-sine recordings: whole-record transform (fft, default: exact, no sweep-rate lag)"
                         " or tracking demodulation at the drive frequency")
     p.add_argument("--bandwidth", type=float, default=1.0, help="tracking filter bandwidth (Hz, default 1)")
+    p.add_argument("--dof-map", metavar="MAP", default=None,
+                   help="UFF: channels → isolator DOFs, a TOML file or inline NODE:DIR=SIDE.DOF,… "
+                        "(e.g. 101:+X=payload.Tx,201:-Z=base.Tz; default node 1 payload, node 2 base)")
+    p.add_argument("--reference", metavar="CHANNEL", default=None,
+                   help="UFF time histories: reference channel NODE:DIR[@RECORD] or a mapped SIDE.DOF; "
+                        "FRFs (H1) are estimated against it")
+    p.add_argument("--nperseg", type=int, default=None, metavar="N",
+                   help="UFF time histories: Welch segment length (default the largest power of two ≤ n/8, ≤ 4096)")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

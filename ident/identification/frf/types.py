@@ -37,6 +37,13 @@ class MeasuredFRF:
         Estimator that produced it (``"swept-sine"``, ``"stepped-sine"``, ``"H1"``, …).
     reference : str
         Point the twists are written about.
+    quantity : str
+        ``"transmissibility"`` (same quantity over same quantity), ``"accelerance"``
+        (acceleration / force), ``"mobility"`` (velocity / force), ``"receptance"`` (displacement /
+        force), or ``""`` when unknown; a transmissibility ``kind`` implies ``"transmissibility"``.
+    units : (str, str)
+        Unit labels of the response and of the reference (as a UFF file gave them, e.g.
+        ``("g", "N")``); ``""`` when unknown.
     """
 
     frequencies_hz: FloatArray
@@ -47,6 +54,8 @@ class MeasuredFRF:
     kind: str = "transmissibility"
     method: str = ""
     reference: str = "payload-centre"
+    quantity: str = ""
+    units: tuple[str, str] = ("", "")
 
     def __post_init__(self) -> None:
         f = np.asarray(self.frequencies_hz, float)
@@ -56,6 +65,8 @@ class MeasuredFRF:
                              f"({f.size}, {len(self.outputs)}, {len(self.inputs)})")
         object.__setattr__(self, "frequencies_hz", f)
         object.__setattr__(self, "matrix", h)
+        if self.kind == "transmissibility" and not self.quantity:
+            object.__setattr__(self, "quantity", "transmissibility")
 
     def band(self, lo_hz: float, hi_hz: float) -> MeasuredFRF:
         """The lines with lo_hz ≤ f ≤ hi_hz."""
@@ -64,7 +75,7 @@ class MeasuredFRF:
             raise InputError(f"band {lo_hz}:{hi_hz} Hz: fewer than 4 frequency lines in it")
         coh = None if self.coherence is None else self.coherence[sel]
         return MeasuredFRF(self.frequencies_hz[sel], self.matrix[sel], self.outputs, self.inputs, coh,
-                           self.kind, self.method, self.reference)
+                           self.kind, self.method, self.reference, self.quantity, self.units)
 
     def to_frequency_response(self, label: str = "measured") -> FrequencyResponse:
         """As the model's :class:`FrequencyResponse` (needs the full 6×6 matrix in DOF order)."""
