@@ -134,7 +134,8 @@ def _load(args: argparse.Namespace) -> tuple[MeasuredFRF, list[Any]]:
 
 def frf_json(frf: MeasuredFRF) -> dict[str, object]:
     """What the FRF is: shape labels, quantity and units (``ident modal --json`` key ``frf``)."""
-    return {"outputs": list(frf.outputs), "inputs": list(frf.inputs), "kind": frf.kind, "quantity": frf.quantity or None,
+    return {"outputs": list(frf.outputs), "inputs": list(frf.inputs), "kind": frf.kind,
+            "quantity": frf.quantity or None,
             "units": [u or None for u in frf.units], "method": frf.method or None,
             "lines": int(frf.frequencies_hz.size)}
 

@@ -208,8 +208,11 @@ def test_each_single_axis_run_gives_its_own_mode(axis: str, tmp_path: Path, caps
 
 
 @pytest.mark.parametrize("name", ["binary8byte.uff", "time-history-not-all-columns-filled.uff"])
-def test_vendor_time_history_uff_fails_with_the_record_and_why(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+def test_vendor_time_history_uff_needs_a_reference(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    """Without --reference a time-history file fails in one line that says a reference channel is needed
+    (with one: tests/test_ident_uff_channels.py)."""
     path = Path(__file__).resolve().parent / "data" / name
     assert main(["ident", "modal", str(path)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "record 1 is function type 1 (time response)" in err
+    assert "needs a reference channel (--reference NODE:DIR" in err

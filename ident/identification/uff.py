@@ -281,8 +281,6 @@ def _time_history_elements(path: Path, uff: pyuff.UFF, headers: dict[int, dict[s
             for k in ks:
                 chans[k] = Channel(chans[k].node, chans[k].direction, k)
     ref_k = _reference_record(path, ref_spec, chans, dmap)
-    if len(records) < 2:
-        raise InputError(f"{path}: record {ref_k} is the only time history: no response channel besides the reference")
     series: dict[int, FloatArray] = {}
     dt = t0 = None
     for k in records:
@@ -293,7 +291,8 @@ def _time_history_elements(path: Path, uff: pyuff.UFF, headers: dict[int, dict[s
             raise InputError(f"{path}: record {k}: unevenly sampled time history (abscissa spacing 0)")
         inc, start = float(h.get("abscissa_inc", 0) or 0), float(h.get("abscissa_min", 0) or 0)
         if not (np.isfinite(inc) and inc > 0 and np.isfinite(start)):
-            raise InputError(f"{path}: record {k}: sample interval {h.get('abscissa_inc')!r} s is not a positive number")
+            raise InputError(f"{path}: record {k}: sample interval {h.get('abscissa_inc')!r} s "
+                             "is not a positive number")
         if dt is None:
             dt, t0 = inc, start
         elif abs(inc / dt - 1) > 1e-9 or abs(start - t0) > 0.5 * dt:  # type: ignore[operator]
@@ -306,6 +305,8 @@ def _time_history_elements(path: Path, uff: pyuff.UFF, headers: dict[int, dict[s
             raise InputError(f"{path}: record {k}: {data.size} samples, fewer than the {MIN_TIME_SAMPLES} "
                              "a Welch FRF estimate needs")
         series[k] = data
+    if len(records) < 2:
+        raise InputError(f"{path}: record {ref_k} is the only time history: no response channel besides the reference")
     n = {v.size for v in series.values()}
     if len(n) != 1:
         raise InputError(f"{path}: time histories of different lengths ({', '.join(str(v) for v in sorted(n))} "
@@ -382,7 +383,8 @@ def _assemble(path: Path, elements: list[_Element], dmap: DofMap, method: str) -
         for e, (rt, rs), (ft, fs) in iso:
             key = (rt.dof, ft.dof)
             if key in cells:
-                raise InputError(f"{path}: records {cells[key][0].record} and {e.record} both give H {key[0]}/{key[1]}")
+                raise InputError(f"{path}: records {cells[key][0].record} and {e.record} both give H {key[0]}/{key[1]} "
+                                 f"(by {dmap.source}; --dof-map none reads the channels by name)")
             cells[key] = (e, rs * fs)
             quantities.append(quantity_of(e.func, e.types, isolator=True))
         outs = [d for d in DOF_NAMES if any(k[0] == d for k in cells)]

@@ -13,6 +13,7 @@ channel, ``@RECORD`` (1-based record number in the file) tells them apart: ``1:+
 A DOF map assigns channels to isolator DOFs ``payload.Tx`` … ``base.Rz``:
 
 * inline: ``101:+X=payload.Tx,102:-Z=payload.Tz,201:+X=base.Tx`` (comma-separated ``CHANNEL=SIDE.DOF``);
+* ``none``: no channel is an isolator DOF (every channel keeps its name, also on nodes 1 and 2);
 * a TOML file with a ``[payload]`` and/or a ``[base]`` table whose keys are DOF names and whose values
   are channels, as a string or a table of integers::
 
@@ -214,7 +215,10 @@ def load_map_file(path: str | Path) -> DofMap:
 
 
 def load_dof_map(arg: str) -> DofMap:
-    """``--dof-map`` value: an existing TOML file, else an inline ``CHANNEL=SIDE.DOF,…`` map."""
+    """``--dof-map`` value: ``none`` (no channel is an isolator DOF), an existing TOML file, else an inline
+    ``CHANNEL=SIDE.DOF,…`` map."""
+    if arg.strip().lower() == "none":
+        return DofMap([], "the DOF map (none)")
     if Path(arg).is_file():
         return load_map_file(arg)
     if "=" in arg:
