@@ -218,7 +218,8 @@ def _write_time_histories(path: Path, channels: list[tuple[int, int, np.ndarray,
                           dt: float = 1 / FS) -> None:
     """Function-type-1 records (node, direction, samples, specific data type, unit label) written by pyuff."""
     sets = [pyuff.prepare_58(binary=1, func_type=1, rsp_node=n, rsp_dir=d, ref_node=0, ref_dir=0, data=y,
-                             x=np.arange(y.size) * dt,                             id1=f"channel {n}:{d}", rsp_ent_name="ch", ref_ent_name="NONE", ord_data_type=4,
+                             x=np.arange(y.size) * dt, id1=f"channel {n}:{d}", rsp_ent_name="ch",
+                             ref_ent_name="NONE", ord_data_type=4,
                              abscissa_spacing=1, abscissa_min=0.0, abscissa_inc=dt, abscissa_spec_data_type=17,
                              ordinate_spec_data_type=t, orddenom_spec_data_type=0, ordinate_axis_units_lab=u)
             for n, d, y, t, u in channels]
