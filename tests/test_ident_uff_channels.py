@@ -349,11 +349,28 @@ VENDOR = Path(__file__).resolve().parent / "data"
 @pytest.mark.parametrize("name,reference,expected", [
     ("binary8byte.uff", "1:0", "record 1 is the only time history: no response channel besides the reference"),
     ("time-history-not-all-columns-filled.uff", "0:0", "record 1: 13 samples, fewer than the 64"),
+    ("dataset_milestone_in_header.uff", "1:+X", "record 1 holds 42 points where its header says 2508876 (truncated"),
 ])
 def test_vendor_time_histories_with_a_reference_say_why_no_frf(name: str, reference: str, expected: str,
                                                                 capsys: pytest.CaptureFixture[str]) -> None:
     err = _one_line_exit_2(capsys, ["ident", "modal", str(VENDOR / name), "--reference", reference])
     assert str(VENDOR / name) in err and expected in err
+
+
+def test_vendor_time_history_excerpt_needs_a_reference(capsys: pytest.CaptureFixture[str]) -> None:
+    err = _one_line_exit_2(capsys, ["ident", "modal", str(VENDOR / "dataset_milestone_in_header.uff")])
+    assert "record 1 is function type 1 (time response)" in err and "needs a reference channel" in err
+
+
+def test_vendor_frf_with_non_ascii_units_is_read() -> None:
+    """An H1 export (function type 4, nodes 0, ordinate type 1 'general') with a non-ASCII unit label:
+    read as a 1×1 FRF of unknown quantity, the numbers as printed in the file."""
+    frf = read_uff(VENDOR / "non_ascii_header.uff")
+    assert frf.outputs == ("0:0",) and frf.inputs == ("0:0",) and frf.kind == "frf" and frf.quantity == ""
+    assert frf.units[0].startswith("(1/N)*(m/s") and frf.units[1] == ""
+    np.testing.assert_allclose(frf.frequencies_hz, 0.195313 * np.arange(6), rtol=1e-5)
+    np.testing.assert_allclose(frf.matrix[:3, 0, 0], [0.407994, -0.0599924 - 0.055326j, 0.025875 - 0.000230085j],
+                               rtol=1e-5)
 
 
 # --- size limits ------------------------------------------------------------------------------------

@@ -254,11 +254,20 @@ def _channel(path: Path, k: int, node: Any, direction: Any, which: str) -> Chann
     return Channel(n, d)
 
 
+def _check_count(path: Path, k: int, header: dict[str, Any], held: int) -> None:
+    """The record holds as many points as its header says (else it is truncated or damaged)."""
+    claimed = _as_int(header.get("num_pts"))
+    if claimed != held:
+        raise InputError(f"{path}: record {k} holds {held} points where its header says {claimed} "
+                         "(truncated or damaged)")
+
+
 def _frf_element(path: Path, k: int, header: dict[str, Any], ds: dict[str, Any]) -> _Element:
     x = np.asarray(ds.get("x"), float)
     data = np.asarray(ds.get("data"), complex)
     if x.ndim != 1 or x.shape != data.shape or x.size == 0:
         raise InputError(f"{path}: record {k}: abscissa and data do not match ({x.shape} and {data.shape})")
+    _check_count(path, k, header, data.size)
     if not (np.all(np.isfinite(x)) and np.all(np.isfinite(data))):
         raise InputError(f"{path}: record {k}: non-finite frequency or FRF value")
     return _Element(_channel(path, k, header.get("rsp_node"), header.get("rsp_dir"), "response"),
@@ -299,6 +308,7 @@ def _time_history_elements(path: Path, uff: pyuff.UFF, headers: dict[int, dict[s
             raise InputError(f"{path}: record {k}: sampled at {inc:g} s from {start:g} s, record {records[0]} "
                              f"at {dt:g} s from {t0:g} s (time histories must share one sample grid)")
         data = np.asarray(_read_record(uff, path, k).get("data"), float)
+        _check_count(path, k, h, data.size)
         if data.ndim != 1 or not np.all(np.isfinite(data)):
             raise InputError(f"{path}: record {k}: non-finite sample in the time history")
         if data.size < MIN_TIME_SAMPLES:
