@@ -201,10 +201,31 @@ def test_each_single_axis_run_gives_its_own_mode(axis: str, tmp_path: Path, caps
     fd, zeta = MODEL_MODES[axis]
     fn = fd / np.sqrt(1 - zeta**2)
     if axis == "Rz":
-        # ζ ≈ 0.85 and f_n ≈ 38 Hz above the 30 Hz sweep: natural frequency within 5 %.
+        # ζ ≈ 0.85 and f_n ≈ 38 Hz above the 30 Hz sweep, which the stage cannot extend
+        # (test_rotary_stage_cannot_sweep_rz_past_its_range; docs/identification.md): f_n within 5 %.
         assert abs(own["damped_hz"] / np.sqrt(1 - own["damping_ratio"] ** 2) / fn - 1) < 0.05
     else:
         assert abs(own["damped_hz"] / fd - 1) < 0.005 and abs(own["damping_ratio"] / zeta - 1) < 0.05
+
+
+@pytest.mark.slow
+def test_rotary_stage_cannot_sweep_rz_past_its_range(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Why the Rz run stops at 30 Hz (its mode: f_n ≈ 38 Hz, ζ ≈ 0.85): the bench file's stage limit
+    (the safety supervisor refuses the command) and, with that limit raised, the stage controller's own
+    0.01–50 Hz range (it answers OUT_OF_RANGE)."""
+    sweep = ["bench", "sweep", "--axis", "Rz", "--from", "1", "--to", "60", "--rate", "8", "--amplitude", "0.1deg",
+             "--sim", "--quiet", "-o", str(tmp_path / "rz.mcap")]
+    capsys.readouterr()
+    assert main(sweep) == 2
+    assert "FreqEnd 60 Hz outside 0.1-30 Hz" in capsys.readouterr().err
+    root = Path(__file__).resolve().parent.parent / "procedures"
+    text = (root / "benches" / "sim.toml").read_text()
+    assert "frequency_max_hz = 30.0" in text
+    text = text.replace("frequency_max_hz = 30.0", "frequency_max_hz = 80.0").replace(
+        '"../isolators/paper.toml"', json.dumps(str(root / "isolators" / "paper.toml")))
+    (tmp_path / "bench80.toml").write_text(text)
+    assert main(sweep + ["--bench", str(tmp_path / "bench80.toml")]) == 2
+    assert "rejected: OUT_OF_RANGE (detail 60)" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("name", ["binary8byte.uff", "time-history-not-all-columns-filled.uff"])
