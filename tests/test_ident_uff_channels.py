@@ -100,7 +100,8 @@ def test_toml_map_and_update_find_the_weak_leg(paper_spec: IsolatorSpec, tmp_pat
     f = np.linspace(0.5, 60.0, 400)
     h = model_transmissibility_at_payload_centre(paper_spec.isolator.with_degraded_leg(3, 0.7), "rigid-body", f)
     _foreign_transmissibility(tmp_path / "t.uff", f, h)
-    lines = ["[payload]"] + [f'{d} = "{n}:{abs(d0):+d}"' for d, (n, d0) in PAYLOAD_CH.items()]
+    # The map's reference (for time histories) does not stop the FRF records from being read.
+    lines = ['reference = "base.Tx"', "[payload]"] + [f'{d} = "{n}:{abs(d0):+d}"' for d, (n, d0) in PAYLOAD_CH.items()]
     lines += ["[base]"] + [f"{d} = {{node = {n}, direction = {d0}}}" for d, (n, d0) in BASE_CH.items()]
     (tmp_path / "map.toml").write_text("\n".join(lines) + "\n")
     iso = str(Path(__file__).resolve().parent.parent / "procedures" / "isolators" / "paper.toml")
@@ -390,9 +391,12 @@ def test_too_many_records_are_refused(tmp_path: Path, capsys: pytest.CaptureFixt
     assert str(path) in err and f"more than {MAX_RECORDS} records" in err
 
 
-def test_too_many_lines_in_a_record_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize("kind,breaks", [(b"58", b"\n"), (b"58b", b"\r"), (b"58", b"\r\n")])
+def test_too_many_lines_in_a_record_are_refused(kind: bytes, breaks: bytes, tmp_path: Path,
+                                                capsys: pytest.CaptureFixture[str]) -> None:
+    """ASCII or binary (pyuff splits binary records into lines too): \n, \r and \r\n are one break each."""
     path = tmp_path / "lines.uff"
-    path.write_bytes(b"    -1\n    58\n" + b"\n" * MAX_LINES_PER_RECORD + b"    -1\n")
+    path.write_bytes(b"    -1\n    " + kind + b"\n" + breaks * MAX_LINES_PER_RECORD + b"    -1\n")
     err = _one_line_exit_2(capsys, ["ident", "modal", str(path)])
     assert str(path) in err and "record 1 has" in err and f"limit of {MAX_LINES_PER_RECORD} lines" in err
 

@@ -193,7 +193,8 @@ def read_uff(path: str | Path, dof_map: DofMap | None = None, reference: str | N
     time_records = [k for k, h in headers.items() if _func(h) == FUNC_TIME]
     skipped += [f"record {k} is function type {_func(h)} ({FUNCTION_TYPES.get(_func(h), 'unknown')})"
                 for k, h in headers.items() if k not in frf_records]
-    ref_spec = reference if reference is not None else dmap.reference
+    # The map's reference applies to a file of time histories; --reference always selects them.
+    ref_spec = reference if reference is not None else (dmap.reference if not frf_records else None)
     if ref_spec is not None:
         if not time_records:
             raise InputError(f"{path}: a reference channel was given but no record is a time history "

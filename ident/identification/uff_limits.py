@@ -8,8 +8,8 @@ limit                      value                  checked
 =========================  =====================  ==============================================
 file size                  256 MiB                ``stat`` before the file is opened
 records                    10 000                 scan for record delimiters (pyuff's rule)
-lines per record           2²² = 4 194 304        the same scan (ASCII records; binary records'
-                                                  data bytes are not lines and are not counted)
+lines per record           2²² = 4 194 304        the same scan (line breaks as pyuff splits them,
+                                                  in binary records too)
 points per record          2²³ = 8 388 608        the header's count and what the record's bytes
                                                   can hold, before the data are parsed
 =========================  =====================  ==============================================
@@ -42,7 +42,7 @@ class RecordExtent:
     start, end : int
         Byte offsets of its opening ``-1`` line and of the byte before its closing one.
     lines : int
-        Line breaks inside it.
+        Lines pyuff's ``splitlines`` makes of it.
     binary : bool
         A ``58b`` (binary) record.
     """
@@ -65,7 +65,7 @@ def scan_records(path: Path) -> list[RecordExtent]:
     ------
     InputError
         The file is larger than :data:`MAX_FILE_BYTES`, has more than :data:`MAX_RECORDS` records, or
-        an ASCII record has more than :data:`MAX_LINES_PER_RECORD` lines.
+        a record has more than :data:`MAX_LINES_PER_RECORD` lines.
     """
     size = path.stat().st_size
     if size > MAX_FILE_BYTES:
@@ -87,26 +87,14 @@ def scan_records(path: Path) -> list[RecordExtent]:
         start, end = marks[2 * k], marks[2 * k + 1] - 1
         second = data.find(b"\n", start + 6, end + 1)
         binary = second != -1 and data[second + 1:second + 8].rstrip().lower().endswith(b"b")
-        if binary:
-            lines = data.count(b"\n", start, min(end + 1, _header_end(data, start, end)))
-        else:
-            lines = data.count(b"\n", start, end + 1)
-            if lines > MAX_LINES_PER_RECORD:
-                raise InputError(f"{path}: record {k + 1} has {lines} lines, more than the limit of "
-                                 f"{MAX_LINES_PER_RECORD} lines per UFF record")
+        # pyuff splits every record into lines (bytes.splitlines: \n, \r and \r\n), binary ones too.
+        lines = (data.count(b"\n", start, end + 1) + data.count(b"\r", start, end + 1)
+                 - data.count(b"\r\n", start, end + 1))
+        if lines > MAX_LINES_PER_RECORD:
+            raise InputError(f"{path}: record {k + 1} has {lines} lines, more than the limit of "
+                             f"{MAX_LINES_PER_RECORD} lines per UFF record")
         extents.append(RecordExtent(start, end, lines, binary))
     return extents
-
-
-def _header_end(data: bytes, start: int, end: int) -> int:
-    """Offset just past the 14th line of a record (its 13 header lines after the ``-1`` line)."""
-    pos = start
-    for _ in range(14):
-        nxt = data.find(b"\n", pos, end + 1)
-        if nxt == -1:
-            return end + 1
-        pos = nxt + 1
-    return pos
 
 
 def check_points(path: Path, record: int, extent: RecordExtent, header: dict[str, object]) -> int:
