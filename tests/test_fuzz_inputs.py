@@ -312,6 +312,56 @@ def test_fuzzed_uff_files(tmp_path: Path, uff_bytes: dict[str, bytes], data: st.
     check_outcome(code, err)
 
 
+@pytest.fixture(scope="module")
+def uff_time_history_bytes(tmp_path_factory: pytest.TempPathFactory) -> dict[str, bytes]:
+    """Three time histories (a force on node 5, two responses) written by pyuff, binary and ASCII."""
+    import pyuff
+    from scipy.signal import butter, lfilter
+
+    rng = np.random.default_rng(4)
+    force = rng.standard_normal(2048)
+    b, a = butter(2, [0.1, 0.3], "bandpass")
+    chans = [(5, 3, force, 13), (11, 3, lfilter(b, a, force), 12), (12, -2, -lfilter(b, a, force) ** 2, 12)]
+    d = tmp_path_factory.mktemp("uff_th")
+    out = {}
+    for binary in (1, 0):
+        path = d / f"th_{binary}.uff"
+        pyuff.UFF(str(path)).write_sets([pyuff.prepare_58(
+            binary=binary, func_type=1, rsp_node=n, rsp_dir=dr, ref_node=0, ref_dir=0, data=y,
+            x=np.arange(y.size) * 1e-3, id1="fuzz", rsp_ent_name="ch", ref_ent_name="NONE", ord_data_type=4,
+            abscissa_spacing=1, abscissa_min=0.0, abscissa_inc=1e-3, abscissa_spec_data_type=17,
+            ordinate_spec_data_type=t, orddenom_spec_data_type=0) for n, dr, y, t in chans], mode="add")
+        out["binary" if binary else "ascii"] = path.read_bytes()
+    return out
+
+
+@settings(max_examples=12, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+@given(data=st.data(), which=st.sampled_from(["binary", "ascii"]))
+def test_fuzzed_uff_time_histories(tmp_path: Path, uff_time_history_bytes: dict[str, bytes], data: st.DataObject,
+                                   which: str) -> None:
+    """Time histories with a reference (H1 through the Welch estimator): cut, bit-flipped, or both."""
+    path = tmp_path / "fuzz_th.uff"
+    buf = bytearray(uff_time_history_bytes[which])
+    how = data.draw(st.sampled_from(["cut", "flip", "both"]))
+    if how in ("cut", "both"):
+        buf = buf[: data.draw(st.integers(0, len(buf)))]
+    if how in ("flip", "both") and buf:
+        rng = np.random.default_rng(data.draw(st.integers(0, 2 ** 32 - 1)))
+        for pos in rng.integers(0, len(buf) * 8, data.draw(st.sampled_from([1, 8, 100]))):
+            buf[int(pos) // 8] ^= 1 << (int(pos) % 8)
+    path.write_bytes(bytes(buf))
+    code, _, err = cli(["ident", "frf", str(path), "--reference", "5:+Z", "--csv", str(tmp_path / "h.csv")])
+    check_outcome(code, err)
+
+
+def test_the_intact_uff_time_histories_are_read(tmp_path: Path, uff_time_history_bytes: dict[str, bytes]) -> None:
+    path = tmp_path / "th.uff"
+    path.write_bytes(uff_time_history_bytes["ascii"])
+    code, out, err = cli(["ident", "frf", str(path), "--reference", "5:+Z", "--csv", str(tmp_path / "h.csv")])
+    assert code == 0 and err == "" and "FRF 2×1 (H1, accelerance)" in out
+
+
 def test_one_damaged_uff_in_a_subprocess(tmp_path: Path, uff_bytes: dict[str, bytes]) -> None:
     path = tmp_path / "cut.uff"
     path.write_bytes(uff_bytes["binary"][: len(uff_bytes["binary"]) // 3])
