@@ -116,8 +116,10 @@ def _save(fig: Figure, path: Path) -> None:
 
 
 def _diagonal(frf: MeasuredFRF) -> list[tuple[int, int]]:
-    """(output, input) indices of the elements whose output DOF is the input DOF."""
-    return [(frf.outputs.index(d), j) for j, d in enumerate(frf.inputs) if d in frf.outputs]
+    """(output, input) indices of the elements whose output DOF is the input DOF; for channels that are
+    not DOFs (no such element) the first 12 elements."""
+    diag = [(frf.outputs.index(d), j) for j, d in enumerate(frf.inputs) if d in frf.outputs]
+    return diag or [(o, i) for i in range(len(frf.inputs)) for o in range(len(frf.outputs))][:12]
 
 
 def _label_weights(spec: IsolatorSpec) -> np.ndarray:
@@ -165,7 +167,8 @@ def run_modal(args: argparse.Namespace) -> int:
         _save(plot_stabilization(est.diagram.points(), data.frequencies_hz, cmif(data),
                                  [(m.dof, m.damped_hz) for m in est.modes]), Path(args.plot) / "stabilization.png")
         _save(plot_frf_overlay(data.frequencies_hz, {"measured": data.matrix, "synthesized": est.synthesized()},
-                               data.outputs, data.inputs, _diagonal(data), "measured vs synthesized transmissibility",
+                               data.outputs, data.inputs, _diagonal(data),
+                               f"measured vs synthesized {data.quantity or 'FRF'}",
                                phase=True), Path(args.plot) / "synthesis.png")
     if args.json:
         print(json.dumps(dict(est.to_json(), frf=frf_json(frf))))

@@ -188,8 +188,12 @@ def test_channels_keep_node_direction_names_and_quantity(tmp_path: Path, capsys:
     assert found.keys() == {"10:+Z", "11:+Z"}  # each mode labelled by its dominant channel
     assert found["10:+Z"] == pytest.approx(80.0, rel=1e-3) and found["11:+Z"] == pytest.approx(230.0, rel=1e-3)
     capsys.readouterr()
-    assert main(["ident", "modal", str(tmp_path / "acc.uff")]) == 0
+    assert main(["ident", "modal", str(tmp_path / "acc.uff"), "--plot", str(tmp_path / "plots")]) == 0
     assert "accelerance (g/N)" in capsys.readouterr().out
+    for png in ("stabilization.png", "synthesis.png"):  # no DOF diagonal: the channels' elements are drawn
+        assert (tmp_path / "plots" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    err = _one_line_exit_2(capsys, ["ident", "compare", str(tmp_path / "acc.uff")])
+    assert "not isolator DOFs" in err and "--dof-map" in err
 
 
 @pytest.mark.parametrize("types,quantity", [((12, 13), "accelerance"), ((11, 13), "mobility"), ((8, 9), "receptance"),
