@@ -50,10 +50,20 @@ def register(subparsers: Any) -> None:
     fleet_options(fleet)
     fleet.set_defaults(func=cmd_fleet)
 
-    live = sub.add_parser("live", help="monitor live UDP telemetry; print state changes, send STATUSTEXT")
+    live = sub.add_parser("live", help="monitor live UDP telemetry; print state changes, send compact results "
+                          "down the link (STATUSTEXT on changes, a periodic DEBUG_VECT ISOHLTH)")
     common(live)
     live.add_argument("--udp", default="127.0.0.1:14550", metavar="HOST:PORT", help="address to bind")
-    live.add_argument("--reply-to", metavar="HOST:PORT", help="STATUSTEXT destination (default: the sender)")
+    live.add_argument("--reply-to", metavar="HOST:PORT", help="UDP destination of what is sent down the link "
+                      "(default: the sender of the telemetry)")
+    live.add_argument("--downlink", metavar="TARGET", help="udp:HOST:PORT (as --reply-to) or serial:DEVICE[:BAUD] "
+                      "(a telemetry radio, default 57600 baud) for what is sent down the link")
+    live.add_argument("--downlink-period", type=float, metavar="S", help="period of the DEBUG_VECT ISOHLTH "
+                      "message (0.5-60 s; default: the flight file's [live] downlink_period_s, 1 s)")
+    live.add_argument("--statustext-interval", type=float, metavar="S", help="at most one STATUSTEXT per S seconds "
+                      "(1-600 s; default: [live] statustext_interval_s, 2 s); changes in between are held")
+    live.add_argument("--imu-rate", type=float, metavar="HZ", help="IMU rate the telemetry carries (overrides the "
+                      "flight file's [telemetry] rate_hz, e.g. 50 or 100 for a radio link; 0: not stated)")
     live.add_argument("--duration", type=float, metavar="S", help="stop after S seconds")
     live.add_argument("--idle-timeout", type=float, metavar="S", help="stop after S seconds without data")
     live.add_argument("--window", type=float, default=12.0, metavar="S", help="trailing analysis window (s)")
@@ -212,11 +222,19 @@ def cmd_fleet(args: argparse.Namespace) -> int:
 
 def cmd_live(args: argparse.Namespace) -> int:
     """``isobench health live``."""
+    from ident.errors import InputError
     from procedures.exposure import exposure_warning
+    from procedures.flight_downlink import check_settings
     from procedures.flight_file import load_flight
-    from procedures.flight_live import live_monitor
+    from procedures.flight_live import downlink_settings, live_monitor
 
     flight = load_flight(args.flight)
+    if args.imu_rate is not None:
+        if args.imu_rate != 0 and not 10.0 <= args.imu_rate <= 2000.0:
+            raise InputError(f"--imu-rate {args.imu_rate:g}: expected 10 to 2000 Hz (or 0: not stated)")
+        flight = dataclasses.replace(flight, expected_rate_hz=args.imu_rate or None)
+    settings = downlink_settings(flight, args.downlink_period, args.statustext_interval)
+    check_settings(settings, flight.selection.signing is not None)  # bad options refused before binding
 
     def ready(addr: tuple[str, int]) -> None:
         print(f"isobench: listening on {addr[0]}:{addr[1]}", file=sys.stderr, flush=True)
@@ -230,13 +248,19 @@ def cmd_live(args: argparse.Namespace) -> int:
     previous = signal.signal(signal.SIGTERM, stop)
     try:  # SIGINT / SIGTERM end the session; live_monitor then returns what it saw
         summary = live_monitor(args.udp, flight, duration_s=args.duration, idle_timeout_s=args.idle_timeout,
-                               window_s=args.window, reply_to=args.reply_to, ready=ready)
+                               window_s=args.window, reply_to=args.reply_to, ready=ready, downlink=settings,
+                               downlink_to=args.downlink)
     finally:
         signal.signal(signal.SIGTERM, previous)
+    d = summary.downlink or {}
+    if d:
+        print(f"isobench: downlink {d['target']}: {d['bytes']} bytes of MAVLink in {d['duration_s']:.1f} s = "
+              f"{d['bit_rate_bps']:.0f} bit/s (worst case {d['bound_bps']:.0f} bit/s)", file=sys.stderr, flush=True)
     print(json.dumps({"final": summary.final, "frames": summary.frames, "crc_failures": summary.crc_failures,
                       "foreign_system": summary.foreign_system, "samples": summary.samples,
                       "signing": summary.signing, "interrupted": summary.interrupted,
-                      "data_quality": None if summary.quality is None else summary.quality.to_json()}), flush=True)
+                      "data_quality": None if summary.quality is None else summary.quality.to_json(),
+                      "downlink": summary.downlink}), flush=True)
     return _code([{"final": summary.final}])
 
 

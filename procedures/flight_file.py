@@ -59,7 +59,14 @@ class FlightConfig:
     health : HealthConfig
     tracks : TrackSettings
     severity : int
-        MAV_SEVERITY of the STATUSTEXT sent in live mode.
+        MAV_SEVERITY of the STATUSTEXT sent in live mode for a degraded (or degrading) leg
+        (``[live] statustext_severity``, default 4 = WARNING).
+    severity_broken, severity_intact : int
+        The same for a broken leg (``statustext_severity_broken``, default 2 = CRITICAL) and for a return to
+        intact (``statustext_severity_intact``, default 6 = INFO).
+    downlink_period_s, statustext_interval_s : float
+        Period of the live monitor's DEBUG_VECT ``ISOHLTH`` and shortest time between its STATUSTEXTs
+        (``[live] downlink_period_s``, ``statustext_interval_s``; s; :mod:`procedures.flight_downlink`).
     expected_rate_hz : float or None
         The IMU rate the telemetry should carry (``[telemetry] rate_hz``, Hz); None: not stated (the data-quality
         verdict then skips its rate-drift check, :mod:`procedures.flight_quality`).
@@ -75,6 +82,10 @@ class FlightConfig:
     health: HealthConfig
     tracks: TrackSettings
     severity: int = 4
+    severity_broken: int = 2
+    severity_intact: int = 6
+    downlink_period_s: float = 1.0
+    statustext_interval_s: float = 2.0
     expected_rate_hz: float | None = None
     onboard: OnboardSelection = field(default_factory=OnboardSelection)
 
@@ -202,11 +213,17 @@ def load_flight(path: str | Path | None = None) -> FlightConfig:
                                                                                                positive=True),
                            band_hz=_band(tr, "band_hz", (3.0, 35.0)))
     live = root.table("live", {})
+    live.reject_unknown(("statustext_severity", "statustext_severity_broken", "statustext_severity_intact",
+                         "downlink_period_s", "statustext_interval_s"))
     return FlightConfig(source=str(p), spec=spec, formulation=formulation,
                         selection=TelemetrySelection(system_id=tel.integer("system_id", 1, minimum=0),
                                                      message=message, streams=streams,
                                                      signing=signing_from_flight(root, p.parent)),
                         geometry=geometry, health=health, tracks=tracks,
-                        severity=live.integer("statustext_severity", 4, minimum=0),
+                        severity=live.integer("statustext_severity", 4, minimum=0, maximum=7),
+                        severity_broken=live.integer("statustext_severity_broken", 2, minimum=0, maximum=7),
+                        severity_intact=live.integer("statustext_severity_intact", 6, minimum=0, maximum=7),
+                        downlink_period_s=live.number("downlink_period_s", 1.0, positive=True),
+                        statustext_interval_s=live.number("statustext_interval_s", 2.0, positive=True),
                         expected_rate_hz=tel.number("rate_hz", 0.0, minimum=0.0, maximum=1e6) or None,
                         onboard=onboard_sel)

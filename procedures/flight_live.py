@@ -1,4 +1,8 @@
-"""Live health monitoring of UDP MAVLink telemetry: state changes printed and sent back as STATUSTEXT."""
+"""Live health monitoring of UDP MAVLink telemetry: state changes printed, compact results sent down the link.
+
+What is sent and when (STATUSTEXT on each state change, rate-limited; a periodic DEBUG_VECT ``ISOHLTH``):
+:mod:`procedures.flight_downlink`.
+"""
 
 from __future__ import annotations
 
@@ -12,10 +16,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from drivers.mavlink import UdpTelemetry
+from drivers.mavlink.downlink import MavlinkSender, SerialPort, parse_downlink
 from ident.errors import InputError
 from ident.health.diagnosis import HealthMonitor
 from ident.health.motion import align_imus, motion_channels
 from ident.model.formulation import system_matrices
+from procedures.flight_downlink import DownlinkReporter, DownlinkSettings, check_settings
 from procedures.flight_file import ROLES, FlightConfig, analysis_band, load_flight
 from procedures.flight_quality import DataQuality, StreamFigures, assess
 from procedures.flight_replay import bank_for
@@ -51,6 +57,8 @@ class LiveSummary:
 
     ``final`` is ``{"state": "unknown", "leg": None}`` when nothing was decided or when ``quality`` says
     the data are insufficient; ``interrupted`` is True when SIGINT (or SIGTERM, see ``health live``) ended it.
+    ``downlink`` is what was sent down the link (:meth:`procedures.flight_downlink.DownlinkReporter.summary`:
+    frames per message, MAVLink bytes, the bit rate they make over the session, the worst-case bound).
     """
 
     events: list[dict[str, object]]
@@ -62,13 +70,24 @@ class LiveSummary:
     signing: dict[str, int] | None = None
     quality: DataQuality | None = None
     interrupted: bool = False
+    downlink: dict[str, object] | None = None
+
+
+def downlink_settings(flight: FlightConfig, period_s: float | None = None,
+                      statustext_interval_s: float | None = None) -> DownlinkSettings:
+    """The downlink settings of ``flight``'s ``[live]`` table, with the command line's overrides."""
+    return DownlinkSettings(period_s=flight.downlink_period_s if period_s is None else period_s,
+                            statustext_interval_s=flight.statustext_interval_s if statustext_interval_s is None
+                            else statustext_interval_s, severity_broken=flight.severity_broken,
+                            severity_degraded=flight.severity, severity_intact=flight.severity_intact)
 
 
 def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: float | None = None,
                  idle_timeout_s: float | None = None, window_s: float = 12.0, update_s: float = 1.0,
                  reply_to: str | None = None, emit: Callable[[dict[str, object]], None] | None = None,
-                 ready: Callable[[tuple[str, int]], None] | None = None) -> LiveSummary:
-    """Monitor live telemetry on UDP ``address``; print state changes and send a STATUSTEXT for each.
+                 ready: Callable[[tuple[str, int]], None] | None = None,
+                 downlink: DownlinkSettings | None = None, downlink_to: str | None = None) -> LiveSummary:
+    """Monitor live telemetry on UDP ``address``; print state changes and send compact results down the link.
 
     The diagnosis runs every ``update_s`` of new data on the trailing ``window_s`` of samples; evidence
     accumulates block by block across updates (:class:`ident.health.diagnosis.HealthMonitor`).
@@ -81,12 +100,30 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
         Stop after this long (wall clock); None runs until interrupted or idle.
     idle_timeout_s
         Stop when nothing arrived for this long (once something has arrived).
+    reply_to
+        ``host:port`` the UDP downlink goes to (default: the last sender of a datagram).
     emit
         Called with each event's JSON (default: print one JSON line to stdout).
     ready
         Called with the bound address once listening.
+    downlink
+        Period and rate limit of what is sent (default: the flight file's ``[live]`` table); validated, with
+        a worst-case bit rate under 1000 bit/s (:func:`procedures.flight_downlink.check_settings`).
+    downlink_to
+        ``udp:HOST:PORT`` (same as ``reply_to``) or ``serial:DEVICE[:BAUD]`` (a telemetry radio); default:
+        back over the UDP socket.
     """
     fl = flight or load_flight()
+    settings = downlink or downlink_settings(fl)
+    signing_key = fl.selection.signing
+    bound = check_settings(settings, signing_key is not None)
+    target = parse_downlink(downlink_to) if downlink_to else None
+    if target is not None and target.kind == "udp":
+        if reply_to:
+            raise InputError("--downlink and --reply-to: give one destination")
+        reply_to = f"{target.host}:{target.port}"
+    serial = SerialPort(target.device, target.baud) if target is not None and target.kind == "serial" else None
+    where = target.describe() if target is not None else (f"udp:{reply_to}" if reply_to else "udp: the sender")
     say = emit or (lambda ev: print(json.dumps(ev), flush=True))
     buffers = {r: _Buffer() for r in ROLES}
     offsets: dict[str, float] = {}
@@ -102,12 +139,24 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
     start = time.monotonic()
     last_data = start
     next_update = -np.inf
-    with UdpTelemetry(address, fl.selection, reply_to=reply_to) as link:
+    try:
+        link = UdpTelemetry(address, fl.selection, reply_to=reply_to)
+    except BaseException:
+        if serial is not None:
+            serial.close()
+        raise
+    sender = MavlinkSender(serial if serial is not None else link, system_id=fl.selection.system_id,
+                           component_id=191, signing=signing_key)
+    reporter = DownlinkReporter(sender, settings, start, warn=lambda text: print(text, file=sys.stderr))
+    current: dict[str, object] | None = None
+    newest_data: float | None = None
+    with link:
         if ready:
             ready(link.address)
         try:
             while True:
                 now = time.monotonic()
+                reporter.tick(now, current, newest_data)
                 if duration_s is not None and now - start >= duration_s:
                     break
                 if idle_timeout_s is not None and frames and now - last_data >= idle_timeout_s:
@@ -135,6 +184,7 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
                 newest = min(buffers[r].last for r in ROLES)
                 if not np.isfinite(newest) or newest < next_update:
                     continue
+                newest_data = newest
                 next_update = newest + update_s
                 tb, ab, gb = buffers["base"].window(newest - window_s)
                 tp, ap, gp = buffers["payload"].window(newest - window_s)
@@ -153,14 +203,17 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
                     item = ev.to_json()
                     events.append(item)
                     say(item)
-                    what = "intact" if ev.state == "intact" else (
-                        f"leg {ev.leg} {'broken' if ev.state == 'leg_broken' else 'degraded'}")
-                    try:
-                        link.send_statustext(f"isobench: {what} p={ev.probability:.2f}", fl.severity)
-                    except Exception as exc:  # noqa: BLE001 - a lost STATUSTEXT must not stop monitoring
-                        print(f"isobench: warning: STATUSTEXT not sent ({exc})", file=sys.stderr)
+                    reporter.state_changed(item, time.monotonic())
+                if monitor.best is not None:
+                    h = monitor.best
+                    current = {"state": h.state, "leg": h.leg,
+                               "probability": float(monitor.posterior[-1][monitor.best_index])}
         except KeyboardInterrupt:
             interrupted = True
+        finally:
+            if serial is not None:
+                serial.close()
+    sent = reporter.summary(time.monotonic(), where, bound)
     figs = {r: StreamFigures(samples=samples[r], span_s=max(span[r][1] - span[r][0], 0.0),
                              rate_hz=float(np.median(rates[r])) if rates[r] else float("nan"), lost_in_gaps=0)
             for r in ROLES if samples[r]}
@@ -171,4 +224,5 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
         h = monitor.best
         final = {"state": h.state, "leg": h.leg}
     return LiveSummary(events=events, frames=frames, crc_failures=crc, foreign_system=foreign, samples=samples,
-                       final=final, signing=sig, quality=quality, interrupted=interrupted)
+                       final=final, signing=sig, quality=quality, interrupted=interrupted,
+                       downlink=sent)

@@ -59,7 +59,7 @@ class UdpTelemetry:
     selection
         Streams to decode.
     reply_to
-        ``host:port`` for STATUSTEXT; default: the last sender of a datagram.
+        ``host:port`` for what is sent back (STATUSTEXT, the downlink); default: the last sender of a datagram.
     system_id, component_id
         Source of the messages this endpoint sends.
     """
@@ -145,17 +145,28 @@ class UdpTelemetry:
                 self._last_t[role] = float(s.time_s[keep][-1])
         return LiveBatch(streams=streams, counts=log.counts, late=late)
 
-    def send_statustext(self, text: str, severity: int = 4) -> bytes:
-        """Send a STATUSTEXT (``severity``: MAV_SEVERITY, 4 = WARNING) to the reply address.
+    def send_frame(self, frame: bytes) -> int:
+        """Send an already packed frame to the reply address (default: the last sender); returns its length.
 
-        Returns the frame sent; raises :class:`TelemetryError` when no destination is known yet.
+        Raises :class:`TelemetryError` when no destination is known yet or the socket refuses.
         """
         dest = self._reply or self._sender
         if dest is None:
-            raise TelemetryError("udp: no destination for STATUSTEXT yet (nothing received, no reply_to)")
+            raise TelemetryError("udp: no destination yet (nothing received, no reply address)")
+        try:
+            return int(self._sock.sendto(frame, dest))
+        except OSError as exc:
+            raise TelemetryError(f"udp {dest[0]}:{dest[1]}: send failed ({exc.strerror})") from None
+
+    def send_statustext(self, text: str, severity: int = 4) -> bytes:
+        """Send an unsigned STATUSTEXT (``severity``: MAV_SEVERITY, 4 = WARNING) to the reply address.
+
+        Returns the frame sent; raises :class:`TelemetryError` when no destination is known yet.
+        (``health live`` sends through :class:`drivers.mavlink.downlink.MavlinkSender`, which signs.)
+        """
         msg = self._mav.statustext_encode(severity, text.encode("utf-8")[:50])
         frame: bytes = msg.pack(self._mav)
-        self._sock.sendto(frame, dest)
+        self.send_frame(frame)
         return frame
 
     def close(self) -> None:
