@@ -34,6 +34,8 @@ DEBUG_VECT frame / period)``; :func:`check_settings` refuses settings whose boun
 from __future__ import annotations
 
 import math
+import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -237,3 +239,42 @@ class DownlinkReporter:
                 "bytes": c.total_bytes, "duration_s": round(duration, 3),
                 "bit_rate_bps": round(8.0 * c.total_bytes / duration, 1), "bound_bps": round(bound_bps, 1),
                 "state_changes": self.changes, "statustext_held": self.held, "failures": c.failures}
+
+
+class ReporterThread(threading.Thread):
+    """Runs a :class:`DownlinkReporter` on its own thread, so the periodic message keeps its period while the
+    monitor's thread analyses (a hypothesis bank built, a window filtered).
+
+    The monitor calls :meth:`update` after each analysis and :meth:`state_changed` for each event; the thread
+    ticks the reporter every ``tick_s`` on the monotonic clock.  :meth:`stop` ends the thread after a last tick.
+    """
+
+    def __init__(self, reporter: DownlinkReporter, tick_s: float = 0.01) -> None:
+        super().__init__(name="isobench-downlink", daemon=True)
+        self.reporter = reporter
+        self.tick_s = tick_s
+        self._lock = threading.Lock()
+        self._halt = threading.Event()
+        self._current: dict[str, Any] | None = None
+        self._data_time: float | None = None
+
+    def update(self, current: dict[str, Any] | None, data_time_s: float | None) -> None:
+        """The most probable hypothesis now and the data time of the newest sample analysed (s)."""
+        with self._lock:
+            self._current, self._data_time = current, data_time_s
+
+    def state_changed(self, event: dict[str, Any]) -> None:
+        """A state change (an event's JSON), passed to the reporter at once."""
+        with self._lock:
+            self.reporter.state_changed(event, time.monotonic())
+
+    def run(self) -> None:
+        while not self._halt.wait(self.tick_s):
+            with self._lock:
+                self.reporter.tick(time.monotonic(), self._current, self._data_time)
+
+    def stop(self) -> None:
+        """End the thread (idempotent; also when it never started)."""
+        self._halt.set()
+        if self.is_alive():
+            self.join()

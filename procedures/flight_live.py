@@ -21,7 +21,7 @@ from ident.errors import InputError
 from ident.health.diagnosis import HealthMonitor
 from ident.health.motion import align_imus, motion_channels
 from ident.model.formulation import system_matrices
-from procedures.flight_downlink import DownlinkReporter, DownlinkSettings, check_settings
+from procedures.flight_downlink import DownlinkReporter, DownlinkSettings, ReporterThread, check_settings
 from procedures.flight_file import ROLES, FlightConfig, analysis_band, load_flight
 from procedures.flight_quality import DataQuality, StreamFigures, assess
 from procedures.flight_replay import bank_for
@@ -148,15 +148,14 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
     sender = MavlinkSender(serial if serial is not None else link, system_id=fl.selection.system_id,
                            component_id=191, signing=signing_key)
     reporter = DownlinkReporter(sender, settings, start, warn=lambda text: print(text, file=sys.stderr))
-    current: dict[str, object] | None = None
-    newest_data: float | None = None
+    downlink_thread = ReporterThread(reporter)
     with link:
         if ready:
             ready(link.address)
         try:
+            downlink_thread.start()
             while True:
                 now = time.monotonic()
-                reporter.tick(now, current, newest_data)
                 if duration_s is not None and now - start >= duration_s:
                     break
                 if idle_timeout_s is not None and frames and now - last_data >= idle_timeout_s:
@@ -184,7 +183,6 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
                 newest = min(buffers[r].last for r in ROLES)
                 if not np.isfinite(newest) or newest < next_update:
                     continue
-                newest_data = newest
                 next_update = newest + update_s
                 tb, ab, gb = buffers["base"].window(newest - window_s)
                 tp, ap, gp = buffers["payload"].window(newest - window_s)
@@ -203,14 +201,16 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
                     item = ev.to_json()
                     events.append(item)
                     say(item)
-                    reporter.state_changed(item, time.monotonic())
+                    downlink_thread.state_changed(item)
                 if monitor.best is not None:
                     h = monitor.best
-                    current = {"state": h.state, "leg": h.leg,
-                               "probability": float(monitor.posterior[-1][monitor.best_index])}
+                    downlink_thread.update({"state": h.state, "leg": h.leg,
+                                            "probability": float(monitor.posterior[-1][monitor.best_index])},
+                                           float(aligned.time_s[-1]))
         except KeyboardInterrupt:
             interrupted = True
         finally:
+            downlink_thread.stop()
             if serial is not None:
                 serial.close()
     sent = reporter.summary(time.monotonic(), where, bound)

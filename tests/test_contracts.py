@@ -81,3 +81,11 @@ def test_record_info_json_keys(tmp_path: Path, capsys: pytest.CaptureFixture[str
         keys |= LOST_RANGE_KEYS
     assert keys == documented_keys("### `isobench record info RUN.mcap --json`")
     assert set(out["excitation"]) == documented_keys("### Excitation metadata")
+
+
+def test_live_downlink_keys(capsys: pytest.CaptureFixture[str]) -> None:
+    code = main(["health", "live", "--udp", "127.0.0.1:0", "--duration", "0.3"])
+    out = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert code == 3
+    assert json_keys(out["downlink"], frozenset({"frames"})) == documented_keys("#### `downlink` (live)") - \
+        {"STATUSTEXT", "DEBUG_VECT"}
