@@ -122,7 +122,7 @@ def study(n_cases: int) -> dict[int, list[dict[str, Any]]]:
                 from procedures.flight_file import load_flight
 
                 fl = dataclasses.replace(load_flight(), expected_rate_hz=float(rate))
-                rep = replay_file(path, fl)
+                rep = replay_file(path, fl, with_tracks=False).to_json()
                 row = {"leg": leg, "replay_delay_s": _first(list(rep["events"]), leg),
                        "replay_ok": rep["final"]["state"] == "leg_broken" and rep["final"]["leg"] == leg}
                 row.update(live_case(path, rate, leg))

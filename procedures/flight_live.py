@@ -158,11 +158,11 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
                 now = time.monotonic()
                 if duration_s is not None and now - start >= duration_s:
                     break
-                if idle_timeout_s is not None and frames and now - last_data >= idle_timeout_s:
-                    break
                 batch = link.poll(timeout_s=0.05)
                 if batch.counts.frames:
                     last_data = time.monotonic()
+                elif idle_timeout_s is not None and frames and time.monotonic() - last_data >= idle_timeout_s:
+                    break  # idle only when a poll found nothing (an analysis longer than the timeout is not idle)
                 frames += batch.counts.frames
                 crc += batch.counts.crc_failures
                 foreign += batch.counts.foreign_system
