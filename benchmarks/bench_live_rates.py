@@ -8,12 +8,11 @@ seed; the tlog with the telemetry link's losses and latency), then
   the time of the first event naming leg L broken, less 10 s (the end of the 0.25 s evidence block where
   the posterior changed);
 * **live**: the tlog's frames sent over UDP to :func:`procedures.flight_live.live_monitor` at
-  :data:`SPEED` × real time (the flight file's ``rate_hz`` set to R).  Two delays: the event's block time
+  :data:`SPEED` × real time (``ISOBENCH_LIVE_SPEED``, default 1; the flight file's ``rate_hz`` set to R).  Two delays: the event's block time
   less 10 s (as the replay), and the *report* delay — the flight time whose frames had been sent when
   the monitor emitted the event (and its STATUSTEXT), less 10 s.  The monitor analyses every 1 s of new
-  data on a 12 s trailing window, so the report comes up to 1 s of data after the block; feeding at
-  :data:`SPEED` × real time counts the analysis time :data:`SPEED` times over, so the report delay is an
-  upper bound of the real-time one.
+  data on a 12 s trailing window, so the report comes up to 1 s of data after the block, plus the
+  analysis time (feeding faster than real time counts it :data:`SPEED` times over).
 
 The results carry no target ratio (the issue asks for the figures to be stated); the baseline of each
 delay figure is the 5 s the issue sets at 200 Hz.
@@ -38,7 +37,7 @@ from benchmarks.framework import BenchmarkResult
 RATES = (200, 100, 50)
 FLIGHT_S = 30.0
 FAULT_S = 10.0
-SPEED = 2.0
+SPEED = float(os.environ.get("ISOBENCH_LIVE_SPEED", "1.0"))  # feeding speed (× real time) of the live sessions
 
 
 def cases() -> int:
@@ -83,10 +82,13 @@ def live_case(path: Path, rate: int, leg: int) -> dict[str, Any]:
     ready = threading.Event()
     out: dict[str, Any] = {}
 
+    def on_ready(address: tuple[str, int]) -> None:
+        bound.append(address)
+        ready.set()
+
     def serve() -> None:
         out["summary"] = live_monitor("127.0.0.1:0", flight, duration_s=FLIGHT_S / SPEED + 30, idle_timeout_s=1.5,
-                                      emit=lambda ev: reported.append((ev, sent_upto[0])),
-                                      ready=lambda a: (bound.append(a), ready.set()))
+                                      emit=lambda ev: reported.append((ev, sent_upto[0])), ready=on_ready)
 
     th = threading.Thread(target=serve, daemon=True)
     th.start()

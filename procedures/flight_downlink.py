@@ -122,7 +122,7 @@ def state_code(state: str | None, leg: int | None) -> float:
 def status_text(event: dict[str, Any]) -> str:
     """The STATUSTEXT of an event's JSON (at most 50 characters)."""
     state = str(event["state"])
-    p = float(event["probability"])  # type: ignore[arg-type]
+    p = float(event["probability"])
     if state == "intact":
         text = f"isobench: isolator intact p={p:.2f}"
     else:

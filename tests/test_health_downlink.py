@@ -17,6 +17,7 @@ import threading
 import time
 import tty
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -46,7 +47,7 @@ def _ground_parser(secret: bytes | None = None) -> mav2.MAVLink:
     return parser
 
 
-def _decode(parser: mav2.MAVLink, data: bytes) -> list[object]:
+def _decode(parser: mav2.MAVLink, data: bytes) -> list[Any]:
     out = []
     for byte in data:  # byte by byte, as from a serial line
         m = parser.parse_char(bytes([byte]))
@@ -147,24 +148,24 @@ def test_worst_case_flapping_over_udp_stays_under_1_kbit_and_ends_on_the_current
         pass
     ground.close()
     msgs = _decode(_ground_parser(SECRET), bytes(received))
-    kinds = [m.get_type() for m in msgs]  # type: ignore[attr-defined]
+    kinds = [m.get_type() for m in msgs]
     assert set(kinds) == {"STATUSTEXT", "DEBUG_VECT"}  # every frame correctly signed (no BAD_DATA)
-    texts = [m for m in msgs if m.get_type() == "STATUSTEXT"]  # type: ignore[attr-defined]
-    vects = [m for m in msgs if m.get_type() == "DEBUG_VECT"]  # type: ignore[attr-defined]
+    texts = [m for m in msgs if m.get_type() == "STATUSTEXT"]
+    vects = [m for m in msgs if m.get_type() == "DEBUG_VECT"]
     assert len(received) == summary["bytes"]
     assert 8 * len(received) / duration < 1000
     assert len(texts) <= 1 + duration / settings.statustext_interval_s
     assert abs(len(vects) - (duration / settings.period_s + 1)) <= 1
     assert summary["state_changes"] == sum(1 for i in range(0, int(round(duration / step)) + 1, 5)
                                            if i * step < duration - 5.0)
-    final_text = texts[-1].text  # type: ignore[attr-defined]
+    final_text = texts[-1].text
     assert f"leg {last[1]} " in final_text if last[1] else "intact" in final_text
-    assert vects[-1].x == pytest.approx(state_code(*last)) and vects[-1].name == "ISOHLTH"  # type: ignore[attr-defined]
-    sev = {t.text.split(": ", 1)[1].split(" p=")[0]: t.severity for t in texts}  # type: ignore[attr-defined]
+    assert vects[-1].x == pytest.approx(state_code(*last)) and vects[-1].name == "ISOHLTH"
+    sev = {t.text.split(": ", 1)[1].split(" p=")[0]: t.severity for t in texts}
     assert sev.get("leg 3 broken") == 2 and sev.get("leg 5 degraded") == 4 and sev.get("isolator intact") == 6
     # the same bytes under another key are refused by pymavlink
     wrong = _decode(_ground_parser(bytes(32)), bytes(received))
-    assert not [m for m in wrong if m.get_type() in ("STATUSTEXT", "DEBUG_VECT")]  # type: ignore[attr-defined]
+    assert not [m for m in wrong if m.get_type() in ("STATUSTEXT", "DEBUG_VECT")]
 
 
 def test_downlink_over_a_serial_port() -> None:
@@ -189,12 +190,12 @@ def test_downlink_over_a_serial_port() -> None:
         os.close(slave)
     msgs = _decode(_ground_parser(SECRET), data)
     assert len(data) == sent
-    assert [m.get_type() for m in msgs] == ["DEBUG_VECT", "STATUSTEXT", "DEBUG_VECT"]  # type: ignore[attr-defined]
+    assert [m.get_type() for m in msgs] == ["DEBUG_VECT", "STATUSTEXT", "DEBUG_VECT"]
     first, text, second = msgs
-    assert first.x == -1 and math.isnan(first.y)  # type: ignore[attr-defined]
-    assert text.text == "isobench: leg 4 broken p=0.99" and text.severity == 2  # type: ignore[attr-defined]
-    assert second.x == 104 and second.y == pytest.approx(0.99) and second.time_usec == 9_750_000  # type: ignore[attr-defined]
-    assert all(m.get_srcSystem() == 1 and m.get_srcComponent() == 191 for m in msgs)  # type: ignore[attr-defined]
+    assert first.x == -1 and math.isnan(first.y)
+    assert text.text == "isobench: leg 4 broken p=0.99" and text.severity == 2
+    assert second.x == 104 and second.y == pytest.approx(0.99) and second.time_usec == 9_750_000
+    assert all(m.get_srcSystem() == 1 and m.get_srcComponent() == 191 for m in msgs)
 
 
 # ------------------------------------------------------------------------------------ live sessions
@@ -287,15 +288,15 @@ def test_live_200_hz_downlink_over_udp_in_real_time(flights: dict[int, Path]) ->
     assert summary["final"] == {"state": "leg_broken", "leg": 3}
     parser = _ground_parser()
     timed = [(t, m) for t, pkt in ground.got for m in _decode(parser, pkt)]
-    assert {m.get_type() for _, m in timed} == {"STATUSTEXT", "DEBUG_VECT"}  # type: ignore[attr-defined]
-    texts = [(t, m) for t, m in timed if m.get_type() == "STATUSTEXT"]  # type: ignore[attr-defined]
-    assert len(texts) == len(events) and "leg 3 broken" in texts[0][1].text  # type: ignore[attr-defined]
-    assert texts[0][1].severity == 2  # type: ignore[attr-defined]
-    vect_t = np.array([t for t, m in timed if m.get_type() == "DEBUG_VECT"])  # type: ignore[attr-defined]
+    assert {m.get_type() for _, m in timed} == {"STATUSTEXT", "DEBUG_VECT"}
+    texts = [(t, m) for t, m in timed if m.get_type() == "STATUSTEXT"]
+    assert len(texts) == len(events) and "leg 3 broken" in texts[0][1].text
+    assert texts[0][1].severity == 2
+    vect_t = np.array([t for t, m in timed if m.get_type() == "DEBUG_VECT"])
     steps = np.diff(vect_t)
     assert abs(np.median(steps) - 1.0) < 0.05 and steps.max() < 1.6  # one a second, even while analysing
     assert len(vect_t) >= session - 2
-    codes = [m.x for _, m in timed if m.get_type() == "DEBUG_VECT"]  # type: ignore[attr-defined]
+    codes = [m.x for _, m in timed if m.get_type() == "DEBUG_VECT"]
     assert codes[0] == -1 and codes[-1] == 103 and 0 in codes  # unknown, then intact, then leg 3 broken
     nbytes = sum(len(p) for _, p in ground.got)
     duration = ground.got[-1][0] - ground.got[0][0]
@@ -316,5 +317,5 @@ def test_live_at_lower_rates_names_the_broken_leg(flights: dict[int, Path], rate
     q = summary["data_quality"]
     assert isinstance(q, dict) and q["verdict"] == "sufficient" and q["expected_rate_hz"] == rate
     texts = [m.text for _, p in ground.got for m in _decode(_ground_parser(), p)
-             if m.get_type() == "STATUSTEXT"]  # type: ignore[attr-defined]
+             if m.get_type() == "STATUSTEXT"]
     assert texts and "leg 3 broken" in texts[0]

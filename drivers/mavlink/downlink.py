@@ -75,7 +75,8 @@ def parse_downlink(text: str) -> DownlinkTarget:
         if not sep or not baud.isdigit():
             device, baud = rest, str(DEFAULT_BAUD)
         if not device:
-            raise TelemetryConfigError(f"downlink {text!r}: expected serial:DEVICE[:BAUD], e.g. serial:/dev/ttyUSB0:57600")
+            raise TelemetryConfigError(f"downlink {text!r}: expected serial:DEVICE[:BAUD], "
+                                       "e.g. serial:/dev/ttyUSB0:57600")
         if int(baud) not in BAUD_RATES:
             raise TelemetryConfigError(f"downlink {text!r}: baud {baud} not one of "
                                        f"{', '.join(str(b) for b in BAUD_RATES)}")
