@@ -319,3 +319,31 @@ def test_live_at_lower_rates_names_the_broken_leg(flights: dict[int, Path], rate
     texts = [m.text for _, p in ground.got for m in _decode(_ground_parser(), p)
              if m.get_type() == "STATUSTEXT"]
     assert texts and "leg 3 broken" in texts[0]
+
+
+def test_a_signed_link_gets_a_signed_downlink(capsys: pytest.CaptureFixture[str], tmp_path: Path,
+                                              monkeypatch: pytest.MonkeyPatch) -> None:
+    """With a ``[signing]`` key the monitor signs what it sends (here before any telemetry: state unknown)."""
+    from procedures.flight_file import default_flight_path
+
+    monkeypatch.setenv("ISOBENCH_TEST_DOWNLINK_KEY", SECRET.hex())
+    text = default_flight_path().read_text().replace(
+        'file = "../isolators/paper.toml"', f'file = "{default_flight_path().parent.parent}/isolators/paper.toml"')
+    flight = tmp_path / "signed.toml"
+    flight.write_text(text + '\n[signing]\nkey_env = "ISOBENCH_TEST_DOWNLINK_KEY"\nlink_id = 9\n')
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as ground:
+        ground.bind(("127.0.0.1", 0))
+        code = main(["health", "live", "--flight", str(flight), "--udp", "127.0.0.1:0", "--duration", "2.2",
+                     "--downlink", f"udp:127.0.0.1:{ground.getsockname()[1]}"])
+        ground.settimeout(0.2)
+        data = b""
+        with pytest.raises(TimeoutError):
+            while True:
+                data += ground.recv(65535)
+    summary = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert code == 3 and summary["downlink"]["signed"] is True
+    msgs = _decode(_ground_parser(SECRET), data)
+    assert len(msgs) == summary["downlink"]["frames"]["DEBUG_VECT"] >= 2
+    assert all(m.get_type() == "DEBUG_VECT" and m.x == -1 for m in msgs)
+    assert all(m.get_signed() and m.get_link_id() == 9 for m in msgs)
+    assert not [m for m in _decode(_ground_parser(bytes(32)), data) if m.get_type() == "DEBUG_VECT"]
