@@ -347,3 +347,23 @@ def test_a_signed_link_gets_a_signed_downlink(capsys: pytest.CaptureFixture[str]
     assert all(m.get_type() == "DEBUG_VECT" and m.x == -1 for m in msgs)
     assert all(m.get_signed() and m.get_link_id() == 9 for m in msgs)
     assert not [m for m in _decode(_ground_parser(bytes(32)), data) if m.get_type() == "DEBUG_VECT"]
+
+
+def test_live_table_of_the_flight_file(tmp_path: Path) -> None:
+    from procedures.flight_file import default_flight_path, load_flight
+    from procedures.flight_live import downlink_settings
+
+    text = default_flight_path().read_text().replace(
+        'file = "../isolators/paper.toml"', f'file = "{default_flight_path().parent.parent}/isolators/paper.toml"')
+    path = tmp_path / "f.toml"
+    path.write_text(text.replace("downlink_period_s = 1.0", "downlink_period_s = 5.0"))
+    fl = load_flight(path)
+    s = downlink_settings(fl)
+    assert (s.period_s, s.statustext_interval_s, s.severity_broken, s.severity_degraded, s.severity_intact) == \
+        (5.0, 2.0, 2, 4, 6)
+    assert downlink_settings(fl, period_s=2.0, statustext_interval_s=10.0).statustext_interval_s == 10.0
+    for bad, needle in (("statustext_severity_broken = 2", "statustext_severity_broken = 9"),
+                        ("statustext_interval_s = 2.0", "statustext_intervl_s = 2.0")):
+        path.write_text(text.replace(bad, needle))
+        with pytest.raises(InputError, match=r"live\.statustext_"):
+            load_flight(path)
