@@ -1,18 +1,19 @@
 """Detection delay of a broken leg at 200, 100 and 50 Hz IMU streams, by replay and by ``health live``.
 
-For each rate, ``ISOBENCH_LIVE_RATE_CASES`` seeded cases (6 by default): ``health simulate --duration 30
---imu-rate R --seed k --fault broken-leg:L@10`` (the isolator file's PSD base motion; leg L drawn from the
-seed; the tlog with the telemetry link's losses and latency), then
+For each rate, ``ISOBENCH_LIVE_RATE_CASES`` seeded cases (6 by default; about 35 s of wall time each at
+1×): ``health simulate --duration 30 --imu-rate R --seed k --fault broken-leg:L@10`` (the isolator file's
+PSD base motion; leg L drawn from the seed; the tlog with the telemetry link's losses and latency), then
 
 * **replay**: ``health replay`` of the tlog (:func:`procedures.flight_replay.replay_file`); the delay is
   the time of the first event naming leg L broken, less 10 s (the end of the 0.25 s evidence block where
   the posterior changed);
 * **live**: the tlog's frames sent over UDP to :func:`procedures.flight_live.live_monitor` at
-  :data:`SPEED` × real time (``ISOBENCH_LIVE_SPEED``, default 1; the flight file's ``rate_hz`` set to R).  Two delays: the event's block time
-  less 10 s (as the replay), and the *report* delay — the flight time whose frames had been sent when
-  the monitor emitted the event (and its STATUSTEXT), less 10 s.  The monitor analyses every 1 s of new
-  data on a 12 s trailing window, so the report comes up to 1 s of data after the block, plus the
-  analysis time (feeding faster than real time counts it :data:`SPEED` times over).
+  :data:`SPEED` × real time (``ISOBENCH_LIVE_SPEED``, default 1; the flight file's ``rate_hz`` set to
+  R).  Two delays: the event's block time less 10 s (as the replay), and the *report* delay — the
+  flight time whose frames had been sent when the monitor emitted the event (and its STATUSTEXT), less
+  10 s.  The monitor analyses every 1 s of new data on a 12 s trailing window, so the report comes up
+  to 1 s of data after the block, plus the analysis time (feeding faster than real time counts it
+  :data:`SPEED` times over).
 
 The results carry no target ratio (the issue asks for the figures to be stated); the baseline of each
 delay figure is the 5 s the issue sets at 200 Hz.
