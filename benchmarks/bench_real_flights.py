@@ -9,7 +9,8 @@ and flies it three times:
 * a broken leg (leg drawn from the seed) from t = 8 s: named correctly when the final state is that leg
   broken; the delay is the time of the first event naming it, less 8 s;
 * a leg at 60 % stiffness from t = 8 s: named correctly when the final state is that leg degraded; its
-  estimated fraction is the frequency tracks' smoothed stiffness fraction of that leg at the end;
+  estimated fraction is the final severity's ``stiffness_fraction`` (the likelihood profile of
+  :mod:`ident.health.severity`), and its interval is checked for covering 0.6;
 * intact: a false alarm is any event other than "intact".
 
 The figures are the fractions of correct cases (target ≥ 0.95), the median and largest delays, the
@@ -78,7 +79,7 @@ def fly_case(path: str, rate_hz: float, seed: int) -> dict[str, Any]:
         cfg = FlightSimConfig(duration_s=flight_s, faults=faults, seed=seed, base_imu=imu, payload_imu=imu,
                               clock_ppm=0.0)
         sim = simulate_flight(flight.spec, cfg, base=base)
-        result, tracks = diagnose_arrays(sim, flight, with_tracks=name == "degraded")
+        result, _ = diagnose_arrays(sim, flight)
         fin = result.final
         if name == "broken":
             hit = next((e.t_s for e in result.events if e.state == "leg_broken" and e.leg == leg_b), None)
@@ -86,10 +87,10 @@ def fly_case(path: str, rate_hz: float, seed: int) -> dict[str, Any]:
             out["broken_delay_s"] = None if hit is None else hit - FAULT_S
         elif name == "degraded":
             out["degraded_ok"] = fin.state == "leg_degraded" and fin.leg == leg_d
-            frac = float("nan")
-            if tracks is not None and tracks.leg_fraction_smoothed.size:
-                frac = float(tracks.leg_fraction_smoothed[-1, leg_d - 1])
-            out["fraction"] = frac
+            sev = result.severity
+            ok = sev is not None and sev.leg == leg_d
+            out["fraction"] = sev.fraction if ok and sev is not None else float("nan")
+            out["covered"] = bool(ok and sev is not None and sev.interval[0] <= 0.6 <= sev.interval[1])
         else:
             out["false_alarms"] = sum(1 for e in result.events if e.state != "intact")
             out["intact_s"] = flight_s
@@ -117,6 +118,7 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, float]:
             "delay_max_s": float(delays.max()) if delays.size else float("nan"),
             "degraded_ok": float(np.mean([r["degraded_ok"] for r in rows])),
             "fraction_within_0.1": float(np.mean(np.abs(frac - 0.6) <= 0.1)),
+            "interval_covers": float(np.mean([r["covered"] for r in rows])),
             "fraction_median": float(np.nanmedian(frac)) if np.isfinite(frac).any() else float("nan"),
             "false_alarms": float(sum(r["false_alarms"] for r in rows)),
             "intact_s": float(sum(r["intact_s"] for r in rows))}
@@ -136,7 +138,8 @@ def run() -> list[BenchmarkResult]:
         tag = f"{log} {rate:g} Hz"
         note = (f"{n} seeded cases, {s['intact_s'] / s['cases']:g} s flights, fault at {FAULT_S:g} s; "
                 f"broken-leg delay median {s['delay_median_s']:.2f} s, max {s['delay_max_s']:.2f} s; "
-                f"60 % fraction median {s['fraction_median']:.2f}; study wall {wall:.0f} s")
+                f"60 % fraction median {s['fraction_median']:.2f}, interval covers 0.6 in "
+                f"{s['interval_covers']:.0%}; study wall {wall:.0f} s")
         results += [
             BenchmarkResult(name=f"real flight {tag}: broken leg named", figure=s["broken_ok"], baseline=0.95,
                             unit="fraction", ratio=s["broken_ok"] / 0.95, target_ratio=1.0, higher_is_better=True,
@@ -148,7 +151,7 @@ def run() -> list[BenchmarkResult]:
                             unit="fraction", ratio=s["degraded_ok"] / 0.95, target_ratio=1.0,
                             higher_is_better=True, note=note),
             BenchmarkResult(name=f"real flight {tag}: 60 % fraction within ±0.1", figure=s["fraction_within_0.1"],
-                            baseline=0.95, unit="fraction", ratio=s["fraction_within_0.1"] / 0.95, target_ratio=None,
+                            baseline=0.95, unit="fraction", ratio=s["fraction_within_0.1"] / 0.95, target_ratio=1.0,
                             higher_is_better=True, note=note),
             BenchmarkResult(name=f"real flight {tag}: false alarms (must be 0)", figure=s["false_alarms"],
                             baseline=0.0, unit="alarms", ratio=1.0 if s["false_alarms"] == 0 else 0.0,

@@ -146,7 +146,7 @@ def progress_printer(quiet: bool) -> Callable[[int, int], None] | None:
 def _code(summaries: list[dict[str, Any]]) -> int:
     """1 if any flight ends with a leg fault, else 3 if any is unknown, else 0."""
     states = {s["final"]["state"] for s in summaries}
-    if states & {"leg_broken", "leg_degraded"}:
+    if states & {"leg_broken", "leg_degraded", "leg_degrading"}:
         return EXIT_FAIL
     return EXIT_UNKNOWN if "unknown" in states else EXIT_OK
 

@@ -180,6 +180,9 @@ def load_flight(path: str | Path | None = None) -> FlightConfig:
         raise imu.error("payload", str(exc)) from None
     d = root.table("diagnosis", {})
     frac = d.number("degraded_fraction", 0.5, minimum=0.0, maximum=1.0)
+    frac_ing = d.number("degrading_fraction", 0.85, minimum=0.0, maximum=1.0)
+    if 0 < frac < 1 and 0 < frac_ing < 1 and not frac < frac_ing:
+        raise d.error("degrading_fraction", f"must be above degraded_fraction ({frac:g}), got {frac_ing:g}")
     noise = NoiseModel(input_sigma=d.vector("input_sigma", 6, default=[0.03] * 3 + [0.15] * 3),
                        output_sigma=d.vector("output_sigma", 6, default=[0.03] * 3 + [0.0015] * 3))
     if np.any(noise.input_sigma <= 0) or np.any(noise.output_sigma <= 0):
@@ -193,6 +196,8 @@ def load_flight(path: str | Path | None = None) -> FlightConfig:
         raise d.error("switch_probability", str(exc)) from None
     health = HealthConfig(formulation=check_formulation(formulation),
                           degraded_fraction=frac if 0 < frac < 1 else None,
+                          degrading_fraction=frac_ing if 0 < frac_ing < 1 else None,
+                          min_separation=d.number("min_separation", 2.5, minimum=0.0),
                           block_s=d.number("block_s", 0.25, positive=True), band_hz=_band(d, "band_hz", (2.0, 40.0)),
                           noise=noise, prior=prior, settle_s=d.number("settle_s", 1.0, minimum=0.0),
                           gap_settle_s=d.number("gap_settle_s", 0.05, minimum=0.0),

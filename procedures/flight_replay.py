@@ -20,7 +20,7 @@ import numpy as np
 from drivers.mavlink import ImuStream, TelemetryLog
 from drivers.onboard import read_flight_log
 from ident.errors import InputError
-from ident.health.diagnosis import HealthResult, HypothesisBank, diagnose
+from ident.health.diagnosis import HealthResult, HypothesisBank, diagnose, severity_json
 from ident.health.motion import AlignedImus, MotionChannels, align_imus, motion_channels
 from ident.health.tracks import FrequencyTracks, frequency_tracks
 from ident.model.formulation import system_matrices
@@ -80,12 +80,12 @@ class FlightAnalysis:
         """``{"file", "events", "final", "finding", "duration_s", "counts", "streams", "data_quality"}``."""
         if self.result is None:
             events: list[dict[str, object]] = []
-            final: dict[str, object] = {"state": "unknown", "leg": None}
+            final: dict[str, object] = {"state": "unknown", "leg": None, **severity_json(None)}
         else:
             events = [e.to_json() for e in self.result.events]
             f = self.result.final
             p = float(self.result.posterior[-1].max()) if self.result.posterior.size else 1.0
-            final = {"state": f.state, "leg": f.leg, "probability": round(p, 6)}
+            final = {"state": f.state, "leg": f.leg, "probability": round(p, 6), **severity_json(self.result.severity)}
         streams = {}
         for role, s in self.log.streams.items():
             streams[role] = {"component_id": s.component_id, "imu_id": s.imu_id, "samples": len(s),

@@ -28,7 +28,7 @@ from ident.linalg import FloatArray
 from ident.model.formulation import system_matrices
 from ident.model.isolator import Isolator
 
-State = Literal["intact", "leg_broken", "leg_degraded"]
+State = Literal["intact", "leg_broken", "leg_degraded", "leg_degrading"]
 
 
 @dataclass(frozen=True)
@@ -37,7 +37,9 @@ class Hypothesis:
 
     Attributes
     ----------
-    state : {"intact", "leg_broken", "leg_degraded"}
+    state : {"intact", "leg_broken", "leg_degraded", "leg_degrading"}
+        ``leg_degrading`` is a leg slightly below its nominal stiffness (the degrading-fraction
+        hypotheses, 0.85 by default), ``leg_degraded`` one well below it (0.5 by default).
     leg : int or None
         Leg number (from 1), None when intact.
     fraction : float
@@ -58,14 +60,21 @@ class Hypothesis:
         return f"{self.fraction:.0%} {self.leg}"
 
 
-def hypothesis_set(n_legs: int, degraded_fraction: float | None = 0.5) -> tuple[Hypothesis, ...]:
-    """Intact, each leg broken, and (unless None) each leg degraded to ``degraded_fraction``."""
+def hypothesis_set(n_legs: int, degraded_fraction: float | None = 0.5,
+                   degrading_fraction: float | None = None) -> tuple[Hypothesis, ...]:
+    """Intact, each leg broken, each leg degraded to ``degraded_fraction`` and each leg degrading to
+    ``degrading_fraction`` (either family left out when None)."""
     out = [Hypothesis("intact", None, 1.0)]
     out += [Hypothesis("leg_broken", i, 0.0) for i in range(1, n_legs + 1)]
-    if degraded_fraction is not None:
-        if not 0 < degraded_fraction < 1:
-            raise InputError(f"degraded_fraction: must lie strictly between 0 and 1, got {degraded_fraction}")
-        out += [Hypothesis("leg_degraded", i, degraded_fraction) for i in range(1, n_legs + 1)]
+    for name, frac, state in (("degraded_fraction", degraded_fraction, "leg_degraded"),
+                              ("degrading_fraction", degrading_fraction, "leg_degrading")):
+        if frac is None:
+            continue
+        if not 0 < frac < 1:
+            raise InputError(f"{name}: must lie strictly between 0 and 1, got {frac}")
+        out += [Hypothesis(state, i, frac) for i in range(1, n_legs + 1)]  # type: ignore[arg-type]
+    if degraded_fraction is not None and degrading_fraction is not None and not degraded_fraction < degrading_fraction:
+        raise InputError(f"degrading_fraction {degrading_fraction}: must be above degraded_fraction {degraded_fraction}")
     return tuple(out)
 
 
@@ -211,14 +220,20 @@ def stacked_regressors(u: FloatArray, y: FloatArray) -> FloatArray:
 
 def fast_log_likelihoods(filt: SteadyFilter, u: FloatArray, y: FloatArray,
                          regressors: FloatArray | None = None, dof: float | None = None) -> FloatArray:
-    """:func:`log_likelihoods` of :func:`innovations`, fused for speed (modal form, whitened once).
+    """:func:`log_likelihoods` of :func:`innovations`, fused for speed (:func:`fast_innovations`)."""
+    return log_likelihoods(filt, fast_innovations(filt, u, y, regressors), dof)
+
+
+def fast_innovations(filt: SteadyFilter, u: FloatArray, y: FloatArray,
+                     regressors: FloatArray | None = None) -> FloatArray:
+    """:func:`innovations` in modal form (n, 6): the same values, faster.
 
     The predictor x̂⁻[k+1] = F̃ x̂⁻[k] + [ΦK, B0, B1] [y[k]; u[k]; u[k+1]] is diagonalised
     (F̃ = V Λ V⁻¹); only one mode of each complex-conjugate pair is filtered.
     """
     n = u.shape[0]
     if n < 2:
-        return log_likelihoods(filt, y, dof)
+        return y.copy()
     ftilde = filt.phi @ (np.eye(12) - filt.gain @ filt.h)
     mix = np.hstack([filt.phi @ filt.gain, filt.b0, filt.b1])
     lam, vec = np.linalg.eig(ftilde)
@@ -233,10 +248,9 @@ def fast_log_likelihoods(filt: SteadyFilter, u: FloatArray, y: FloatArray,
     etas[:, 1:] = dr[:m] + 1j * dr[m:]
     for row in range(m):
         etas[row] = lfilter([1.0], [1.0, -lam[keep[row]]], etas[row])
-    linv = np.linalg.inv(filt.s_chol)
-    out_map = linv @ filt.h @ (vec[:, keep] * np.where(pair, 2.0, 1.0)[None, :])  # (6, m) complex
-    white = linv @ y.T - (np.hstack([out_map.real, -out_map.imag]) @ np.vstack([etas.real, etas.imag]))
-    return _loglik_from_squares(np.einsum("ij,ij->j", white, white), filt.log_det_s, dof)
+    out_map = filt.h @ (vec[:, keep] * np.where(pair, 2.0, 1.0)[None, :])  # (6, m) complex
+    pred = np.hstack([out_map.real, -out_map.imag]) @ np.vstack([etas.real, etas.imag])
+    return y - pred.T
 
 
 def reference_innovations(filt: SteadyFilter, u: FloatArray, y: FloatArray) -> FloatArray:

@@ -14,13 +14,15 @@ from ident.health.bank import (
     Hypothesis,
     NoiseModel,
     SteadyFilter,
-    fast_log_likelihoods,
+    fast_innovations,
     hypothesis_set,
+    log_likelihoods,
     stacked_regressors,
     steady_filter,
 )
 from ident.health.motion import MotionChannels
 from ident.health.posterior import SwitchingPrior, forward
+from ident.health.severity import MAX_WINDOW_S, Severity, SeverityGrid, block_profile, change_point, profile_estimate
 from ident.linalg import FloatArray
 from ident.model.isolator import Isolator
 
@@ -45,7 +47,10 @@ class HealthConfig:
     formulation : str
         Model formulation of every hypothesis ("rigid-body" default).
     degraded_fraction : float or None
-        Stiffness fraction of the degraded-leg hypotheses (None: no degraded hypotheses).
+        Stiffness fraction of the degraded-leg hypotheses, state ``leg_degraded`` (None: none).
+    degrading_fraction : float or None
+        Stiffness fraction of the degrading-leg hypotheses, state ``leg_degrading`` (None: none); above
+        ``degraded_fraction``.
     block_s : float
         Length of the evidence blocks (s); probabilities are reported once per block.
     band_hz : (2,) tuple
@@ -59,10 +64,19 @@ class HealthConfig:
     robust_dof : float or None
         Degrees of freedom of the Student-t innovation likelihood (None: Gaussian).  Heavy tails keep the
         transient that a lost sample leaves in every filter from deciding between hypotheses.
+    min_separation : float
+        Excitation gate: a block's evidence for a fault hypothesis counts only when that hypothesis's
+        one-step predictions differ from the intact filter's by at least this much over the block,
+        Σ_k ‖L₀⁻¹ (ŷ_j[k] − ŷ₀[k])‖² (squared whitened prediction difference, S₀ = L₀L₀ᵀ the intact
+        filter's innovation covariance; twice the block log-likelihood ratio one would expect if the
+        hypothesis were true).  Below it the block carries no evidence for that hypothesis against intact
+        (its log-likelihood is set to intact's); a quiet block gated for every hypothesis leaves the
+        state as it was.  0: no gate.
     """
 
     formulation: str = "rigid-body"
     degraded_fraction: float | None = 0.5
+    degrading_fraction: float | None = 0.85
     block_s: float = 0.25
     band_hz: tuple[float, float] = (2.0, 40.0)
     noise: NoiseModel = field(default_factory=default_noise)
@@ -70,6 +84,7 @@ class HealthConfig:
     settle_s: float = 1.0
     gap_settle_s: float = 0.05
     robust_dof: float | None = 4.0
+    min_separation: float = 2.5
 
 
 @dataclass(frozen=True)
@@ -84,17 +99,28 @@ class HealthEvent:
     leg : int or None
     probability : float
         Posterior probability of the new hypothesis then.
+    severity : Severity or None
+        The named leg's estimated stiffness fraction then (None when intact).
     """
 
     t_s: float
     state: str
     leg: int | None
     probability: float
+    severity: Severity | None = None
 
     def to_json(self) -> dict[str, object]:
-        """``{"t_s", "state", "leg", "probability"}``."""
+        """``{"t_s", "state", "leg", "probability", "stiffness_fraction", "stiffness_interval"}``."""
         return {"t_s": round(self.t_s, 4), "state": self.state, "leg": self.leg,
-                "probability": round(self.probability, 6)}
+                "probability": round(self.probability, 6), **severity_json(self.severity)}
+
+
+def severity_json(sev: Severity | None) -> dict[str, object]:
+    """``{"stiffness_fraction": f | None, "stiffness_interval": [lo, hi] | None}`` (3 decimals)."""
+    if sev is None:
+        return {"stiffness_fraction": None, "stiffness_interval": None}
+    return {"stiffness_fraction": round(sev.fraction, 3),
+            "stiffness_interval": [round(sev.interval[0], 3), round(sev.interval[1], 3)]}
 
 
 @dataclass(frozen=True)
@@ -109,8 +135,12 @@ class HealthResult:
     posterior : (b, h) array
         Probability of each hypothesis after each block.
     block_loglik : (b, h) array
-        Each block's (untempered) log-likelihood under each hypothesis.
+        Each block's (untempered) log-likelihood under each hypothesis, after the excitation gate.
     events : tuple of HealthEvent
+    gated : (b, h) bool array
+        Blocks and hypotheses whose evidence the excitation gate removed (column 0, intact, never).
+    severity : Severity or None
+        The final state's leg and estimated stiffness fraction (None when intact).
     """
 
     hypotheses: tuple[Hypothesis, ...]
@@ -118,6 +148,8 @@ class HealthResult:
     posterior: FloatArray
     block_loglik: FloatArray
     events: tuple[HealthEvent, ...]
+    gated: NDArray[np.bool_] = field(default_factory=lambda: np.zeros((0, 0), bool))
+    severity: Severity | None = None
 
     @property
     def final(self) -> Hypothesis:
@@ -145,7 +177,7 @@ class HypothesisBank:
         kept: list[Hypothesis] = []
         filters: list[SteadyFilter] = []
         unstable: list[Hypothesis] = []
-        for h in hypothesis_set(isolator.n_legs, config.degraded_fraction):
+        for h in hypothesis_set(isolator.n_legs, config.degraded_fraction, config.degrading_fraction):
             try:
                 filters.append(steady_filter(isolator, h, config.formulation, dt, config.noise))
             except GeometricallyUnstable:
@@ -157,17 +189,32 @@ class HypothesisBank:
         self.hypotheses: tuple[Hypothesis, ...] = tuple(kept)
         self.filters: tuple[SteadyFilter, ...] = tuple(filters)
         self.unstable: tuple[Hypothesis, ...] = tuple(unstable)
+        broken = {h.leg: f for h, f in zip(kept, filters, strict=True) if h.state == "leg_broken" and h.leg}
+        self.severity = SeverityGrid(isolator, config.formulation, dt, config.noise, filters[0], broken)
 
     def sample_loglik(self, motion: MotionChannels) -> FloatArray:
         """(n, h) log-likelihood of every sample under every hypothesis."""
-        out = np.empty((motion.time_s.size, len(self.filters)))
+        return self.sample_evidence(motion)[0]
+
+    def sample_evidence(self, motion: MotionChannels) -> tuple[FloatArray, FloatArray]:
+        """(n, h) log-likelihood of every sample under every hypothesis, and (n, h) the squared whitened
+        difference ‖L₀⁻¹ (ŷ_j − ŷ₀)‖² between each filter's one-step prediction and the intact filter's."""
+        n = motion.time_s.size
+        ll = np.empty((n, len(self.filters)))
+        sep = np.zeros((n, len(self.filters)))
         u, y = motion.base_input, motion.payload_output
         # small matrices times long sample arrays: BLAS threads cost more than they gain
         with threadpool_limits(limits=1, user_api="blas"):
             reg = stacked_regressors(u, y) if u.shape[0] >= 2 else None
+            e0 = fast_innovations(self.filters[0], u, y, reg)
+            l0 = np.linalg.inv(self.filters[0].s_chol)
             for j, f in enumerate(self.filters):
-                out[:, j] = fast_log_likelihoods(f, u, y, reg, self.config.robust_dof)
-        return out
+                e = e0 if j == 0 else fast_innovations(f, u, y, reg)
+                ll[:, j] = log_likelihoods(f, e, self.config.robust_dof)
+                if j:
+                    d = l0 @ (e0 - e).T
+                    sep[:, j] = np.einsum("ij,ij->j", d, d)
+        return ll, sep
 
 
 def evidence_mask(valid: NDArray[np.bool_], rate_hz: float, settle_s: float,
@@ -196,24 +243,91 @@ def block_sums(loglik: FloatArray, mask: NDArray[np.bool_], per_block: int) -> t
     return ll.reshape(b, per_block, -1).sum(axis=1), used
 
 
+def gate_evidence(blocks: FloatArray, separation: FloatArray, min_separation: float,
+                  ) -> tuple[FloatArray, NDArray[np.bool_]]:
+    """The excitation gate (:class:`HealthConfig` ``min_separation``) on block log-likelihoods.
+
+    Parameters
+    ----------
+    blocks, separation : (b, h) arrays
+        Block log-likelihoods and block sums of the squared whitened prediction differences.
+
+    Returns
+    -------
+    gated_blocks : (b, h) array
+        ``blocks`` with every gated hypothesis's value replaced by intact's (column 0).
+    gated : (b, h) bool array
+    """
+    gated = separation < min_separation
+    gated[:, 0] = False
+    return np.where(gated, blocks[:, :1], blocks), gated
+
+
 def events_from_posterior(hyps: tuple[Hypothesis, ...], times: FloatArray, posterior: FloatArray,
                           previous: int = 0) -> tuple[HealthEvent, ...]:
     """An event at each block where the most probable hypothesis differs from the block before."""
+    return tuple(e for _, e in _indexed_events(hyps, times, posterior, previous))
+
+
+def _indexed_events(hyps: tuple[Hypothesis, ...], times: FloatArray, posterior: FloatArray,
+                    previous: int = 0) -> list[tuple[int, HealthEvent]]:
     if posterior.shape[0] == 0:
-        return ()
+        return []
     best = np.argmax(posterior, axis=1)
     prev = np.concatenate([[previous], best[:-1]])
     out = []
     for i in np.flatnonzero(best != prev):
         h = hyps[int(best[i])]
-        out.append(HealthEvent(t_s=float(times[i]), state=h.state, leg=h.leg,
-                               probability=float(posterior[i, best[i]])))
-    return tuple(out)
+        out.append((int(i), HealthEvent(t_s=float(times[i]), state=h.state, leg=h.leg,
+                                        probability=float(posterior[i, best[i]]))))
+    return out
+
+
+MAX_SEVERITY_EVENTS = 50
+"""Fault events of one analysis that get a severity estimate (the final state always does)."""
+
+
+def leg_severity(bank: HypothesisBank, motion: MotionChannels, mask: NDArray[np.bool_], per_block: int,
+                 blocks: FloatArray, gated: NDArray[np.bool_], hyp: int, last: int, times: FloatArray,
+                 first_sample: int = 0) -> Severity:
+    """Stiffness fraction of hypothesis ``hyp``'s leg from the blocks up to ``last`` (:mod:`ident.health.severity`).
+
+    Parameters
+    ----------
+    motion
+        The channels whose samples ``first_sample + b·per_block …`` make block b.
+    mask : (n,) bool array
+        Samples whose evidence counts.
+    blocks, gated : (b, h) arrays
+        Gated block log-likelihoods and the gate.
+    hyp, last
+        Named hypothesis and the last block to use.
+    times : (b,) array
+        Block end times.
+    """
+    cfg = bank.config
+    leg = bank.hypotheses[hyp].leg
+    assert leg is not None
+    cap = max(last + 1 - int(round(MAX_WINDOW_S / cfg.block_s)), 0)
+    c = cap + change_point(blocks[cap:last + 1, hyp] - blocks[cap:last + 1, 0])
+    s0, s1 = first_sample + c * per_block, first_sample + (last + 1) * per_block
+    a0 = max(s0 - int(round(max(cfg.settle_s, 1.0) / motion.dt)), 0)  # the grid filters settle first
+    u, y = motion.base_input[a0:s1], motion.payload_output[a0:s1]
+    ll = bank.severity.sample_loglik(leg, u, y, cfg.robust_dof)[s0 - a0:]
+    prof_blocks = block_profile(ll, mask[s0:s1], per_block)
+    keep = ~gated[c:last + 1, hyp]
+    onset = float(times[c - 1]) if c > 0 else float(motion.time_s[max(s0 - 1, 0)])
+    if not keep.any():
+        return Severity(leg=leg, fraction=float(bank.hypotheses[hyp].fraction), interval=(0.0, 1.0), onset_s=onset,
+                        evidence_blocks=0)
+    profile = cfg.prior.tempering * prof_blocks[keep].sum(axis=0)
+    est, lo, hi = profile_estimate(profile)
+    return Severity(leg=leg, fraction=est, interval=(lo, hi), onset_s=onset, evidence_blocks=int(keep.sum()))
 
 
 def diagnose(motion: MotionChannels, isolator: Isolator, config: HealthConfig | None = None,
              bank: HypothesisBank | None = None) -> HealthResult:
-    """Probabilities of every leg hypothesis over a flight.
+    """Probabilities of every leg hypothesis over a flight, each fault event's and the final severity.
 
     Parameters
     ----------
@@ -238,20 +352,33 @@ def diagnose(motion: MotionChannels, isolator: Isolator, config: HealthConfig | 
     n = motion.time_s.size
     chunk = max(int(CHUNK_S * rate) // per_block, 1) * per_block
     lead = int(round(CHUNK_LEAD_S * rate))
-    parts = []
+    parts, seps = [], []
     for s0 in range(0, n, chunk):  # long flights in pieces (bounded memory); each piece's filters start
         a0 = max(s0 - lead, 0)     # CHUNK_LEAD_S early so that they have settled where its evidence begins
         sl = slice(a0, min(s0 + chunk, n))
         piece = dataclasses.replace(motion, time_s=motion.time_s[sl], base_input=motion.base_input[sl],
                                     payload_output=motion.payload_output[sl],
                                     payload_accel=motion.payload_accel[sl], valid=motion.valid[sl])
-        parts.append(bank.sample_loglik(piece)[s0 - a0:])
-    ll = np.vstack(parts) if len(parts) > 1 else parts[0]
-    blocks, used = block_sums(ll, mask, per_block)
+        ll_p, sep_p = bank.sample_evidence(piece)
+        parts.append(block_sums(ll_p[s0 - a0:], mask[s0:sl.stop], per_block)[0])
+        seps.append(block_sums(sep_p[s0 - a0:], mask[s0:sl.stop], per_block)[0])
+    raw = np.vstack(parts)
+    used = raw.shape[0] * per_block
+    blocks, gated = gate_evidence(raw, np.vstack(seps), cfg.min_separation)
     times = motion.time_s[per_block - 1:used:per_block] if used else np.zeros(0)
     post, _ = forward(blocks, cfg.prior)
+    events = []
+    for k, (i, ev) in enumerate(_indexed_events(bank.hypotheses, times, post)):
+        if ev.leg is not None and k < MAX_SEVERITY_EVENTS:
+            sev = leg_severity(bank, motion, mask, per_block, blocks, gated, int(np.argmax(post[i])), i, times)
+            ev = dataclasses.replace(ev, severity=sev)
+        events.append(ev)
+    severity = None
+    if post.shape[0] and bank.hypotheses[int(np.argmax(post[-1]))].leg is not None:
+        severity = leg_severity(bank, motion, mask, per_block, blocks, gated, int(np.argmax(post[-1])),
+                                post.shape[0] - 1, times)
     return HealthResult(hypotheses=bank.hypotheses, block_time_s=times, posterior=post, block_loglik=blocks,
-                        events=events_from_posterior(bank.hypotheses, times, post))
+                        events=tuple(events), gated=gated, severity=severity)
 
 
 class HealthMonitor:
@@ -260,7 +387,8 @@ class HealthMonitor:
     Each :meth:`update` gets the band-passed channels of a trailing window of data (which may overlap the
     previous one); its blocks are placed on an absolute grid (``origin_s`` + i · block), and only complete
     blocks later than those already counted, and at least ``settle_s`` after the window's start (the filters
-    restart from zero on each window), add evidence.
+    restart from zero on each window), add evidence, through the same excitation gate as :func:`diagnose`.
+    A fault event's severity, and :attr:`severity`, come from the blocks of the current window.
 
     Parameters
     ----------
@@ -279,6 +407,7 @@ class HealthMonitor:
         self.best_index = 0
         self.times: list[float] = []
         self.posterior: list[FloatArray] = []
+        self.severity: Severity | None = None
 
     @property
     def best(self) -> Hypothesis | None:
@@ -291,12 +420,13 @@ class HealthMonitor:
         t = motion.time_s
         if t.size < 2:
             return ()
-        ll = self.bank.sample_loglik(motion)
+        ll, sep = self.bank.sample_evidence(motion)
         mask = evidence_mask(motion.valid, 1.0 / motion.dt, cfg.settle_s, cfg.gap_settle_s)
         idx = np.floor((t - self.origin_s) / cfg.block_s + 1e-9).astype(np.int64)
         first_ok = t[0] + cfg.settle_s
         per_block = max(int(round(cfg.block_s / motion.dt)), 1)
         blocks: list[FloatArray] = []
+        seps: list[FloatArray] = []
         ends: list[float] = []
         done = self.last_block
         for b in range(max(self.last_block + 1, int(idx[0])), int(idx[-1])):  # the last index may be partial
@@ -309,14 +439,45 @@ class HealthMonitor:
             if count < per_block // 2:
                 continue
             blocks.append(np.where(mask[sel, None], ll[sel], 0.0).sum(axis=0))
+            seps.append(np.where(mask[sel, None], sep[sel], 0.0).sum(axis=0))
             ends.append(float(t[sel][-1]))
             done = b
         if not blocks:
             return ()
-        post, self.log_alpha = forward(np.array(blocks), cfg.prior, self.log_alpha)
+        gb, _ = gate_evidence(np.array(blocks), np.array(seps), cfg.min_separation)
+        post, self.log_alpha = forward(gb, cfg.prior, self.log_alpha)
         self.last_block = done
-        events = events_from_posterior(self.bank.hypotheses, np.array(ends), post, previous=self.best_index)
+        found = _indexed_events(self.bank.hypotheses, np.array(ends), post, previous=self.best_index)
         self.best_index = int(np.argmax(post[-1]))
         self.times += ends
         self.posterior += list(post)
-        return events
+        best = self.bank.hypotheses[self.best_index]
+        events = []
+        for i, ev in found:
+            if ev.leg is not None:
+                ev = dataclasses.replace(ev, severity=self._window_severity(motion, int(np.argmax(post[i])),
+                                                                            ev.t_s))
+            events.append(ev)
+        self.severity = None if best.leg is None else self._window_severity(motion, self.best_index, ends[-1])
+        return tuple(events)
+
+    def _window_severity(self, motion: MotionChannels, hyp: int, until_s: float) -> Severity:
+        """Severity of ``hyp``'s leg from the window's whole blocks (after its settling) up to ``until_s``."""
+        cfg = self.config
+        per_block = max(int(round(cfg.block_s / motion.dt)), 1)
+        start = int(round(cfg.settle_s / motion.dt))
+        stop = int(np.searchsorted(motion.time_s, until_s + 1e-9))
+        nb = max((stop - start) // per_block, 1)
+        start = max(stop - nb * per_block, 0)
+        sub = dataclasses.replace(motion, time_s=motion.time_s[start:stop], base_input=motion.base_input[start:stop],
+                                  payload_output=motion.payload_output[start:stop],
+                                  payload_accel=motion.payload_accel[start:stop], valid=motion.valid[start:stop])
+        mask = evidence_mask(sub.valid, 1.0 / sub.dt, 0.0, cfg.gap_settle_s)
+        ll, sep = self.bank.sample_evidence(sub)
+        raw, _ = block_sums(ll, mask, per_block)
+        sp, _ = block_sums(sep, mask, per_block)
+        gb, gated = gate_evidence(raw, sp, cfg.min_separation)
+        times = sub.time_s[per_block - 1:raw.shape[0] * per_block:per_block]
+        full = evidence_mask(motion.valid, 1.0 / motion.dt, 0.0, cfg.gap_settle_s)
+        return leg_severity(self.bank, motion, full, per_block, gb, gated, hyp, raw.shape[0] - 1, times,
+                            first_sample=start)

@@ -1,0 +1,176 @@
+"""Severity of a named leg: its stiffness fraction, estimated from a likelihood profile over k ∈ [0, 1].
+
+Once the hypothesis bank has named a leg, the same innovations are computed for a grid of models of that
+leg (:data:`GRID`: k = 0 is the broken leg — no spring, no damper —, 0 < k < 1 the leg keeping k of its
+stiffness with its damper, k = 1 the intact isolator), each a steady-state Kalman filter like the bank's.
+Their block log-likelihoods, summed over the blocks since the change point (the block after which the
+named hypothesis's cumulative evidence against "intact" last stood at its minimum, the maximum-likelihood
+onset of a step change) and at most :data:`MAX_WINDOW_S` back, tempered as the bank's evidence is, give a
+1-D log-likelihood profile ℓ(k).  The estimate is its maximum (parabolic refinement between grid points)
+and the interval is the likelihood-ratio interval {k : ℓ(k) ≥ ℓ_max − χ²₁(0.95)/2 = ℓ_max − 1.92}.
+
+Which leg is named (mirror twins included) is the bank's decision, on all six base and six payload DOFs;
+the profile only measures how much stiffness that leg has left.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from threadpoolctl import threadpool_limits
+
+from ident.errors import GeometricallyUnstable
+from ident.health.bank import Hypothesis, NoiseModel, SteadyFilter, fast_log_likelihoods, stacked_regressors, steady_filter
+from ident.linalg import FloatArray
+from ident.model.isolator import Isolator
+
+GRID = np.round(np.linspace(0.0, 1.0, 21), 4)
+"""Stiffness fractions of the profile (0 = broken leg, 1 = intact)."""
+LR_HALF_WIDTH = 1.92
+"""χ²₁(0.95) / 2: the tempered log-likelihood drop that bounds the 95 % likelihood-ratio interval (nats)."""
+MAX_WINDOW_S = 300.0
+"""The profile uses at most this much of the flight before the time it describes (s): a slow change is
+followed rather than averaged over the whole flight."""
+
+
+@dataclass(frozen=True)
+class Severity:
+    """Estimated stiffness fraction of one leg.
+
+    Attributes
+    ----------
+    leg : int
+    fraction : float
+        Estimated stiffness fraction (0 broken … 1 intact).
+    interval : (2,) tuple of float
+        95 % likelihood-ratio interval (lo, hi), within [0, 1].
+    onset_s : float
+        Start of the evidence used (the change point, s on the input's time base).
+    evidence_blocks : int
+        Blocks that carried evidence (not gated) in the profile.
+    """
+
+    leg: int
+    fraction: float
+    interval: tuple[float, float]
+    onset_s: float
+    evidence_blocks: int
+
+
+def profile_estimate(profile: FloatArray, grid: FloatArray = GRID) -> tuple[float, float, float]:
+    """Maximum and 95 % likelihood-ratio interval of a tempered log-likelihood profile over ``grid``.
+
+    Parameters
+    ----------
+    profile : (g,) array
+        Tempered log-likelihood at each grid fraction (NaN: no model there).
+    grid : (g,) array
+        Increasing fractions.
+
+    Returns
+    -------
+    (fraction, lo, hi)
+    """
+    ok = np.isfinite(profile)
+    g, p = np.asarray(grid, float)[ok], np.asarray(profile, float)[ok]
+    i = int(np.argmax(p))
+    top = float(p[i])
+    est = float(g[i])
+    if 0 < i < g.size - 1:  # parabola through the three points around the maximum
+        x0, x1, x2 = g[i - 1:i + 2]
+        y0, y1, y2 = p[i - 1:i + 2]
+        den = (x0 - x1) * (x0 - x2) * (x1 - x2)
+        a = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
+        b = (x2**2 * (y0 - y1) + x1**2 * (y2 - y0) + x0**2 * (y1 - y2)) / den
+        if a < 0:
+            est = float(np.clip(-b / (2 * a), x0, x2))
+            top = max(top, float(a * est**2 + b * est + (y0 - a * x0**2 - b * x0)))
+    cut = top - LR_HALF_WIDTH
+
+    def crossing(j: int, step: int) -> float:
+        """Walk from grid index j (inside) in direction ``step`` to where the profile falls below ``cut``."""
+        while 0 <= j + step < g.size and p[j + step] >= cut:
+            j += step
+        if not 0 <= j + step < g.size:
+            return float(g[j])
+        k = j + step
+        t = (p[j] - cut) / (p[j] - p[k]) if p[j] != p[k] else 0.0
+        return float(g[j] + t * (g[k] - g[j]))
+
+    lo, hi = crossing(i, -1), crossing(i, 1)
+    return est, float(min(lo, est)), float(max(hi, est))
+
+
+def change_point(ratio: FloatArray) -> int:
+    """Index of the first block after the maximum-likelihood step change of a per-block log-likelihood
+    ratio (named hypothesis against intact): one past the argmin of its cumulative sum (0 if at the start)."""
+    if ratio.size == 0:
+        return 0
+    c = np.concatenate([[0.0], np.cumsum(ratio)])
+    return int(np.argmin(c[:-1]))  # the last block is always counted
+
+
+class SeverityGrid:
+    """The profile's filters for each leg, built when a leg is first named (cached per leg).
+
+    Parameters
+    ----------
+    isolator
+        The intact isolator.
+    formulation, dt, noise
+        As the hypothesis bank's.
+    intact : SteadyFilter
+        The bank's intact filter (k = 1).
+    broken : dict of int to SteadyFilter
+        The bank's broken-leg filters (k = 0), where the bank has them.
+    """
+
+    def __init__(self, isolator: Isolator, formulation: str, dt: float, noise: NoiseModel, intact: SteadyFilter,
+                 broken: dict[int, SteadyFilter]) -> None:
+        self.isolator = isolator
+        self.formulation = formulation
+        self.dt = dt
+        self.noise = noise
+        self.intact = intact
+        self.broken = broken
+        self._legs: dict[int, list[SteadyFilter | None]] = {}
+
+    def filters(self, leg: int) -> list[SteadyFilter | None]:
+        """One filter per :data:`GRID` fraction for ``leg`` (None where the model is geometrically unstable)."""
+        hit = self._legs.get(leg)
+        if hit is not None:
+            return hit
+        out: list[SteadyFilter | None] = []
+        for k in GRID:
+            if k >= 1.0:
+                out.append(self.intact)
+            elif k <= 0.0:
+                out.append(self.broken.get(leg))
+            else:
+                try:
+                    out.append(steady_filter(self.isolator, Hypothesis("leg_degraded", leg, float(k)), self.formulation,
+                                             self.dt, self.noise))
+                except GeometricallyUnstable:
+                    out.append(None)
+        self._legs[leg] = out
+        return out
+
+    def sample_loglik(self, leg: int, u: FloatArray, y: FloatArray, dof: float | None) -> FloatArray:
+        """(n, g) log-likelihood of every sample under each grid model of ``leg`` (NaN where none)."""
+        fl = self.filters(leg)
+        out = np.full((u.shape[0], len(fl)), np.nan)
+        with threadpool_limits(limits=1, user_api="blas"):
+            reg = stacked_regressors(u, y) if u.shape[0] >= 2 else None
+            for j, f in enumerate(fl):
+                if f is not None:
+                    out[:, j] = fast_log_likelihoods(f, u, y, reg, dof)
+        return out
+
+
+def block_profile(sample_ll: FloatArray, mask: NDArray[np.bool_], per_block: int) -> FloatArray:
+    """(b, g) sums of the counted samples' grid log-likelihoods over whole blocks."""
+    b = sample_ll.shape[0] // per_block
+    ll = np.where(mask[:b * per_block, None], sample_ll[:b * per_block], 0.0)
+    return ll.reshape(b, per_block, -1).sum(axis=1)
