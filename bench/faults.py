@@ -5,6 +5,8 @@ Grammar (N a leg number from 1; T a time in s from the start of the run or fligh
 =================================  ===================================================================
 ``broken-leg:N[@T]``               leg N has no stiffness and no damping (from T s)
 ``degraded-leg:N:FRACTION[@T]``    leg N keeps FRACTION of its stiffness, 0 < FRACTION < 1 (from T s)
+``degrading-leg:N:FRACTION:RAMP[@T]``  leg N's stiffness falls linearly from its value at T s (1 when
+                                   intact) to FRACTION over RAMP s (> 0), then stays there
 ``misalign:N:DEG``                 leg N's base mounting point shifted DEG degrees along its circle
                                    (CCW about +Z), −180 ≤ DEG ≤ 180
 ``drop-frames:P``                  each sensor streaming frame is lost with probability P (0 ≤ P ≤ 1)
@@ -35,18 +37,19 @@ Why DEG lies in [−180, 180]
     place once (±180 coincide).
 
 Leg numbers are checked against the isolator's leg count wherever the isolator is known (``n_legs``).
-A leg takes at most one stiffness fault (``broken-leg`` or ``degraded-leg``) and one ``misalign`` per
+A leg takes at most one stiffness fault (``broken-leg``, ``degraded-leg``, ``degrading-leg``) and one ``misalign`` per
 onset: two would contradict each other (a flight may degrade a leg at one T and break it at a later one).
 
 Where each fault applies (:class:`FaultScope`)
 
 ==========================  ===========================================================================
 :data:`MODEL`               ``isobench model …``: the leg faults; no ``@T`` (the model has no time)
-:data:`BENCH`               ``isobench bench sweep --sim``, ``isobench campaign run --sim``: every fault;
-                            leg faults without ``@T`` (the simulated bench builds its plant once per run,
-                            so a leg cannot break part-way through it)
-:data:`FLIGHT`              ``isobench health simulate``: ``broken-leg`` and ``degraded-leg``, with ``@T``
-                            (default 0); a flight has no CAN bus, no bench devices, no misalignment model
+:data:`BENCH`               ``isobench bench sweep --sim``, ``isobench campaign run --sim``: every fault but
+                            ``degrading-leg``; leg faults without ``@T`` (the simulated bench builds its
+                            plant once per run, so a leg cannot break or wear part-way through it)
+:data:`FLIGHT`              ``isobench health simulate``: ``broken-leg``, ``degraded-leg`` and
+                            ``degrading-leg``, with ``@T`` (default 0); a flight has no CAN bus, no bench
+                            devices, no misalignment model
 ==========================  ===========================================================================
 
 Every error is a :class:`FaultSpecError` of one line, ``fault 'SPEC': why`` (exit code 2 at the command line).
@@ -69,7 +72,7 @@ class FaultSpecError(BenchError):
 
 @dataclass(frozen=True)
 class LegFault:
-    """A mechanical fault of one leg: ``kind`` is ``broken-leg``, ``degraded-leg`` or ``misalign``.
+    """A mechanical fault of one leg: ``kind`` is ``broken-leg``, ``degraded-leg``, ``degrading-leg`` or ``misalign``.
 
     Attributes
     ----------
@@ -77,11 +80,14 @@ class LegFault:
     leg : int
         Leg number (from 1).
     fraction : float
-        Stiffness fraction the leg keeps (0 for ``broken-leg``; unused by ``misalign``).
+        Stiffness fraction the leg keeps (0 for ``broken-leg``; the end of the ramp of ``degrading-leg``;
+        unused by ``misalign``).
     angle_deg : float
         Base-point shift of ``misalign`` (deg).
     time_s : float
         Onset (s from the start of the run or flight; 0 = from the start).
+    ramp_s : float
+        Length of the linear stiffness ramp of ``degrading-leg`` (s; 0 otherwise).
     """
 
     kind: str
@@ -89,7 +95,16 @@ class LegFault:
     fraction: float = 0.0
     angle_deg: float = 0.0
     time_s: float = 0.0
+    ramp_s: float = 0.0
 
+    def fraction_at(self, time_s: float, before: float = 1.0) -> float:
+        """The leg's stiffness fraction at ``time_s`` under this fault (``before``: its fraction before the onset)."""
+        if time_s < self.time_s:
+            return before
+        if self.kind == "degrading-leg":
+            progress = min((time_s - self.time_s) / self.ramp_s, 1.0)
+            return before + (self.fraction - before) * progress
+        return self.fraction
     @classmethod
     def stiffness_fault(cls, leg: int, fraction: float, time_s: float = 0.0) -> LegFault:
         """Leg ``leg`` keeping ``fraction`` of its stiffness from ``time_s`` (0 = ``broken-leg``), validated."""
@@ -101,7 +116,8 @@ class LegFault:
     @property
     def state(self) -> str:
         """The health state the fault puts the isolator in: ``leg_broken``, ``leg_degraded``, ``leg_misaligned``."""
-        return {"broken-leg": "leg_broken", "degraded-leg": "leg_degraded"}.get(self.kind, "leg_misaligned")
+        return {"broken-leg": "leg_broken", "degraded-leg": "leg_degraded",
+                "degrading-leg": "leg_degrading"}.get(self.kind, "leg_misaligned")
 
     @property
     def description(self) -> str:
@@ -111,6 +127,8 @@ class LegFault:
             return f"leg {self.leg} broken{at}"
         if self.kind == "degraded-leg":
             return f"leg {self.leg} at {self.fraction:g} of its stiffness{at}"
+        if self.kind == "degrading-leg":
+            return f"leg {self.leg} losing stiffness down to {self.fraction:g} over {self.ramp_s:g} s{at}"
         return f"leg {self.leg} base point shifted {self.angle_deg:+g}°"
 
     @property
@@ -120,6 +138,8 @@ class LegFault:
             return f"broken-leg:{self.leg}{at}"
         if self.kind == "degraded-leg":
             return f"degraded-leg:{self.leg}:{self.fraction:g}{at}"
+        if self.kind == "degrading-leg":
+            return f"degrading-leg:{self.leg}:{self.fraction:g}:{self.ramp_s:g}{at}"
         return f"misalign:{self.leg}:{self.angle_deg:g}"
 
 
@@ -181,7 +201,8 @@ class SensorFault:
 Fault = LegFault | FrameFault | DeviceFault | TimedFault | SensorFault
 
 FORMS: dict[str, str] = {
-    "broken-leg": "broken-leg:N[@T]", "degraded-leg": "degraded-leg:N:FRACTION[@T]", "misalign": "misalign:N:DEG",
+    "broken-leg": "broken-leg:N[@T]", "degraded-leg": "degraded-leg:N:FRACTION[@T]",
+    "degrading-leg": "degrading-leg:N:FRACTION:RAMP[@T]", "misalign": "misalign:N:DEG",
     "drop-frames": "drop-frames:P", "duplicate-frames": "duplicate-frames:P", "delay-frames": "delay-frames:P:D",
     "corrupt-frames": "corrupt-frames:P", "silent": "silent:DEVICE[@T]", "no-heartbeat": "no-heartbeat:DEVICE[@T]",
     "over-travel": "over-travel:T", "saturate": "saturate:SENSOR",
@@ -189,6 +210,7 @@ FORMS: dict[str, str] = {
 """Every fault kind and its syntax."""
 KINDS = tuple(FORMS)
 LEG_KINDS = ("broken-leg", "degraded-leg", "misalign")
+"""The leg faults of a model, which has no time (a ramp needs one)."""
 
 
 @dataclass(frozen=True)
@@ -217,9 +239,10 @@ class FaultScope:
 
 
 MODEL = FaultScope("the model", LEG_KINDS, "it has no bench, bus or devices", False, "has no time")
-BENCH = FaultScope("the simulated bench", KINDS, "", False,
+BENCH = FaultScope("the simulated bench", tuple(k for k in KINDS if k != "degrading-leg"),
+                   "its plant is built once per run, so a leg cannot wear part-way through it", False,
                    "builds its plant once per run, so a leg fault applies from the start")
-FLIGHT = FaultScope("a simulated flight", ("broken-leg", "degraded-leg"),
+FLIGHT = FaultScope("a simulated flight", ("broken-leg", "degraded-leg", "degrading-leg"),
                     "it has no CAN bus, no bench devices and no misalignment model", True)
 
 _NAME_RE = re.compile(r"^[A-Za-z][A-Za-z0-9_\-]*$")
@@ -298,6 +321,13 @@ def _syntax(text: str) -> Fault:
             raise _bad(text, f"FRACTION must lie strictly between 0 and 1, got {args[1]} "
                              "(0 is broken-leg:N, 1 the intact leg)")
         return LegFault(kind, leg, fraction=frac, time_s=t)
+    if kind == "degrading-leg":
+        leg, frac, ramp = _leg(text, args[0]), _number(text, args[1], "FRACTION"), _number(text, args[2], "RAMP (s)")
+        if not 0.0 <= frac < 1.0:
+            raise _bad(text, f"FRACTION must lie in [0, 1), got {args[1]} (the stiffness fraction the ramp ends at)")
+        if not ramp > 0:
+            raise _bad(text, f"RAMP must be a positive time in s, got {args[2]}")
+        return LegFault(kind, leg, fraction=frac, time_s=t, ramp_s=ramp)
     if kind == "misalign":
         leg, deg = _leg(text, args[0]), _number(text, args[1], "angle DEG")
         if not -180.0 <= deg <= 180.0:
@@ -400,7 +430,7 @@ def apply_leg_faults(isolator: Isolator, faults: Sequence[Fault]) -> Isolator:
             continue
         if f.kind == "broken-leg":
             out = out.with_broken_leg(f.leg)
-        elif f.kind == "degraded-leg":
+        elif f.kind in ("degraded-leg", "degrading-leg"):  # a ramp: where it ends
             out = out.with_degraded_leg(f.leg, f.fraction)
         else:
             out = out.with_base_misalignment(f.leg, math.radians(f.angle_deg))

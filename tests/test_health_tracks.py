@@ -79,4 +79,5 @@ def test_unusable_logs_get_a_plain_finding(ids: tuple[int, ...], seconds: float,
     flight = load_flight()
     a = analyse_log(read_tlog(_one_stream_log(seconds, ids), flight.selection), flight)
     assert a.finding.startswith(NO_STREAM) and needle in a.finding
-    assert a.result is None and a.to_json()["final"] == {"state": "unknown", "leg": None}
+    assert a.result is None and a.to_json()["final"] == {"state": "unknown", "leg": None, "stiffness_fraction": None,
+                                                                 "stiffness_interval": None}

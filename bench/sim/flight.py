@@ -105,7 +105,8 @@ class FlightSimConfig:
     ----------
     duration_s : float
     faults : tuple of bench.faults.LegFault
-        ``broken-leg`` and ``degraded-leg`` faults, each from its ``time_s``.
+        ``broken-leg``, ``degraded-leg`` and ``degrading-leg`` (a linear ramp, :data:`RAMP_STEP_S`) faults,
+        each from its ``time_s``.
     seed : int
     internal_rate_hz : float
         Rate the physics runs at (Hz).
@@ -193,6 +194,14 @@ class SimulatedFlight:
     log_start_s: float = 0.0
     assumptions: tuple[str, ...] = ()
 
+    def fraction_at(self, leg: int, time_s: float) -> float:
+        """True stiffness fraction of ``leg`` at ``time_s`` (1 intact, 0 broken; a ramp followed exactly)."""
+        frac = 1.0
+        for f in sorted(self.config.faults, key=lambda f: f.time_s):
+            if f.leg == leg and f.time_s <= time_s:
+                frac = f.fraction_at(time_s, frac)
+        return frac
+
     def condition_at(self, time_s: float) -> tuple[str, int | None]:
         """True state and leg at ``time_s``: the latest fault that has begun (``"intact"``, None before)."""
         active = [f for f in self.config.faults if f.time_s <= time_s]
@@ -257,20 +266,35 @@ class FlightTruth:
     plant: IsolatorPlant
 
 
+RAMP_STEP_S = 1.0
+"""A ``degrading-leg`` ramp is flown as a staircase of this step (s): the plant's matrices switch at each step
+(state continuous), each stair at the ramp's value at its midpoint (0.022 % of stiffness per step for
+40 % over 30 minutes)."""
+
+
 def _condition_segments(iso: Isolator, config: FlightSimConfig, fs: float, n: int
                         ) -> list[tuple[int, int, Isolator]]:
     """(first step, end step, isolator) per stretch of constant condition; step k → k+1 uses its stretch's."""
-    times = sorted({f.time_s for f in config.faults if f.time_s < config.duration_s})
+    cuts = {f.time_s for f in config.faults}
+    for f in config.faults:
+        if f.kind == "degrading-leg":
+            steps = max(int(np.ceil(f.ramp_s / RAMP_STEP_S)), 1)
+            cuts |= {f.time_s + f.ramp_s * i / steps for i in range(1, steps + 1)}
+    times = sorted(t for t in cuts if t < config.duration_s)
     edges = [0] + [min(int(np.ceil(tf * fs)), n) for tf in times] + [n]
     out = []
     for seg, (i0, i1) in enumerate(zip(edges[:-1], edges[1:], strict=True)):
         if i1 <= i0:
             continue
-        cond = iso
         t_seg = times[seg - 1] if seg > 0 else -1.0
+        t_mid = 0.5 * (i0 + i1) / fs
+        fracs = {}
         for f in sorted(config.faults, key=lambda f: f.time_s):
             if f.time_s <= t_seg:
-                cond = cond.with_degraded_leg(f.leg, f.fraction)
+                fracs[f.leg] = f.fraction_at(t_mid, fracs.get(f.leg, 1.0))
+        cond = iso
+        for leg, frac in fracs.items():
+            cond = cond.with_degraded_leg(leg, frac)
         out.append((i0, i1, cond))
     return out
 

@@ -6,7 +6,7 @@ stiffness with its damper, k = 1 the intact isolator), each a steady-state Kalma
 Their block log-likelihoods, summed over the blocks since the change point (the block after which the
 named hypothesis's cumulative evidence against "intact" last stood at its minimum, the maximum-likelihood
 onset of a step change) and at most :data:`MAX_WINDOW_S` back, tempered as the bank's evidence is, give a
-1-D log-likelihood profile ℓ(k).  The estimate is its maximum (parabolic refinement between grid points)
+1-D log-likelihood profile ℓ(k).  The estimate is its maximum (cubic-spline interpolation between grid points)
 and the interval is the likelihood-ratio interval {k : ℓ(k) ≥ ℓ_max − χ²₁(0.95)/2 = ℓ_max − 1.92}.
 
 Which leg is named (mirror twins included) is the bank's decision, on all six base and six payload DOFs;
@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.interpolate import CubicSpline
 from threadpoolctl import threadpool_limits
 
 from ident.errors import GeometricallyUnstable
@@ -62,6 +63,10 @@ class Severity:
 def profile_estimate(profile: FloatArray, grid: FloatArray = GRID) -> tuple[float, float, float]:
     """Maximum and 95 % likelihood-ratio interval of a tempered log-likelihood profile over ``grid``.
 
+    The profile is interpolated between grid points by a cubic spline (scipy ``CubicSpline``, exact for a
+    quadratic profile) evaluated every 0.001; the interval is the stretch around the maximum where it stays
+    within :data:`LR_HALF_WIDTH` of it.
+
     Parameters
     ----------
     profile : (g,) array
@@ -75,32 +80,20 @@ def profile_estimate(profile: FloatArray, grid: FloatArray = GRID) -> tuple[floa
     """
     ok = np.isfinite(profile)
     g, p = np.asarray(grid, float)[ok], np.asarray(profile, float)[ok]
-    i = int(np.argmax(p))
-    top = float(p[i])
-    est = float(g[i])
-    if 0 < i < g.size - 1:  # parabola through the three points around the maximum
-        x0, x1, x2 = g[i - 1:i + 2]
-        y0, y1, y2 = p[i - 1:i + 2]
-        den = (x0 - x1) * (x0 - x2) * (x1 - x2)
-        a = (x2 * (y1 - y0) + x1 * (y0 - y2) + x0 * (y2 - y1)) / den
-        b = (x2**2 * (y0 - y1) + x1**2 * (y2 - y0) + x0**2 * (y1 - y2)) / den
-        if a < 0:
-            est = float(np.clip(-b / (2 * a), x0, x2))
-            top = max(top, float(a * est**2 + b * est + (y0 - a * x0**2 - b * x0)))
-    cut = top - LR_HALF_WIDTH
-
-    def crossing(j: int, step: int) -> float:
-        """Walk from grid index j (inside) in direction ``step`` to where the profile falls below ``cut``."""
-        while 0 <= j + step < g.size and p[j + step] >= cut:
-            j += step
-        if not 0 <= j + step < g.size:
-            return float(g[j])
-        k = j + step
-        t = (p[j] - cut) / (p[j] - p[k]) if p[j] != p[k] else 0.0
-        return float(g[j] + t * (g[k] - g[j]))
-
-    lo, hi = crossing(i, -1), crossing(i, 1)
-    return est, float(min(lo, est)), float(max(hi, est))
+    if g.size < 3:
+        i = int(np.argmax(p))
+        return float(g[i]), float(g[0]), float(g[-1])
+    fine = np.linspace(g[0], g[-1], int(round((g[-1] - g[0]) / 0.001)) + 1)
+    val = CubicSpline(g, p)(fine)
+    i = int(np.argmax(val))
+    inside = val >= val[i] - LR_HALF_WIDTH
+    lo = i
+    while lo > 0 and inside[lo - 1]:
+        lo -= 1
+    hi = i
+    while hi < fine.size - 1 and inside[hi + 1]:
+        hi += 1
+    return float(fine[i]), float(fine[lo]), float(fine[hi])
 
 
 def change_point(ratio: FloatArray) -> int:

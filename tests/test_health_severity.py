@@ -1,0 +1,157 @@
+"""Severity of a named leg (issue 13): the stiffness-fraction estimate and its interval, the degrading-leg
+hypotheses, the ramped stiffness fault of the fault grammar, the slow degradation, the excitation gate."""
+
+from __future__ import annotations
+
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bench.faults import BENCH, FLIGHT, FaultSpecError, LegFault, parse_fault
+from bench.sim.flight import FlightSimConfig, ImuModel, SimulatedFlight, _condition_segments, simulate_flight
+from bench.sim.flight_base import BaseMotion, airframe_base_motion
+from ident.health.diagnosis import HealthResult
+from ident.health.severity import LR_HALF_WIDTH, profile_estimate
+from procedures.flight_file import FlightConfig, load_flight
+from procedures.flight_replay import diagnose_arrays
+
+
+@lru_cache(maxsize=1)
+def _flight() -> FlightConfig:
+    return load_flight()
+
+
+def _fly(faults: tuple[LegFault, ...], seconds: float = 30.0, rate: float = 200.0, seed: int = 2,
+         base: BaseMotion | None = None, flight: FlightConfig | None = None) -> tuple[SimulatedFlight, HealthResult]:
+    fl = flight or _flight()
+    imu = ImuModel(rate_hz=rate)
+    cfg = FlightSimConfig(duration_s=seconds, faults=faults, seed=seed, base_imu=imu, payload_imu=imu,
+                          clock_ppm=0.0)
+    sim = simulate_flight(fl.spec, cfg, base=base)
+    return sim, diagnose_arrays(sim, fl)[0]
+
+
+def test_profile_estimate_of_a_known_profile() -> None:
+    grid = np.linspace(0.0, 1.0, 21)
+    sigma = 0.05  # a Gaussian likelihood in k: the 95 % interval is ± 1.96 σ
+    est, lo, hi = profile_estimate(-(grid - 0.62) ** 2 / (2 * sigma**2), grid)
+    assert est == pytest.approx(0.62, abs=1e-9)
+    half = sigma * np.sqrt(2 * LR_HALF_WIDTH)
+    assert lo == pytest.approx(0.62 - half, abs=0.01) and hi == pytest.approx(0.62 + half, abs=0.01)
+    est, lo, hi = profile_estimate(-10 * grid, grid)  # maximum at the edge: the interval starts there
+    assert est == 0.0 and lo == 0.0 and hi == pytest.approx(0.192, abs=1e-3)
+
+
+def test_a_leg_at_60_percent_gets_its_fraction_and_interval() -> None:
+    sim, res = _fly((LegFault.stiffness_fault(7, 0.6, 8.0),))
+    assert (res.final.state, res.final.leg) == ("leg_degraded", 7)
+    sev = res.severity
+    assert sev is not None and sev.leg == 7
+    assert abs(sev.fraction - 0.6) <= 0.1 and sev.interval[0] <= sev.fraction <= sev.interval[1]
+    assert sev.interval[1] - sev.interval[0] < 0.2 and sev.onset_s == pytest.approx(8.0, abs=1.5)
+    js = res.events[-1].to_json()
+    assert js["stiffness_fraction"] == round(res.events[-1].severity.fraction, 3)  # type: ignore[union-attr]
+    lo, hi = js["stiffness_interval"]  # type: ignore[misc]
+    assert 0.0 <= lo <= js["stiffness_fraction"] <= hi <= 1.0  # type: ignore[operator]
+
+
+def test_a_leg_at_85_percent_is_not_called_intact() -> None:
+    _, res = _fly((LegFault.stiffness_fault(5, 0.85, 5.0),))
+    assert (res.final.state, res.final.leg) == ("leg_degrading", 5)
+    assert {(e.state, e.leg) for e in res.events} == {("leg_degrading", 5)}
+    assert res.severity is not None and abs(res.severity.fraction - 0.85) <= 0.05
+
+
+def test_intact_flight_has_no_severity() -> None:
+    _, res = _fly(())
+    assert res.events == () and res.severity is None
+    assert res.final.state == "intact"
+
+
+def test_a_broken_leg_reads_near_zero() -> None:
+    _, res = _fly((LegFault.stiffness_fault(2, 0.0, 8.0),), seconds=16.0)
+    assert (res.final.state, res.final.leg) == ("leg_broken", 2)
+    assert res.severity is not None and res.severity.fraction <= 0.1 and res.severity.interval[0] == 0.0
+
+
+# ------------------------------------------------------------------------------------------ ramped fault
+
+
+def test_ramp_fault_grammar() -> None:
+    f = parse_fault("degrading-leg:3:0.6:1800@60", FLIGHT, 8)
+    assert f == LegFault("degrading-leg", 3, fraction=0.6, time_s=60.0, ramp_s=1800.0)
+    assert isinstance(f, LegFault) and f.spec == "degrading-leg:3:0.6:1800@60" and f.state == "leg_degrading"
+    assert f.fraction_at(0.0) == 1.0 and f.fraction_at(960.0) == pytest.approx(0.8) and f.fraction_at(1e4) == 0.6
+    for bad, why in (("degrading-leg:3:0.6:0", "RAMP must be a positive"), ("degrading-leg:3:1:60", "FRACTION"),
+                     ("degrading-leg:3:0.6", "expected degrading-leg:N:FRACTION:RAMP"),
+                     ("degrading-leg:3:0.6:-5@2", "RAMP must be a positive")):
+        with pytest.raises(FaultSpecError, match=why):
+            parse_fault(bad, FLIGHT, 8)
+    with pytest.raises(FaultSpecError, match="its plant is built once per run"):
+        parse_fault("degrading-leg:3:0.6:10", BENCH, 8)
+
+
+def test_ramp_is_flown_as_a_staircase_of_the_ramp() -> None:
+    fl = _flight()
+    f = parse_fault("degrading-leg:4:0.5:10@2", FLIGHT, 8)
+    assert isinstance(f, LegFault)
+    cfg = FlightSimConfig(duration_s=20.0, faults=(f,))
+    segs = _condition_segments(fl.spec.isolator, cfg, 600.0, 12001)
+    assert len(segs) == 12  # intact, ten one-second stairs, the end value
+    for i0, i1, iso in segs:
+        mid = 0.5 * (i0 + i1) / 600.0  # each stair holds the ramp's value at its middle
+        want = 1.0 if mid < 2.0 else max(0.5, 1.0 - 0.5 * (mid - 2.0) / 10.0)
+        assert iso.fractions[3] == pytest.approx(want, abs=1e-9)
+        assert np.all(np.delete(iso.fractions, 3) == 1.0)
+
+
+@pytest.mark.slow
+def test_slow_degradation_raises_degrading_before_degraded() -> None:
+    """Leg 3 loses 40 % of its stiffness over 30 minutes (from t = 60 s), flown at 100 Hz on the PSD base."""
+    f = parse_fault("degrading-leg:3:0.6:1800@60", FLIGHT, 8)
+    assert isinstance(f, LegFault)
+    sim, res = _fly((f,), seconds=1860.0, rate=100.0, seed=5)
+    named = [(e.t_s, e.state) for e in res.events if e.leg is not None]
+    assert {e.leg for e in res.events if e.leg is not None} == {3}  # never another leg
+    first_ing = next(t for t, s in named if s == "leg_degrading")
+    first_ed = next((t for t, s in named if s == "leg_degraded"), np.inf)
+    assert not any(s == "leg_broken" for _, s in named)
+    print(f"first degrading event at {first_ing:.1f} s (fraction {sim.fraction_at(3, first_ing):.3f}); "
+          f"first degraded event at {first_ed:.1f} s")
+    assert first_ing < first_ed
+    # the degrading event comes while the leg still has more than the degraded threshold (0.70) left
+    assert sim.fraction_at(3, first_ing) > 0.70
+    assert res.final.state in ("leg_degrading", "leg_degraded") and res.severity is not None
+    assert abs(res.severity.fraction - 0.6) <= 0.1
+
+
+# ------------------------------------------------------------------------------------------ excitation gate
+
+
+@lru_cache(maxsize=2)
+def _ground(path: str) -> BaseMotion:
+    """40 s of sample.ulg from log time 20 s: the vehicle is on the ground (base ~0.01 m/s² RMS)."""
+    from drivers.onboard import airframe_motion_from_log
+    from bench.sim.flight_base import base_motion_from_airframe
+
+    return base_motion_from_airframe(airframe_motion_from_log(path, 600.0), int(40.0 * 600) + 1, start_s=20.0)
+
+
+@pytest.mark.slow
+def test_quiet_ground_gives_no_evidence(shared_data: Path) -> None:
+    src = shared_data / "ulog" / "sample.ulg"
+    if not src.exists():
+        pytest.skip(f"{src} absent")
+    base = _ground(str(src))
+    import dataclasses
+
+    _, res = _fly((), seconds=40.0, seed=1, base=base)
+    assert res.events == () and res.final.state == "intact"
+    hyps = res.hypotheses
+    soft = [j for j, h in enumerate(hyps) if h.state in ("leg_degraded", "leg_degrading")]
+    assert res.gated[:, soft].mean() > 0.95  # the small-change hypotheses carry no evidence on the ground
+    ungated = dataclasses.replace(_flight().health, min_separation=0.0)
+    _, off = _fly((), seconds=40.0, seed=1, base=base, flight=dataclasses.replace(_flight(), health=ungated))
+    assert off.alarms > 0  # without the gate the same quiet flight raises a false alarm
