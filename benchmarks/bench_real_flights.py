@@ -2,13 +2,14 @@
 
 For each real log and each IMU rate (200, 100, 50 Hz), ``ISOBENCH_REAL_FLIGHT_CASES`` seeded cases (40 by
 default, the issue's figure).  Case k takes a 40 s stretch of the log's airframe IMU (its start drawn from
-the seed; the whole log less 0.5 s when it is shorter) as the base platform's motion
+the seed within the log's first :data:`START_MAX_S`; the whole log less 0.5 s when it is shorter) as the
+base platform's motion
 (:func:`bench.sim.flight_base.base_motion_from_airframe`), the payload's answer from the bench plant,
 and flies it three times:
 
-* a broken leg (leg drawn from the seed) from t = 8 s: named correctly when the final state is that leg
-  broken; the delay is the time of the first event naming it, less 8 s;
-* a leg at 60 % stiffness from t = 8 s: named correctly when the final state is that leg degraded; its
+* a broken leg (leg drawn from the seed) from t = 3 s: named correctly when the final state is that leg
+  broken; the delay is the time of the first event naming it, less 3 s;
+* a leg at 60 % stiffness from t = 3 s: named correctly when the final state is that leg degraded; its
   estimated fraction is the final severity's ``stiffness_fraction`` (the likelihood profile of
   :mod:`ident.health.severity`), and its interval is checked for covering 0.6;
 * intact: a false alarm is any event other than "intact".
@@ -34,7 +35,8 @@ from benchmarks.framework import BenchmarkResult
 
 RATES = (200.0, 100.0, 50.0)
 FLIGHT_S = 40.0  # at most: a flight is the log's length less 0.5 s when the log is shorter (31 s → 30.6 s)
-FAULT_S = 8.0
+FAULT_S = 3.0  # sample.ulg's vehicle flies only from log time ≈ 2 s to ≈ 7 s, on the ground after
+START_MAX_S = 0.5  # so every stretch starts within this of the log's start and the fault comes in flight
 LOGS = ("sample.ulg", "sample_px4_events.ulg")
 ULOG_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "ulog"
 
@@ -69,7 +71,7 @@ def fly_case(path: str, rate_hz: float, seed: int) -> dict[str, Any]:
     rng = np.random.default_rng([seed, 0x5EA1])
     flight_s = flight_length(motion.duration_s)
     n = int(round(flight_s * 600.0)) + 1
-    start = float(rng.uniform(0.0, max(0.0, motion.duration_s - flight_s - 0.1)))
+    start = float(rng.uniform(0.0, min(START_MAX_S, max(0.0, motion.duration_s - flight_s - 0.1))))
     base = base_motion_from_airframe(motion, n, start_s=start)
     leg_b, leg_d = int(rng.integers(1, 9)), int(rng.integers(1, 9))
     imu = ImuModel(rate_hz=rate_hz)

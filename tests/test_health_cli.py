@@ -107,7 +107,10 @@ def test_damaged_logs_never_crash_a_replay(capsys: pytest.CaptureFixture[str], l
     c = f["counts"]
     assert c["crc_failures"] + c["bad_bytes"] > 0 or c["truncated"]
     if damage != "cut":  # the fault comes after the cut otherwise
-        assert f["final"] == {"state": "leg_broken", "leg": 3, "probability": pytest.approx(1, abs=0.5)}
+        fin = f["final"]
+        assert {k: fin[k] for k in ("state", "leg", "probability")} == {"state": "leg_broken", "leg": 3,
+                                                                       "probability": pytest.approx(1, abs=0.5)}
+        assert fin["stiffness_fraction"] <= 0.1 and fin["stiffness_interval"][0] == 0.0
 
 
 def test_real_logs_give_the_plain_finding(capsys: pytest.CaptureFixture[str], shared_data: Path,

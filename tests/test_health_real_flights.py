@@ -165,22 +165,19 @@ def test_base_motion_from_a_real_log_is_consistent(shared_data: Path) -> None:
         airframe_base_motion(src, 600.0, duration_s=500.0)
 
 
-CASES = {"broken": ((LegFault.stiffness_fault(3, 0.0, 8.0),), ("leg_broken", 3)),
-         "degraded": ((LegFault.stiffness_fault(7, 0.6, 8.0),), ("leg_degraded", 7)),
+FAULT_S = 3.0  # in flight on both logs (sample.ulg's vehicle flies from log time ≈ 2 s to ≈ 7 s only)
+CASES = {"broken": ((LegFault.stiffness_fault(3, 0.0, FAULT_S),), ("leg_broken", 3)),
+         "degraded": ((LegFault.stiffness_fault(7, 0.6, FAULT_S),), ("leg_degraded", 7)),
          "intact": ((), ("intact", None))}
-SLOW_60 = pytest.mark.xfail(strict=True, reason="50 Hz on sample.ulg's vigorous flight: a leg at 60 % is not yet "
-                            "named 22 s after the fault (benchmarks/bench_real_flights.py, docs/health.md)")
 
 
 @pytest.mark.parametrize("case", list(CASES))
 @pytest.mark.parametrize("name", ULOGS)
 @pytest.mark.parametrize("rate", [200.0, pytest.param(100.0, marks=pytest.mark.slow),
                                   pytest.param(50.0, marks=pytest.mark.slow)])
-def test_detection_on_real_base_motion(shared_data: Path, name: str, rate: float, case: str,
-                                       request: pytest.FixtureRequest) -> None:
-    """A broken leg and a leg at 60 % named, an intact flight without alarm, on a real log's vibration."""
-    if (name, rate, case) == ("sample.ulg", 50.0, "degraded"):
-        request.applymarker(SLOW_60)
+def test_detection_on_real_base_motion(shared_data: Path, name: str, rate: float, case: str) -> None:
+    """A broken leg and a leg at 60 % named with their stiffness fraction, an intact flight without alarm, on a
+    real log's vibration (on sample.ulg the vehicle lands at ≈ 7 s: the state found in flight is kept)."""
     src = _ulog(shared_data, name)
     flight = load_flight()
     base = _base_30s(str(src))
@@ -191,6 +188,41 @@ def test_detection_on_real_base_motion(shared_data: Path, name: str, rate: float
     assert (result.final.state, result.final.leg) == want
     alarms = {(e.state, e.leg) for e in result.events if e.state != "intact"}
     assert alarms == (set() if case == "intact" else {want})  # never another leg or state on the way
+    sev = result.severity
+    if case == "intact":
+        assert sev is None
+    else:
+        truth = 0.6 if case == "degraded" else 0.0
+        assert sev is not None and sev.leg == want[1] and abs(sev.fraction - truth) <= 0.1
+        assert sev.interval[0] <= sev.fraction <= sev.interval[1]
+
+
+@lru_cache(maxsize=2)
+def _ground(path: str) -> BaseMotion:
+    """40 s of a log from log time 20 s (sample.ulg: the vehicle on the ground, base ≈ 0.01 m/s² RMS)."""
+    return base_motion_from_airframe(airframe_motion_from_log(path, 600.0), int(40.0 * 600) + 1, start_s=20.0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("rate", [200.0, 100.0])
+def test_quiet_ground_gives_no_evidence(shared_data: Path, rate: float) -> None:
+    """sample.ulg on the ground: the excitation gate leaves the small-change hypotheses without evidence, so
+    the intact flight stays intact; without the gate the same flight raises a false alarm."""
+    import dataclasses
+
+    src = _ulog(shared_data, "sample.ulg")
+    base = _ground(str(src))
+    flight = load_flight()
+    imu = ImuModel(rate_hz=rate)
+    cfg = FlightSimConfig(duration_s=40.0, seed=1, base_imu=imu, payload_imu=imu, clock_ppm=0.0)
+    sim = simulate_flight(flight.spec, cfg, base=base)
+    res, _ = diagnose_arrays(sim, flight)
+    assert res.events == () and res.final.state == "intact"
+    soft = [j for j, h in enumerate(res.hypotheses) if h.state in ("leg_degraded", "leg_degrading")]
+    assert res.gated[:, soft].mean() > 0.95
+    ungated = dataclasses.replace(flight, health=dataclasses.replace(flight.health, min_separation=0.0))
+    off, _ = diagnose_arrays(sim, ungated)
+    assert off.alarms > 0
 
 
 @lru_cache(maxsize=2)

@@ -4,14 +4,13 @@ hypotheses, the ramped stiffness fault of the fault grammar, the slow degradatio
 from __future__ import annotations
 
 from functools import lru_cache
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from bench.faults import BENCH, FLIGHT, FaultSpecError, LegFault, parse_fault
 from bench.sim.flight import FlightSimConfig, ImuModel, SimulatedFlight, _condition_segments, simulate_flight
-from bench.sim.flight_base import BaseMotion, airframe_base_motion
+from bench.sim.flight_base import BaseMotion
 from ident.health.diagnosis import HealthResult
 from ident.health.severity import LR_HALF_WIDTH, profile_estimate
 from procedures.flight_file import FlightConfig, load_flight
@@ -51,10 +50,12 @@ def test_a_leg_at_60_percent_gets_its_fraction_and_interval() -> None:
     assert sev is not None and sev.leg == 7
     assert abs(sev.fraction - 0.6) <= 0.1 and sev.interval[0] <= sev.fraction <= sev.interval[1]
     assert sev.interval[1] - sev.interval[0] < 0.2 and sev.onset_s == pytest.approx(8.0, abs=1.5)
-    js = res.events[-1].to_json()
-    assert js["stiffness_fraction"] == round(res.events[-1].severity.fraction, 3)  # type: ignore[union-attr]
-    lo, hi = js["stiffness_interval"]  # type: ignore[misc]
-    assert 0.0 <= lo <= js["stiffness_fraction"] <= hi <= 1.0  # type: ignore[operator]
+    last = res.events[-1]
+    assert last.severity is not None
+    js = last.to_json()
+    frac, interval = js["stiffness_fraction"], js["stiffness_interval"]
+    assert isinstance(frac, float) and isinstance(interval, list) and frac == round(last.severity.fraction, 3)
+    assert 0.0 <= interval[0] <= frac <= interval[1] <= 1.0
 
 
 def test_a_leg_at_85_percent_is_not_called_intact() -> None:
@@ -125,33 +126,3 @@ def test_slow_degradation_raises_degrading_before_degraded() -> None:
     assert sim.fraction_at(3, first_ing) > 0.70
     assert res.final.state in ("leg_degrading", "leg_degraded") and res.severity is not None
     assert abs(res.severity.fraction - 0.6) <= 0.1
-
-
-# ------------------------------------------------------------------------------------------ excitation gate
-
-
-@lru_cache(maxsize=2)
-def _ground(path: str) -> BaseMotion:
-    """40 s of sample.ulg from log time 20 s: the vehicle is on the ground (base ~0.01 m/s² RMS)."""
-    from drivers.onboard import airframe_motion_from_log
-    from bench.sim.flight_base import base_motion_from_airframe
-
-    return base_motion_from_airframe(airframe_motion_from_log(path, 600.0), int(40.0 * 600) + 1, start_s=20.0)
-
-
-@pytest.mark.slow
-def test_quiet_ground_gives_no_evidence(shared_data: Path) -> None:
-    src = shared_data / "ulog" / "sample.ulg"
-    if not src.exists():
-        pytest.skip(f"{src} absent")
-    base = _ground(str(src))
-    import dataclasses
-
-    _, res = _fly((), seconds=40.0, seed=1, base=base)
-    assert res.events == () and res.final.state == "intact"
-    hyps = res.hypotheses
-    soft = [j for j, h in enumerate(hyps) if h.state in ("leg_degraded", "leg_degrading")]
-    assert res.gated[:, soft].mean() > 0.95  # the small-change hypotheses carry no evidence on the ground
-    ungated = dataclasses.replace(_flight().health, min_separation=0.0)
-    _, off = _fly((), seconds=40.0, seed=1, base=base, flight=dataclasses.replace(_flight(), health=ungated))
-    assert off.alarms > 0  # without the gate the same quiet flight raises a false alarm

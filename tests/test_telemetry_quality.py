@@ -59,7 +59,8 @@ def test_a_log_with_20000_bit_flips_is_unknown_not_intact(capsys: pytest.Capture
     code, out, err = run(capsys, "health", "replay", str(bad), "--json")
     assert code == 3 and err == ""
     f = json.loads(out)["flights"][0]
-    assert f["final"] == {"state": "unknown", "leg": None, "stiffness_fraction": None, "stiffness_interval": None} and f["events"] == []
+    assert f["final"] == {"state": "unknown", "leg": None, "stiffness_fraction": None, "stiffness_interval": None}
+    assert f["events"] == []
     assert f["finding"].startswith(INSUFFICIENT)
     q = f["data_quality"]
     assert q["verdict"] == "insufficient"

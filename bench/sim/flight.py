@@ -288,7 +288,7 @@ def _condition_segments(iso: Isolator, config: FlightSimConfig, fs: float, n: in
             continue
         t_seg = times[seg - 1] if seg > 0 else -1.0
         t_mid = 0.5 * (i0 + i1) / fs
-        fracs = {}
+        fracs: dict[int, float] = {}
         for f in sorted(config.faults, key=lambda f: f.time_s):
             if f.time_s <= t_seg:
                 fracs[f.leg] = f.fraction_at(t_mid, fracs.get(f.leg, 1.0))

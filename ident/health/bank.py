@@ -74,7 +74,8 @@ def hypothesis_set(n_legs: int, degraded_fraction: float | None = 0.5,
             raise InputError(f"{name}: must lie strictly between 0 and 1, got {frac}")
         out += [Hypothesis(state, i, frac) for i in range(1, n_legs + 1)]  # type: ignore[arg-type]
     if degraded_fraction is not None and degrading_fraction is not None and not degraded_fraction < degrading_fraction:
-        raise InputError(f"degrading_fraction {degrading_fraction}: must be above degraded_fraction {degraded_fraction}")
+        raise InputError(f"degrading_fraction {degrading_fraction}: must be above degraded_fraction "
+                         f"{degraded_fraction}")
     return tuple(out)
 
 

@@ -23,7 +23,14 @@ from scipy.interpolate import CubicSpline
 from threadpoolctl import threadpool_limits
 
 from ident.errors import GeometricallyUnstable
-from ident.health.bank import Hypothesis, NoiseModel, SteadyFilter, fast_log_likelihoods, stacked_regressors, steady_filter
+from ident.health.bank import (
+    Hypothesis,
+    NoiseModel,
+    SteadyFilter,
+    fast_log_likelihoods,
+    stacked_regressors,
+    steady_filter,
+)
 from ident.linalg import FloatArray
 from ident.model.isolator import Isolator
 
