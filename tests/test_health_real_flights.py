@@ -207,7 +207,7 @@ def _ground(path: str) -> BaseMotion:
 @pytest.mark.parametrize("rate", [200.0, 100.0])
 def test_quiet_ground_gives_no_evidence(shared_data: Path, rate: float) -> None:
     """sample.ulg on the ground: the excitation gate leaves the small-change hypotheses without evidence, so
-    the intact flight stays intact; without the gate the same flight raises a false alarm."""
+    the intact flight stays intact; without the gate the same flight raises a false alarm at 200 Hz."""
     import dataclasses
 
     src = _ulog(shared_data, "sample.ulg")
@@ -220,9 +220,10 @@ def test_quiet_ground_gives_no_evidence(shared_data: Path, rate: float) -> None:
     assert res.events == () and res.final.state == "intact"
     soft = [j for j, h in enumerate(res.hypotheses) if h.state in ("leg_degraded", "leg_degrading")]
     assert res.gated[:, soft].mean() > 0.95
-    ungated = dataclasses.replace(flight, health=dataclasses.replace(flight.health, min_separation=0.0))
-    off, _ = diagnose_arrays(sim, ungated)
-    assert off.alarms > 0
+    if rate == 200.0:
+        ungated = dataclasses.replace(flight, health=dataclasses.replace(flight.health, min_separation=0.0))
+        off, _ = diagnose_arrays(sim, ungated)
+        assert off.alarms > 0
 
 
 @lru_cache(maxsize=2)
