@@ -71,7 +71,8 @@ def register(subparsers: Any) -> None:
                      help="tlog (default), ulog (the --base-from ULog plus the payload IMU as sensor_combined[1]) "
                           "or dataflash (IMU instances 0 = base, 1 = payload)")
     sim.add_argument("--fault", action="append", default=[], metavar="SPEC",
-                     help="broken-leg:N[@T] or degraded-leg:N:FRACTION[@T], T in s (default 0; repeatable)")
+                     help="broken-leg:N[@T], degraded-leg:N:FRACTION[@T] or degrading-leg:N:FRACTION:RAMP[@T] "
+                          "(a linear stiffness ramp over RAMP s), T in s (default 0; repeatable)")
     sim.add_argument("--seed", type=int, default=0, metavar="K")
     sim.add_argument("-o", "--output", required=True, metavar="FILE")
     sim.add_argument("--signing-key", metavar="FILE", help="sign every frame (MAVLink 2 signing) with this "

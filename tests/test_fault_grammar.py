@@ -49,6 +49,8 @@ VALID: list[tuple[str, Fault]] = [
     ("degraded-leg:3:0.6", LegFault("degraded-leg", 3, fraction=0.6)),
     ("degraded-leg:5:0.5@4.5", LegFault("degraded-leg", 5, fraction=0.5, time_s=4.5)),
     ("degraded-leg:1:1e-3", LegFault("degraded-leg", 1, fraction=0.001)),
+    ("degrading-leg:3:0.6:1800@60", LegFault("degrading-leg", 3, fraction=0.6, time_s=60.0, ramp_s=1800.0)),
+    ("degrading-leg:2:0:30", LegFault("degrading-leg", 2, fraction=0.0, ramp_s=30.0)),
     ("misalign:2:1.5", LegFault("misalign", 2, angle_deg=1.5)),
     ("misalign:8:-180", LegFault("misalign", 8, angle_deg=-180.0)),
     ("drop-frames:0.01", FrameFault("drop-frames", 0.01)),
@@ -80,6 +82,10 @@ BAD = [
     ("broken-leg:6@nan", "time T (s) must be a finite number"),
     ("broken-leg:6@inf", "time T (s) must be a finite number"),
     ("degraded-leg:3", "expected degraded-leg:N:FRACTION[@T]"),
+    ("degrading-leg:3:0.6", "expected degrading-leg:N:FRACTION:RAMP[@T]"),
+    ("degrading-leg:3:1:60", "FRACTION must lie in [0, 1)"),
+    ("degrading-leg:3:0.6:0", "RAMP must be a positive time"),
+    ("degrading-leg:3:0.6:inf", "RAMP (s) must be a finite number"),
     ("degraded-leg:3:0", "FRACTION must lie strictly between 0 and 1"),
     ("degraded-leg:3:1", "FRACTION must lie strictly between 0 and 1"),
     ("degraded-leg:3:1.5", "FRACTION must lie strictly between 0 and 1"),
@@ -109,8 +115,8 @@ BAD = [
 
 # where each valid spec applies
 APPLIES: dict[str, Callable[[Fault], bool]] = {
-    "model": lambda f: isinstance(f, LegFault) and f.time_s == 0,
-    "bench": lambda f: not (isinstance(f, LegFault) and f.time_s > 0),
+    "model": lambda f: isinstance(f, LegFault) and f.time_s == 0 and f.kind != "degrading-leg",
+    "bench": lambda f: not (isinstance(f, LegFault) and (f.time_s > 0 or f.kind == "degrading-leg")),
     "flight": lambda f: isinstance(f, LegFault) and f.kind != "misalign",
 }
 
