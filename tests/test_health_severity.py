@@ -126,3 +126,41 @@ def test_slow_degradation_raises_degrading_before_degraded() -> None:
     assert sim.fraction_at(3, first_ing) > 0.70
     assert res.final.state in ("leg_degrading", "leg_degraded") and res.severity is not None
     assert abs(res.severity.fraction - 0.6) <= 0.1
+
+
+@pytest.mark.slow
+def test_streaming_monitor_reports_the_severity() -> None:
+    """The live path (:class:`HealthMonitor` on trailing 12 s windows, one update a second) names the 60 % leg
+    with its fraction, as the whole-flight diagnosis does."""
+    import dataclasses
+
+    from ident.health.diagnosis import HealthMonitor
+    from ident.health.motion import align_imus, motion_channels
+    from ident.model.formulation import system_matrices
+    from procedures.flight_file import analysis_band
+    from procedures.flight_replay import bank_for
+
+    fl = _flight()
+    imu = ImuModel(rate_hz=200.0)
+    cfg = FlightSimConfig(duration_s=30.0, faults=(LegFault.stiffness_fault(7, 0.6, 8.0),), seed=2, base_imu=imu,
+                          payload_imu=imu, clock_ppm=0.0)
+    sim = simulate_flight(fl.spec, cfg)
+    parts = [(tr.stamp_s - cfg.boot_offset_s, tr.accel, tr.gyro) for tr in (sim.base, sim.payload)]
+    aligned = align_imus(*parts[0], *parts[1])
+    sm = system_matrices(fl.spec.isolator, fl.formulation)
+    monitor = HealthMonitor(bank_for(fl, aligned.rate_hz), origin_s=float(aligned.time_s[0]))
+    events = []
+    for end in np.arange(13.0, 30.0, 1.0):
+        sel = (aligned.time_s > end - 12.0) & (aligned.time_s <= end)
+        window = dataclasses.replace(aligned, time_s=aligned.time_s[sel], base_accel=aligned.base_accel[sel],
+                                     base_gyro=aligned.base_gyro[sel], payload_accel=aligned.payload_accel[sel],
+                                     payload_gyro=aligned.payload_gyro[sel], valid=aligned.valid[sel])
+        motion = motion_channels(window, fl.geometry["base"], fl.geometry["payload"], fl.spec.isolator.layout.height,
+                                 sm.reference_point, analysis_band(fl.health.band_hz, aligned.rate_hz))
+        events += monitor.update(motion)
+    assert monitor.best is not None and (monitor.best.state, monitor.best.leg) == ("leg_degraded", 7)
+    named = [e for e in events if e.leg is not None]
+    assert named and all(e.leg == 7 and e.severity is not None for e in named)
+    assert monitor.severity is not None and abs(monitor.severity.fraction - 0.6) <= 0.1
+    lo, hi = monitor.severity.interval
+    assert lo <= monitor.severity.fraction <= hi
