@@ -134,7 +134,7 @@ def test_streaming_monitor_reports_the_severity() -> None:
     with its fraction, as the whole-flight diagnosis does."""
     import dataclasses
 
-    from ident.health.diagnosis import HealthMonitor
+    from ident.health.diagnosis import HealthEvent, HealthMonitor
     from ident.health.motion import align_imus, motion_channels
     from ident.model.formulation import system_matrices
     from procedures.flight_file import analysis_band
@@ -149,7 +149,7 @@ def test_streaming_monitor_reports_the_severity() -> None:
     aligned = align_imus(*parts[0], *parts[1])
     sm = system_matrices(fl.spec.isolator, fl.formulation)
     monitor = HealthMonitor(bank_for(fl, aligned.rate_hz), origin_s=float(aligned.time_s[0]))
-    events = []
+    events: list[HealthEvent] = []
     for end in np.arange(13.0, 30.0, 1.0):
         sel = (aligned.time_s > end - 12.0) & (aligned.time_s <= end)
         window = dataclasses.replace(aligned, time_s=aligned.time_s[sel], base_accel=aligned.base_accel[sel],
