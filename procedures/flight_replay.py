@@ -152,7 +152,11 @@ def analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool = Tru
         finding = "isolator intact" if not result.events else "isolator intact at the end of the log"
     else:
         p = float(result.posterior[-1].max())
-        what = "broken" if final.state == "leg_broken" else f"degraded (about {final.fraction:.0%} stiffness)"
+        sev = result.severity
+        word = "degrading" if final.state == "leg_degrading" else "degraded"
+        what = "broken" if final.state == "leg_broken" else (
+            f"{word} (about {final.fraction:.0%} stiffness)" if sev is None else
+            f"{word} ({sev.fraction:.3f} of its stiffness, {sev.interval[0]:.3f}–{sev.interval[1]:.3f})")
         first = next(e for e in result.events if e.state == final.state and e.leg == final.leg)
         finding = f"leg {final.leg} {what} since t = {first.t_s:.2f} s (probability {p:.3f})"
     return FlightAnalysis(file=log.source, log=log, finding=finding, aligned=aligned, motion=motion,

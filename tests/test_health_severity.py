@@ -4,6 +4,7 @@ hypotheses, the ramped stiffness fault of the fault grammar, the slow degradatio
 from __future__ import annotations
 
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -164,3 +165,22 @@ def test_streaming_monitor_reports_the_severity() -> None:
     assert monitor.severity is not None and abs(monitor.severity.fraction - 0.6) <= 0.1
     lo, hi = monitor.severity.interval
     assert lo <= monitor.severity.fraction <= hi
+
+
+def test_replay_of_a_degrading_leg_through_the_cli(capsys: pytest.CaptureFixture[str], tmp_path: Path) -> None:
+    """A tlog with a leg at 85 %: exit code 1, state leg_degrading, the severity keys in events and final."""
+    import json
+
+    from procedures.cli import main
+
+    log = tmp_path / "f.tlog"
+    assert main(["health", "simulate", "--duration", "16", "--fault", "degraded-leg:2:0.85@5", "--seed", "3",
+                 "-o", str(log)]) == 0
+    capsys.readouterr()
+    assert main(["health", "replay", str(log), "--json"]) == 1
+    f = json.loads(capsys.readouterr().out)["flights"][0]
+    fin = f["final"]
+    assert (fin["state"], fin["leg"]) == ("leg_degrading", 2) and abs(fin["stiffness_fraction"] - 0.85) <= 0.05
+    assert fin["stiffness_interval"][0] <= fin["stiffness_fraction"] <= fin["stiffness_interval"][1]
+    assert all({"stiffness_fraction", "stiffness_interval"} <= set(e) for e in f["events"])
+    assert "degrading" in f["finding"]
