@@ -71,7 +71,10 @@ def test_replay_json_events_and_report(capsys: pytest.CaptureFixture[str], logs:
     ev = flights["broken3"]["events"]
     assert ev[0]["state"] == "leg_broken" and ev[0]["leg"] == 3 and 6.0 <= ev[0]["t_s"] <= 11.0
     assert 0.5 < ev[0]["probability"] <= 1.0
-    assert flights["broken3"]["final"] == {"state": "leg_broken", "leg": 3, "probability": pytest.approx(1, abs=0.5)}
+    fin = flights["broken3"]["final"]
+    assert fin == {"state": "leg_broken", "leg": 3, "probability": pytest.approx(1, abs=0.5),
+                   "stiffness_fraction": fin["stiffness_fraction"], "stiffness_interval": fin["stiffness_interval"]}
+    assert fin["stiffness_fraction"] <= 0.1 and fin["stiffness_interval"][0] == 0.0  # broken: 0 … a little
     assert flights["degraded5"]["final"]["state"] == "leg_degraded" and flights["degraded5"]["final"]["leg"] == 5
     for stem in flights:
         folder = rep / stem

@@ -407,7 +407,17 @@ class HealthMonitor:
         self.best_index = 0
         self.times: list[float] = []
         self.posterior: list[FloatArray] = []
-        self.severity: Severity | None = None
+        self._last: tuple[MotionChannels, FloatArray, FloatArray, int, float] | None = None
+        self._severity: Severity | None = None
+
+    @property
+    def severity(self) -> Severity | None:
+        """The most probable hypothesis's leg and stiffness fraction from the last window (None when intact);
+        computed when first asked for after an update."""
+        if self._last is not None:
+            self._severity = self._window_severity(*self._last)
+            self._last = None
+        return self._severity
 
     @property
     def best(self) -> Hypothesis | None:
@@ -455,29 +465,27 @@ class HealthMonitor:
         events = []
         for i, ev in found:
             if ev.leg is not None:
-                ev = dataclasses.replace(ev, severity=self._window_severity(motion, int(np.argmax(post[i])),
+                ev = dataclasses.replace(ev, severity=self._window_severity(motion, ll, sep, int(np.argmax(post[i])),
                                                                             ev.t_s))
             events.append(ev)
-        self.severity = None if best.leg is None else self._window_severity(motion, self.best_index, ends[-1])
+        self._severity = None
+        self._last = None if best.leg is None else (motion, ll, sep, self.best_index, ends[-1])
         return tuple(events)
 
-    def _window_severity(self, motion: MotionChannels, hyp: int, until_s: float) -> Severity:
-        """Severity of ``hyp``'s leg from the window's whole blocks (after its settling) up to ``until_s``."""
+    def _window_severity(self, motion: MotionChannels, ll: FloatArray, sep: FloatArray, hyp: int,
+                         until_s: float) -> Severity:
+        """Severity of ``hyp``'s leg from the window's whole blocks (after its settling) up to ``until_s``;
+        ``ll``, ``sep`` are the window's :meth:`HypothesisBank.sample_evidence`."""
         cfg = self.config
         per_block = max(int(round(cfg.block_s / motion.dt)), 1)
         start = int(round(cfg.settle_s / motion.dt))
         stop = int(np.searchsorted(motion.time_s, until_s + 1e-9))
         nb = max((stop - start) // per_block, 1)
         start = max(stop - nb * per_block, 0)
-        sub = dataclasses.replace(motion, time_s=motion.time_s[start:stop], base_input=motion.base_input[start:stop],
-                                  payload_output=motion.payload_output[start:stop],
-                                  payload_accel=motion.payload_accel[start:stop], valid=motion.valid[start:stop])
-        mask = evidence_mask(sub.valid, 1.0 / sub.dt, 0.0, cfg.gap_settle_s)
-        ll, sep = self.bank.sample_evidence(sub)
-        raw, _ = block_sums(ll, mask, per_block)
-        sp, _ = block_sums(sep, mask, per_block)
-        gb, gated = gate_evidence(raw, sp, cfg.min_separation)
-        times = sub.time_s[per_block - 1:raw.shape[0] * per_block:per_block]
         full = evidence_mask(motion.valid, 1.0 / motion.dt, 0.0, cfg.gap_settle_s)
+        raw, _ = block_sums(ll[start:stop], full[start:stop], per_block)
+        sp, _ = block_sums(sep[start:stop], full[start:stop], per_block)
+        gb, gated = gate_evidence(raw, sp, cfg.min_separation)
+        times = motion.time_s[start:stop][per_block - 1:raw.shape[0] * per_block:per_block]
         return leg_severity(self.bank, motion, full, per_block, gb, gated, hyp, raw.shape[0] - 1, times,
                             first_sample=start)
