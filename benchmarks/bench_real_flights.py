@@ -2,14 +2,16 @@
 
 For each real log and each IMU rate (200, 100, 50 Hz), ``ISOBENCH_REAL_FLIGHT_CASES`` seeded cases (40 by
 default, the issue's figure).  Case k takes a 40 s stretch of the log's airframe IMU (its start drawn from
-the seed; the whole log less 0.5 s when it is shorter) as the base platform's motion
+the seed within the log's first :data:`START_MAX_S`; the whole log less 0.5 s when it is shorter) as the
+base platform's motion
 (:func:`bench.sim.flight_base.base_motion_from_airframe`), the payload's answer from the bench plant,
 and flies it three times:
 
-* a broken leg (leg drawn from the seed) from t = 8 s: named correctly when the final state is that leg
-  broken; the delay is the time of the first event naming it, less 8 s;
-* a leg at 60 % stiffness from t = 8 s: named correctly when the final state is that leg degraded; its
-  estimated fraction is the frequency tracks' smoothed stiffness fraction of that leg at the end;
+* a broken leg (leg drawn from the seed) from t = 3 s: named correctly when the final state is that leg
+  broken; the delay is the time of the first event naming it, less 3 s;
+* a leg at 60 % stiffness from t = 3 s: named correctly when the final state is that leg degraded; its
+  estimated fraction is the final severity's ``stiffness_fraction`` (the likelihood profile of
+  :mod:`ident.health.severity`), and its interval is checked for covering 0.6;
 * intact: a false alarm is any event other than "intact".
 
 The figures are the fractions of correct cases (target ≥ 0.95), the median and largest delays, the
@@ -33,7 +35,8 @@ from benchmarks.framework import BenchmarkResult
 
 RATES = (200.0, 100.0, 50.0)
 FLIGHT_S = 40.0  # at most: a flight is the log's length less 0.5 s when the log is shorter (31 s → 30.6 s)
-FAULT_S = 8.0
+FAULT_S = 3.0  # sample.ulg's vehicle flies only from log time ≈ 2 s to ≈ 7 s, on the ground after
+START_MAX_S = 0.5  # so every stretch starts within this of the log's start and the fault comes in flight
 LOGS = ("sample.ulg", "sample_px4_events.ulg")
 ULOG_DIR = Path(__file__).resolve().parents[2] / "shared" / "data" / "ulog"
 
@@ -68,7 +71,7 @@ def fly_case(path: str, rate_hz: float, seed: int) -> dict[str, Any]:
     rng = np.random.default_rng([seed, 0x5EA1])
     flight_s = flight_length(motion.duration_s)
     n = int(round(flight_s * 600.0)) + 1
-    start = float(rng.uniform(0.0, max(0.0, motion.duration_s - flight_s - 0.1)))
+    start = float(rng.uniform(0.0, min(START_MAX_S, max(0.0, motion.duration_s - flight_s - 0.1))))
     base = base_motion_from_airframe(motion, n, start_s=start)
     leg_b, leg_d = int(rng.integers(1, 9)), int(rng.integers(1, 9))
     imu = ImuModel(rate_hz=rate_hz)
@@ -78,7 +81,7 @@ def fly_case(path: str, rate_hz: float, seed: int) -> dict[str, Any]:
         cfg = FlightSimConfig(duration_s=flight_s, faults=faults, seed=seed, base_imu=imu, payload_imu=imu,
                               clock_ppm=0.0)
         sim = simulate_flight(flight.spec, cfg, base=base)
-        result, tracks = diagnose_arrays(sim, flight, with_tracks=name == "degraded")
+        result, _ = diagnose_arrays(sim, flight)
         fin = result.final
         if name == "broken":
             hit = next((e.t_s for e in result.events if e.state == "leg_broken" and e.leg == leg_b), None)
@@ -86,10 +89,10 @@ def fly_case(path: str, rate_hz: float, seed: int) -> dict[str, Any]:
             out["broken_delay_s"] = None if hit is None else hit - FAULT_S
         elif name == "degraded":
             out["degraded_ok"] = fin.state == "leg_degraded" and fin.leg == leg_d
-            frac = float("nan")
-            if tracks is not None and tracks.leg_fraction_smoothed.size:
-                frac = float(tracks.leg_fraction_smoothed[-1, leg_d - 1])
-            out["fraction"] = frac
+            sev = result.severity
+            ok = sev is not None and sev.leg == leg_d
+            out["fraction"] = sev.fraction if ok and sev is not None else float("nan")
+            out["covered"] = bool(ok and sev is not None and sev.interval[0] <= 0.6 <= sev.interval[1])
         else:
             out["false_alarms"] = sum(1 for e in result.events if e.state != "intact")
             out["intact_s"] = flight_s
@@ -117,6 +120,7 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, float]:
             "delay_max_s": float(delays.max()) if delays.size else float("nan"),
             "degraded_ok": float(np.mean([r["degraded_ok"] for r in rows])),
             "fraction_within_0.1": float(np.mean(np.abs(frac - 0.6) <= 0.1)),
+            "interval_covers": float(np.mean([r["covered"] for r in rows])),
             "fraction_median": float(np.nanmedian(frac)) if np.isfinite(frac).any() else float("nan"),
             "false_alarms": float(sum(r["false_alarms"] for r in rows)),
             "intact_s": float(sum(r["intact_s"] for r in rows))}
@@ -136,7 +140,8 @@ def run() -> list[BenchmarkResult]:
         tag = f"{log} {rate:g} Hz"
         note = (f"{n} seeded cases, {s['intact_s'] / s['cases']:g} s flights, fault at {FAULT_S:g} s; "
                 f"broken-leg delay median {s['delay_median_s']:.2f} s, max {s['delay_max_s']:.2f} s; "
-                f"60 % fraction median {s['fraction_median']:.2f}; study wall {wall:.0f} s")
+                f"60 % fraction median {s['fraction_median']:.2f}, interval covers 0.6 in "
+                f"{s['interval_covers']:.0%}; study wall {wall:.0f} s")
         results += [
             BenchmarkResult(name=f"real flight {tag}: broken leg named", figure=s["broken_ok"], baseline=0.95,
                             unit="fraction", ratio=s["broken_ok"] / 0.95, target_ratio=1.0, higher_is_better=True,
@@ -148,7 +153,7 @@ def run() -> list[BenchmarkResult]:
                             unit="fraction", ratio=s["degraded_ok"] / 0.95, target_ratio=1.0,
                             higher_is_better=True, note=note),
             BenchmarkResult(name=f"real flight {tag}: 60 % fraction within ±0.1", figure=s["fraction_within_0.1"],
-                            baseline=0.95, unit="fraction", ratio=s["fraction_within_0.1"] / 0.95, target_ratio=None,
+                            baseline=0.95, unit="fraction", ratio=s["fraction_within_0.1"] / 0.95, target_ratio=1.0,
                             higher_is_better=True, note=note),
             BenchmarkResult(name=f"real flight {tag}: false alarms (must be 0)", figure=s["false_alarms"],
                             baseline=0.0, unit="alarms", ratio=1.0 if s["false_alarms"] == 0 else 0.0,

@@ -81,7 +81,8 @@ def register(subparsers: Any) -> None:
                      help="tlog (default), ulog (the --base-from ULog plus the payload IMU as sensor_combined[1]) "
                           "or dataflash (IMU instances 0 = base, 1 = payload)")
     sim.add_argument("--fault", action="append", default=[], metavar="SPEC",
-                     help="broken-leg:N[@T] or degraded-leg:N:FRACTION[@T], T in s (default 0; repeatable)")
+                     help="broken-leg:N[@T], degraded-leg:N:FRACTION[@T] or degrading-leg:N:FRACTION:RAMP[@T] "
+                          "(a linear stiffness ramp over RAMP s), T in s (default 0; repeatable)")
     sim.add_argument("--seed", type=int, default=0, metavar="K")
     sim.add_argument("-o", "--output", required=True, metavar="FILE")
     sim.add_argument("--signing-key", metavar="FILE", help="sign every frame (MAVLink 2 signing) with this "
@@ -156,7 +157,7 @@ def progress_printer(quiet: bool) -> Callable[[int, int], None] | None:
 def _code(summaries: list[dict[str, Any]]) -> int:
     """1 if any flight ends with a leg fault, else 3 if any is unknown, else 0."""
     states = {s["final"]["state"] for s in summaries}
-    if states & {"leg_broken", "leg_degraded"}:
+    if states & {"leg_broken", "leg_degraded", "leg_degrading"}:
         return EXIT_FAIL
     return EXIT_UNKNOWN if "unknown" in states else EXIT_OK
 
