@@ -219,10 +219,13 @@ def live_monitor(address: str, flight: FlightConfig | None = None, duration_s: f
             for r in ROLES if samples[r]}
     sig = signing if fl.selection.signing is not None else None
     quality = assess(frames, crc, figs, fl.expected_rate_hz, sig, tuple(r for r in ROLES if not samples[r]))
-    final: dict[str, object] = {"state": "unknown", "leg": None}
+    final: dict[str, object] = {"state": "unknown", "leg": None, "stiffness_fraction": None, "stiffness_interval": None}
     if monitor is not None and monitor.best is not None and quality.sufficient:
         h = monitor.best
-        final = {"state": h.state, "leg": h.leg}
+        final = {"state": h.state, "leg": h.leg, "stiffness_fraction": None, "stiffness_interval": None}
+        last = next((e for e in reversed(events) if (e.get("state"), e.get("leg")) == (h.state, h.leg)), None)
+        if last is not None:  # the severity estimated when the state was last announced
+            final.update({k: last.get(k) for k in ("stiffness_fraction", "stiffness_interval")})
     return LiveSummary(events=events, frames=frames, crc_failures=crc, foreign_system=foreign, samples=samples,
                        final=final, signing=sig, quality=quality, interrupted=interrupted,
                        downlink=sent)

@@ -285,7 +285,10 @@ def test_live_200_hz_downlink_over_udp_in_real_time(flights: dict[int, Path]) ->
     """A 24 s flight at 200 Hz fed in real time; leg 3 breaks at 8 s. The ground counts and decodes every byte."""
     summary, events, ground, session, err = _live_session(flights[200], 200, 1.0)
     assert events and events[0]["state"] == "leg_broken" and events[0]["leg"] == 3
-    assert summary["final"] == {"state": "leg_broken", "leg": 3}
+    final = summary["final"]
+    assert isinstance(final, dict)
+    assert (final["state"], final["leg"]) == ("leg_broken", 3)
+    assert final["stiffness_fraction"] is not None and final["stiffness_fraction"] <= 0.15  # a broken leg reads near 0
     parser = _ground_parser()
     timed = [(t, m) for t, pkt in ground.got for m in _decode(parser, pkt)]
     assert {m.get_type() for _, m in timed} == {"STATUSTEXT", "DEBUG_VECT"}
@@ -313,7 +316,10 @@ def test_live_at_lower_rates_names_the_broken_leg(flights: dict[int, Path], rate
     summary, events, ground, _, _ = _live_session(flights[rate], rate, 4.0)
     assert events and events[0]["state"] == "leg_broken" and events[0]["leg"] == 3
     assert 8.0 <= float(events[0]["t_s"]) <= 14.0  # type: ignore[arg-type]
-    assert summary["final"] == {"state": "leg_broken", "leg": 3}
+    final = summary["final"]
+    assert isinstance(final, dict)
+    assert (final["state"], final["leg"]) == ("leg_broken", 3)
+    assert final["stiffness_fraction"] is not None and final["stiffness_fraction"] <= 0.15  # a broken leg reads near 0
     q = summary["data_quality"]
     assert isinstance(q, dict) and q["verdict"] == "sufficient" and q["expected_rate_hz"] == rate
     texts = [m.text for _, p in ground.got for m in _decode(_ground_parser(), p)
