@@ -178,6 +178,7 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
     frf
         Measured transmissibility (any subset of outputs/inputs), base and payload twists about the
         payload centre P0 (the paper formulation's model, written about the CoM, is moved there).
+        Masked elements (``frf.valid``) add nothing to the residual; lines with none kept are dropped.
     isolator
         Nominal isolator (its leg values are the reference of the ratios; its mass properties and
         geometry are taken as known).
@@ -188,7 +189,7 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
     fit_damping
         Also fit the dampers (otherwise they stay nominal).
     """
-    data = frf.band(*band_hz) if band_hz is not None else frf
+    data = (frf.band(*band_hz) if band_hz is not None else frf).kept_lines()  # masked lines feed nothing
     if data.kind != "transmissibility":
         raise InputError("update: a transmissibility (base-to-payload) FRF matrix is needed")
     n = isolator.n_legs
@@ -203,7 +204,8 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
     unit = np.where(mag > 0, h / np.where(mag > 0, mag, 1.0), 1.0)
     floor = eps * unit  # ε_j with the measured phase
     h_reg = h + floor
-    norm = 1.0 / np.sqrt(h.size)
+    keep = data.mask.astype(float)  # masked elements (low coherence, lost lines): residual 0
+    norm = 1.0 / np.sqrt(max(np.count_nonzero(keep), 1))
     nominal = Isolator(isolator.layout, k0, c0, isolator.mass, None, isolator.name)
 
     def params(x: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -224,7 +226,7 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
 
     def fun(x: FloatArray) -> FloatArray:
         model, _, _ = evaluate(x)
-        r = np.log((model + floor) / h_reg) * norm  # ln|·| + i arg(·)
+        r = np.log((model + floor) / h_reg) * norm * keep  # ln|·| + i arg(·)
         return np.concatenate([r.real.ravel(), r.imag.ravel()])
 
     def jacobian(x: FloatArray) -> FloatArray:
@@ -233,7 +235,7 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
         rel = [dk * k[None, None, None, :]]  # d/d ln k
         if fit_damping:
             rel.append(dc * c[None, None, None, :])
-        d = np.concatenate(rel, axis=3) * (norm / (model + floor))[..., None]
+        d = np.concatenate(rel, axis=3) * (norm * keep / (model + floor))[..., None]
         d = d.reshape(-1, d.shape[3])
         return np.vstack([d.real, d.imag])
 
@@ -246,7 +248,7 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
     k, c = params(sol.x)
     jac = sol.jac
     sv = np.linalg.svd(jac, compute_uv=False)
-    dof_res = max(sol.fun.size - n_par, 1)
+    dof_res = max(2 * int(np.count_nonzero(keep)) - n_par, 1)
     cov = np.linalg.pinv(jac.T @ jac) * float(sol.fun @ sol.fun) / dof_res
     sd = np.sqrt(np.clip(np.diag(cov), 0, None))
     with np.errstate(invalid="ignore", divide="ignore"):
@@ -265,6 +267,6 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
             stiffness_ratio_std=float(ratio * sd[i]), damping_ratio_std=float(c_ratio * sd[n + i]) if fit_damping
             else float("nan"), state=state, degradation_percent=0.0 if state == "nominal" else (1 - ratio) * 100))
     updated = Isolator(nominal.layout, k, c, nominal.mass, None, nominal.name)
-    rms = float(np.sqrt(np.mean((sol.fun / norm) ** 2)))
+    rms = float(np.sqrt(np.sum((sol.fun / norm) ** 2) / max(2 * np.count_nonzero(keep), 1)))
     return UpdateResult(tuple(legs), updated, formulation, ident, rms,
                         {"broken_below": BROKEN_BELOW, "degraded_below": DEGRADED_BELOW})

@@ -97,6 +97,49 @@ def lockin_phasors(samples: SensorSamples, drive: DrivePhase, blocks: Sequence[t
     return out
 
 
+#: A tracking block whose samples (any sensor) cover less than this share of it is re-estimated from
+#: the samples present, at their mean drive frequency (a lost stretch of the recording inside it).
+FULL_BLOCK_COVERAGE = 0.98
+#: A tracking block whose samples cover less than this share of it, or hold fewer than
+#: :data:`MIN_BLOCK_CYCLES` drive cycles, is not estimated at all (its line is masked).
+MIN_BLOCK_COVERAGE = 0.25
+MIN_BLOCK_CYCLES = 2.0
+
+
+def block_coverage(samples: Sequence[SensorSamples], drive: DrivePhase, blocks: Sequence[tuple[float, float]]
+                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """How much of each block the samples cover, and the drive frequency they see.
+
+    Returns
+    -------
+    coverage : (n_blocks,) array
+        Smallest share, over the sensors, of the block's expected samples (duration / median sample
+        period) that are present.
+    cycles : (n_blocks,) array
+        Drive cycles spanned by the samples present (smallest over the sensors).
+    mean_hz : (n_blocks,) array
+        Mean instantaneous drive frequency at the present samples of the least covered sensor (Hz):
+        what the lock-in of a block with a hole in it estimates the response at.
+    """
+    edges_t = np.asarray(blocks, float).reshape(-1, 2)
+    coverage = np.full(edges_t.shape[0], np.inf)
+    cycles = np.full(edges_t.shape[0], np.inf)
+    mean_hz = np.full(edges_t.shape[0], np.nan)
+    for s in samples:
+        t = np.asarray(s.time_s, float)
+        period = float(np.median(np.diff(t[: min(t.size, 10001)])))
+        edges = np.searchsorted(t, edges_t)
+        for k, (i0, i1) in enumerate(edges):
+            tt = t[i0:i1]
+            cov = tt.size * period / (edges_t[k, 1] - edges_t[k, 0])
+            if cov < coverage[k]:
+                coverage[k] = cov
+                f = drive.frequency(tt) if tt.size else np.zeros(0)
+                mean_hz[k] = float(f.mean()) if f.size else np.nan
+                cycles[k] = float(np.sum(f) * period)
+    return coverage, cycles, mean_hz
+
+
 def _platform_twists(kin: PlatformKinematics, samples: Sequence[SensorSamples], drive: DrivePhase,
                      blocks: Sequence[tuple[float, float]], freqs: FloatArray) -> ComplexArray:
     phasors = np.hstack([lockin_phasors(s, drive, blocks) for s in samples])
@@ -148,6 +191,14 @@ def sine_run(samples: Sequence[SensorSamples], drive: DrivePhase, axis: str, hei
     freqs = freqs[keep]
     if freqs.size == 0:
         raise InputError("sine run: no analysis block inside the band")
+    # A block with a lost stretch of the recording in it (a damaged chunk skipped by the reader): the
+    # lock-in uses the samples present only (the fit needs no contiguous record), and the line is put
+    # at the mean drive frequency of those samples — not at the block's nominal frequency, which the
+    # missing half would have pulled towards its side.  Too little left: the block is lost.
+    coverage, cycles, mean_hz = block_coverage(samples, drive, blocks)
+    holed = coverage < FULL_BLOCK_COVERAGE
+    lost = (coverage < MIN_BLOCK_COVERAGE) | (cycles < MIN_BLOCK_CYCLES)
+    freqs = np.where(holed & ~lost, mean_hz, freqs)
     kin_b.check(2 * np.pi * float(freqs.mean()))
     kin_p.check(2 * np.pi * float(freqs.mean()))
     base = _platform_twists(kin_b, base_s, drive, blocks, freqs)
@@ -155,9 +206,13 @@ def sine_run(samples: Sequence[SensorSamples], drive: DrivePhase, axis: str, hei
     t_b, t_p = reference_transforms(height, reference_point)
     base = base @ t_b.T
     pay = pay @ t_p.T
-    good = np.all(np.isfinite(base), axis=1) & np.all(np.isfinite(pay), axis=1)
-    return SineRunEstimate(freqs[good], base[good], pay[good], axis,
-                           "stepped-sine" if stepped else "swept-sine")
+    lost |= ~(np.all(np.isfinite(base), axis=1) & np.all(np.isfinite(pay), axis=1))
+    base[lost] = np.nan
+    pay[lost] = np.nan
+    if np.all(lost):
+        raise InputError("sine run: no analysis block holds enough samples")
+    return SineRunEstimate(freqs, base, pay, axis, "stepped-sine" if stepped else "swept-sine",
+                           holed & ~lost, lost)
 
 
 def sweep_fft_run(samples: Sequence[SensorSamples], axis: str, height: float, *,
@@ -262,8 +317,14 @@ def transmissibility_from_runs(runs: Sequence[SineRunEstimate], frequencies_hz: 
         raise InputError("transmissibility: the runs' frequency ranges do not overlap")
     same = all(r.frequencies_hz.shape == runs[0].frequencies_hz.shape
                and np.allclose(r.frequencies_hz, runs[0].frequencies_hz, rtol=1e-9) for r in runs)
+    schedule = _shared_schedule(runs)
     if frequencies_hz is None and same:
         grid = runs[0].frequencies_hz.copy()
+    elif frequencies_hz is None and schedule is not None:
+        # One block schedule (the same sweep law), a few lines moved by a hole in one run's record or
+        # by frame loss: the lines of the least affected run, the others interpolated onto them (each
+        # line within half a spacing of its own), not a new grid for everyone.
+        grid = schedule.copy()
     elif frequencies_hz is None:
         n = 2 * max(r.frequencies_hz.size for r in runs)
         grid = np.logspace(np.log10(lo), np.log10(hi), n)
@@ -273,14 +334,65 @@ def transmissibility_from_runs(runs: Sequence[SineRunEstimate], frequencies_hz: 
     runs_sorted = sorted(runs, key=lambda r: DOF_NAMES.index(r.axis))
     q = np.empty((grid.size, 6, len(runs)), complex)
     p = np.empty((grid.size, 6, len(runs)), complex)
+    known = np.ones((grid.size, len(runs)), bool)  # grid lines each run has a measurement for
     for j, r in enumerate(runs_sorted):
         d = DOF_NAMES.index(r.axis)
-        ref = r.base[:, d : d + 1]
-        q[:, :, j] = _interp_complex(grid, r.frequencies_hz, r.payload / ref)
-        p[:, :, j] = _interp_complex(grid, r.frequencies_hz, r.base / ref)
+        ok = ~r.lost_mask
+        ref = r.base[ok, d : d + 1]
+        f_ok = r.frequencies_hz[ok]
+        q[:, :, j] = _interp_complex(grid, f_ok, r.payload[ok] / ref)
+        p[:, :, j] = _interp_complex(grid, f_ok, r.base[ok] / ref)
+        known[:, j] = _bridged(grid, r.frequencies_hz, r.lost_mask)
     method = runs_sorted[0].method
     if len(runs) == 6:
+        line_ok = known.all(axis=1)  # H = Q P⁻¹ mixes every run at each line
+        p[~line_ok] = np.eye(6)
+        q[~line_ok] = 0.0
         h = np.linalg.solve(np.swapaxes(p, 1, 2), np.swapaxes(q, 1, 2))
-        return MeasuredFRF(grid, np.swapaxes(h, 1, 2), method=method)
-    return MeasuredFRF(grid, q, DOF_NAMES, tuple(r.axis for r in runs_sorted), method=method)
+        return MeasuredFRF(grid, np.swapaxes(h, 1, 2), method=method,
+                           valid=None if line_ok.all() else np.broadcast_to(line_ok[:, None, None], h.shape))
+    q[~np.broadcast_to(known[:, None, :], q.shape)] = 0.0
+    return MeasuredFRF(grid, q, DOF_NAMES, tuple(r.axis for r in runs_sorted), method=method,
+                       valid=None if known.all() else np.broadcast_to(known[:, None, :], q.shape))
 
+
+def _shared_schedule(runs: Sequence[SineRunEstimate]) -> FloatArray | None:
+    """The lines of the least affected run when all runs follow one block schedule, else None.
+
+    The least affected run has the fewest blocks re-estimated around a hole or lost.  One schedule:
+    as many blocks each, and every run's block k within half the least affected run's local line
+    spacing (log frequency) of its block k.
+    """
+    n = runs[0].frequencies_hz.size
+    if n < 3 or any(r.frequencies_hz.size != n for r in runs):
+        return None
+
+    def affected(r: SineRunEstimate) -> int:
+        return int(r.lost_mask.sum()) + (0 if r.reestimated is None else int(np.sum(r.reestimated)))
+
+    best = min(runs, key=affected)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        logs = np.log(np.array([r.frequencies_hz for r in runs]))
+        ref = np.log(best.frequencies_hz)
+    if not (np.all(np.isfinite(logs)) and np.all(np.diff(ref) > 0)):
+        return None
+    step = np.diff(ref)
+    half = 0.5 * np.concatenate([[step[0]], np.minimum(step[:-1], step[1:]), [step[-1]]])
+    if np.any(np.abs(logs - ref[None]) > half[None]):
+        return None
+    return best.frequencies_hz
+
+
+def _bridged(grid: FloatArray, freqs: FloatArray, lost: np.ndarray) -> np.ndarray:
+    """(n_grid,) bool: grid lines that a run's estimated lines bracket with no lost block between them."""
+    ok_f = np.sort(freqs[~lost])
+    lost_f = np.sort(freqs[lost])
+    if ok_f.size == 0:
+        return np.zeros(grid.size, bool)
+    tol = 1e-9 * grid  # the runs' lines agree to rounding
+    inside = (grid >= ok_f[0] - tol) & (grid <= ok_f[-1] + tol)
+    hi = np.clip(np.searchsorted(ok_f, grid - tol, side="left"), 0, ok_f.size - 1)
+    lo = np.clip(hi - 1, 0, ok_f.size - 1)
+    exact = np.abs(ok_f[hi] - grid) <= tol
+    between = np.searchsorted(lost_f, ok_f[hi], side="left") - np.searchsorted(lost_f, ok_f[lo], side="right")
+    return np.asarray(inside & (exact | (between <= 0)), bool)

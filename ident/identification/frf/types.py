@@ -30,13 +30,21 @@ class MeasuredFRF:
         DOF names (``"Tx"`` … ``"Rz"``).  For single-axis column estimates the input is the driven
         base DOF (other base DOFs' small cross-axis motion not removed).
     coherence : (n_freq, n_out, n_in) array or None
-        Ordinary (or multiple, for MIMO) coherence when estimated from random data.
+        Ordinary coherence γ² (single-input estimators) or multiple coherence (H1-MIMO, the same value
+        repeated over the inputs) when estimated from random data.
     kind : str
         ``"transmissibility"`` (payload motion per base motion, UFF function type 5) or ``"frf"``.
     method : str
         Estimator that produced it (``"swept-sine"``, ``"stepped-sine"``, ``"H1"``, …).
     reference : str
         Point the twists are written about.
+    valid : (n_freq, n_out, n_in) bool array or None
+        Elements kept for estimation (None: all).  False where the coherence is below the threshold
+        (random excitation) or where no measurement stands behind the value (a sine run's lines that a
+        lost stretch of the recording took).  Modal estimation and updating give masked elements zero
+        weight and drop lines with no kept element (:meth:`kept_lines`).
+    coherence_threshold : float or None
+        γ² below which elements were masked (random excitation), None otherwise.
     """
 
     frequencies_hz: FloatArray
@@ -47,6 +55,8 @@ class MeasuredFRF:
     kind: str = "transmissibility"
     method: str = ""
     reference: str = "payload-centre"
+    valid: np.ndarray | None = None
+    coherence_threshold: float | None = None
 
     def __post_init__(self) -> None:
         f = np.asarray(self.frequencies_hz, float)
@@ -56,15 +66,49 @@ class MeasuredFRF:
                              f"({f.size}, {len(self.outputs)}, {len(self.inputs)})")
         object.__setattr__(self, "frequencies_hz", f)
         object.__setattr__(self, "matrix", h)
+        if self.valid is not None:
+            v = np.broadcast_to(np.asarray(self.valid, bool), h.shape).copy()
+            object.__setattr__(self, "valid", v)
+
+    @property
+    def mask(self) -> np.ndarray:
+        """(n_freq, n_out, n_in) bool: the elements kept for estimation (all True without a mask)."""
+        return np.ones(self.matrix.shape, bool) if self.valid is None else self.valid
+
+    @property
+    def masked(self) -> bool:
+        """Whether any element is masked."""
+        return self.valid is not None and not bool(self.valid.all())
+
+    def _select(self, sel: np.ndarray) -> MeasuredFRF:
+        coh = None if self.coherence is None else self.coherence[sel]
+        valid = None if self.valid is None else self.valid[sel]
+        return MeasuredFRF(self.frequencies_hz[sel], self.matrix[sel], self.outputs, self.inputs, coh,
+                           self.kind, self.method, self.reference, valid, self.coherence_threshold)
 
     def band(self, lo_hz: float, hi_hz: float) -> MeasuredFRF:
         """The lines with lo_hz ≤ f ≤ hi_hz."""
         sel = (self.frequencies_hz >= lo_hz) & (self.frequencies_hz <= hi_hz)
         if np.count_nonzero(sel) < 4:
             raise InputError(f"band {lo_hz}:{hi_hz} Hz: fewer than 4 frequency lines in it")
-        coh = None if self.coherence is None else self.coherence[sel]
-        return MeasuredFRF(self.frequencies_hz[sel], self.matrix[sel], self.outputs, self.inputs, coh,
-                           self.kind, self.method, self.reference)
+        return self._select(sel)
+
+    def kept_lines(self) -> MeasuredFRF:
+        """The lines that hold at least one kept element (what the estimators receive).
+
+        Raises
+        ------
+        InputError
+            Fewer than 4 such lines.
+        """
+        if self.valid is None:
+            return self
+        sel = self.valid.any(axis=(1, 2))
+        if np.count_nonzero(sel) < 4:
+            why = (f"below the coherence threshold γ² = {self.coherence_threshold:g}"
+                   if self.coherence_threshold is not None else "masked")
+            raise InputError(f"FRF: fewer than 4 frequency lines left once the lines {why} are masked")
+        return self if bool(sel.all()) else self._select(sel)
 
     def to_frequency_response(self, label: str = "measured") -> FrequencyResponse:
         """As the model's :class:`FrequencyResponse` (needs the full 6×6 matrix in DOF order)."""
@@ -92,6 +136,11 @@ class SineRunEstimate:
         Driven DOF.
     method : str
         ``"swept-sine"`` or ``"stepped-sine"``.
+    reestimated : (n_blocks,) bool array or None
+        Blocks with a lost stretch of the recording in them, estimated from the samples present (their
+        frequency is the mean drive frequency of those samples).
+    lost : (n_blocks,) bool array or None
+        Blocks with too few samples left to estimate (phasors NaN): lines the recording lost.
     """
 
     frequencies_hz: FloatArray
@@ -99,13 +148,22 @@ class SineRunEstimate:
     payload: ComplexArray
     axis: str
     method: str
+    reestimated: np.ndarray | None = None
+    lost: np.ndarray | None = None
+
+    @property
+    def lost_mask(self) -> np.ndarray:
+        """(n_blocks,) bool: blocks without an estimate."""
+        return np.zeros(self.frequencies_hz.size, bool) if self.lost is None else np.asarray(self.lost, bool)
 
     def column(self) -> MeasuredFRF:
-        """Payload response per unit base motion in the driven DOF, (n_blocks, 6, 1)."""
+        """Payload response per unit base motion in the driven DOF, (n_blocks, 6, 1); lost blocks masked."""
         d = DOF_NAMES.index(self.axis)
-        h = self.payload / self.base[:, d : d + 1]
+        lost = self.lost_mask
+        with np.errstate(invalid="ignore", divide="ignore"):
+            h = np.where(lost[:, None], 0.0, self.payload / self.base[:, d : d + 1])
         return MeasuredFRF(self.frequencies_hz, h[:, :, None], DOF_NAMES, (self.axis,), None,
-                           method=self.method)
+                           method=self.method, valid=None if not lost.any() else ~lost[:, None, None])
 
 
 class DrivePhase:

@@ -23,6 +23,18 @@ from ident.kinematics import PlatformKinematics
 from ident.linalg import ComplexArray, FloatArray
 
 
+#: Default coherence threshold γ²: FRF elements of a random run below it are masked (not estimated from).
+DEFAULT_COHERENCE_THRESHOLD = 0.8
+
+
+def check_coherence_threshold(value: float, name: str = "coherence threshold") -> float:
+    """``value`` as a float if 0 < value < 1, else :class:`InputError` naming ``name``."""
+    v = float(value)
+    if not 0.0 < v < 1.0:  # NaN fails both comparisons
+        raise InputError(f"{name}: expected 0 < γ² < 1, got {value!r}")
+    return v
+
+
 @dataclass(frozen=True)
 class RandomFRF:
     """Spectral FRF estimates from random excitation.
@@ -43,6 +55,9 @@ class RandomFRF:
         Multiple coherence of each output with all inputs.
     n_averages : int
         Number of Welch segments averaged.
+    input_psd : (n_freq, n_in) array
+        Welch auto-spectrum S_xx of each input twist (one-sided density scaling, (m/s²)²/Hz or
+        (rad/s²)²/Hz): what the excitation put in at each line.
     """
 
     frequencies_hz: FloatArray
@@ -54,16 +69,27 @@ class RandomFRF:
     h1_mimo: ComplexArray
     multiple_coherence: FloatArray
     n_averages: int
+    input_psd: FloatArray
 
-    def estimate(self, estimator: str = "H1") -> MeasuredFRF:
-        """One estimator as a :class:`MeasuredFRF` (``"H1"``, ``"H2"``, ``"Hv"`` or ``"H1-MIMO"``)."""
+    def estimate(self, estimator: str = "H1", coherence_threshold: float = DEFAULT_COHERENCE_THRESHOLD
+                 ) -> MeasuredFRF:
+        """One estimator as a :class:`MeasuredFRF` (``"H1"``, ``"H2"``, ``"Hv"`` or ``"H1-MIMO"``).
+
+        The FRF carries the ordinary coherence (single-input estimators) or the multiple coherence
+        (H1-MIMO, repeated over the inputs), and masks (``valid`` False) every element whose coherence
+        is below ``coherence_threshold`` (0 < γ² < 1) or not finite.
+        """
         table = {"H1": self.h1, "H2": self.h2, "Hv": self.hv, "H1-MIMO": self.h1_mimo}
         if estimator not in table:
             raise InputError(f"estimator: expected one of {', '.join(table)}, got {estimator!r}")
+        thr = check_coherence_threshold(coherence_threshold)
         coh = (np.repeat(self.multiple_coherence[:, :, None], len(self.inputs), axis=2)
                if estimator == "H1-MIMO" else self.coherence)
-        return MeasuredFRF(self.frequencies_hz, table[estimator], DOF_NAMES, self.inputs, coh,
-                           method=estimator)
+        h = table[estimator]
+        with np.errstate(invalid="ignore"):
+            valid = np.isfinite(coh) & (coh >= thr) & np.isfinite(h)
+        return MeasuredFRF(self.frequencies_hz, np.where(np.isfinite(h), h, 0.0), DOF_NAMES, self.inputs, coh,
+                           method=estimator, valid=valid, coherence_threshold=thr)
 
 
 class CrossSpectra:
@@ -212,9 +238,11 @@ class CrossSpectra:
             h_mimo = np.swapaxes(np.linalg.solve(np.swapaxes(self.sxx, 1, 2), np.swapaxes(syx, 1, 2)), 1, 2)
             explained = np.real(np.einsum("foi,fij,foj->fo", h_mimo, self.sxx, np.conj(h_mimo)))
             mcoh = explained / syy_d
+        # one-sided PSD scaling of the Welch sums (scipy.signal.csd's "density")
+        psd_scale = 2.0 / (self.fs * float(np.sum(self.window**2)) * self.n_averages)
         return RandomFRF(self.frequencies_hz, self.inputs, h1, h2, np.asarray(hv, complex), np.asarray(coh, float),
                          np.asarray(h_mimo, complex),
-                         np.asarray(mcoh, float), self.n_averages)
+                         np.asarray(mcoh, float), self.n_averages, np.asarray(sxx_d * psd_scale, float))
 
 
 class _TiltRemoval:

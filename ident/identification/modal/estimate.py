@@ -228,7 +228,9 @@ def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = No
     Parameters
     ----------
     frf
-        Measured FRF matrix (transmissibility).
+        Measured FRF matrix (transmissibility).  Masked elements (``frf.valid``: coherence below the
+        threshold, lines a lost stretch of a recording took) have weight 0 in every fit, and lines
+        with no kept element are dropped.
     band_hz
         Analysis band (Hz); default all lines.
     max_order, min_order
@@ -248,7 +250,7 @@ def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = No
         selected poles by weighted nonlinear least squares
         (:func:`~ident.identification.modal.lsfd.refine_poles`).  False: pLSCF poles as selected.
     """
-    data = frf.band(*band_hz) if band_hz is not None else frf
+    data = (frf.band(*band_hz) if band_hz is not None else frf).kept_lines()  # masked lines feed nothing
     tol = (freq_tol, damping_tol, mac_tol)
     if max_order is None:
         diagram, clusters, search = automatic_diagram(data, min_order, min_fraction, tol)

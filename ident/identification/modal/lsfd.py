@@ -67,23 +67,35 @@ def _design_matrix(s: ComplexArray, lam: ComplexArray, *, upper: bool, lower: bo
 
 
 def lsfd(frf: MeasuredFRF, eigenvalues: ComplexArray, lower: bool = True, upper: bool = True) -> LsfdFit:
-    """Least-squares residues for given poles (one full residue matrix per distinct pole)."""
+    """Least-squares residues for given poles (one full residue matrix per distinct pole).
+
+    Masked elements (``frf.valid`` False) are left out of their element's least squares.
+    """
     lam = np.asarray(eigenvalues, complex)
     design = _design_matrix(2j * np.pi * frf.frequencies_hz, lam, upper=upper, lower=lower)
-    a_real = np.vstack([design.real, design.imag])
+    a_full = np.vstack([design.real, design.imag])
     nf, no, ni = frf.matrix.shape
     rhs = frf.matrix.reshape(nf, no * ni)
     b_real = np.vstack([rhs.real, rhs.imag])
-    scale = np.linalg.norm(a_real, axis=0)
-    coef, *_ = np.linalg.lstsq(a_real / scale, b_real, rcond=None)
-    coef = coef / scale[:, None]
-    resid = b_real - a_real @ coef
-    dof = max(a_real.shape[0] - a_real.shape[1], 1)
-    sigma2 = (resid**2).sum(axis=0) / dof
-    cov_diag = np.diag(np.linalg.pinv(a_real.T @ a_real))
+    keep = np.vstack([frf.mask.reshape(nf, -1)] * 2)  # (2nf, n_el)
+    coef = np.zeros((a_full.shape[1], no * ni))
+    sigma2 = np.zeros(no * ni)
+    cov_diag = np.full((a_full.shape[1], no * ni), np.nan)
+    patterns, which = np.unique(keep.T, axis=0, return_inverse=True)  # one solve per distinct set of lines
+    for pi, rows in enumerate(patterns):
+        cols = np.flatnonzero(which.ravel() == pi)
+        a_real = a_full[rows]
+        if a_real.shape[0] < a_real.shape[1]:
+            continue  # too few kept lines: residues left at 0, spread unknown
+        scale = np.linalg.norm(a_real, axis=0)
+        c, *_ = np.linalg.lstsq(a_real / scale, b_real[rows][:, cols], rcond=None)
+        coef[:, cols] = c / scale[:, None]
+        resid = b_real[rows][:, cols] - a_real @ coef[:, cols]
+        sigma2[cols] = (resid**2).sum(axis=0) / max(a_real.shape[0] - a_real.shape[1], 1)
+        cov_diag[:, cols] = np.diag(np.linalg.pinv(a_real.T @ a_real))[:, None]
     k = lam.size
     res = (coef[0: 2 * k: 2] + 1j * coef[1: 2 * k: 2]).reshape(k, no, ni)
-    res_std = np.sqrt((cov_diag[0:2 * k:2, None] + cov_diag[1:2 * k:2, None]) * sigma2[None]).reshape(k, no, ni)
+    res_std = np.sqrt((cov_diag[0:2 * k:2] + cov_diag[1:2 * k:2]) * sigma2[None]).reshape(k, no, ni)
     pos = 2 * k
     ur = coef[pos].reshape(no, ni) if upper else np.zeros((no, ni))
     pos += int(upper)
@@ -137,9 +149,10 @@ def refine_poles(frf: MeasuredFRF, eigenvalues: ComplexArray, weights: FloatArra
 
     Minimises Σ |w (H − Ĥ)|² over the distinct poles, Ĥ the LSFD model (full residue matrices,
     upper and lower residuals) fitted for each trial set of poles.  Parameters: log(−Re λ) and
-    log(Im λ).  The pole covariance is σ² (JᵀJ)⁻¹ with σ² the residual variance.
+    log(Im λ).  The pole covariance is σ² (JᵀJ)⁻¹ with σ² the residual variance.  Masked elements
+    (``frf.valid`` False) have weight 0.
     """
-    w = default_weights(frf) if weights is None else np.asarray(weights, float)
+    w = (default_weights(frf) if weights is None else np.asarray(weights, float)) * frf.mask
     lam0 = np.asarray(eigenvalues, complex)
     x0 = np.concatenate([np.log(-lam0.real), np.log(lam0.imag)])
     k = lam0.size

@@ -131,7 +131,8 @@ def plscf(frf: MeasuredFRF, orders: Sequence[int], weights: FloatArray | None = 
     orders
         Polynomial orders p (each gives p·n_in poles).
     weights : (n_freq, n_out) array, optional
-        Per-line, per-output weights (e.g. 1/σ); default 1.
+        Per-line, per-output weights (e.g. 1/σ); default 1.  Rows holding a masked element
+        (``frf.valid``) get weight 0; an output with fewer than p_max + 2 kept lines is left out.
     nyquist_factor
         The z-domain basis uses the sample interval Δt = 1/(2·nyquist_factor·f_max): 1 maps the band
         top to the Nyquist frequency (the usual choice); 2 leaves room above the band for a heavily
@@ -153,6 +154,11 @@ def plscf(frf: MeasuredFRF, orders: Sequence[int], weights: FloatArray | None = 
     omega = 2 * np.pi * f
     basis = np.exp(1j * omega[:, None] * dt * np.arange(pmax + 1)[None, :])  # (nf, p+1)
     w = np.ones((nf, no)) if weights is None else np.asarray(weights, float)
+    if frf.valid is not None:
+        w = w * frf.valid.all(axis=2)
+    used = [o for o in range(no) if np.count_nonzero(w[:, o]) >= pmax + 2]
+    if not used:
+        raise InputError(f"pLSCF: no output has {pmax + 2} unmasked frequency lines for order {pmax}")
     n_a = (pmax + 1) * ni
     rr = np.empty((no, pmax + 1, pmax + 1))
     ss = np.empty((no, pmax + 1, n_a))
@@ -167,7 +173,7 @@ def plscf(frf: MeasuredFRF, orders: Sequence[int], weights: FloatArray | None = 
     for p in orders:
         na = (p + 1) * ni
         mm = np.zeros((na, na))
-        for o in range(no):
+        for o in used:
             r = rr[o, : p + 1, : p + 1]
             s = ss[o, : p + 1, :na]
             mm += tt[o, :na, :na] - s.T @ np.linalg.solve(r, s)

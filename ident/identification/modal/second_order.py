@@ -145,11 +145,14 @@ def second_order_fit(frf: MeasuredFRF, weights: FloatArray | None = None) -> Sec
     lhs = np.concatenate([np.swapaxes(g, 1, 2), s[:, None, None] * np.swapaxes(g, 1, 2)], axis=2)  # (f, 6, 12)
     rhs = (s**2)[:, None, None] * np.swapaxes(h, 1, 2)
     wl = 1.0 / np.maximum(np.abs(s), 1e-9) ** 2
+    whole = frf.mask.all(axis=(1, 2))
+    if np.count_nonzero(whole) >= 4:  # the linear start from the lines with no masked element
+        wl = wl * whole
     a = (lhs * wl[:, None, None]).reshape(-1, 2 * n)
     b = (rhs * wl[:, None, None]).reshape(-1, n)
     x, *_ = np.linalg.lstsq(np.vstack([a.real, a.imag]), np.vstack([b.real, b.imag]), rcond=None)
     d0, d1 = x[:n].T, x[n:].T
-    w = default_weights(frf) if weights is None else np.asarray(weights, float)
+    w = (default_weights(frf) if weights is None else np.asarray(weights, float)) * frf.mask  # masked: weight 0
     problem = _WeightedResidual(h, s, w)
     x0 = np.concatenate([d0.ravel(), d1.ravel()])
     # Parameters scaled by the Jacobian's column norms at the start (D0 ~ ω², D1 ~ ω).  LSMR's
