@@ -42,6 +42,22 @@ def _band(text: str | None) -> tuple[float, float] | None:
     return lo, hi
 
 
+#: Default --min-coherence (the same as ident.identification.frf.welch.DEFAULT_COHERENCE_THRESHOLD, kept
+#: here so that building the parser imports no numpy; tests/test_ident_coherence.py checks they agree).
+DEFAULT_MIN_COHERENCE = 0.8
+
+
+def _coherence(text: str) -> float:
+    """--min-coherence: 0 < γ² < 1 (argparse type; a bad value exits 2 naming the option)."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number 0 < γ² < 1, got {text!r}") from None
+    if not 0.0 < value < 1.0:
+        raise argparse.ArgumentTypeError(f"expected 0 < γ² < 1, got {text!r}")
+    return value
+
+
 def _is_mcap(path: Path) -> bool:
     try:
         with open(path, "rb") as fh:
@@ -51,8 +67,17 @@ def _is_mcap(path: Path) -> bool:
 
 
 def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = True,
-             bandwidth_hz: float = 1.0, sweep_method: str = "fft") -> tuple[MeasuredFRF, list[Any]]:
+             bandwidth_hz: float = 1.0, sweep_method: str = "fft",
+             min_coherence: float = DEFAULT_MIN_COHERENCE) -> tuple[MeasuredFRF, list[Any]]:
     """The FRF matrix of FILE...: a UFF file, or MCAP recordings (analysed)."""
+    frf, runs, _ = load_frf_quality(files, band, quiet, bandwidth_hz, sweep_method, min_coherence)
+    return frf, runs
+
+
+def load_frf_quality(files: list[str], band: tuple[float, float] | None, quiet: bool = True,
+                     bandwidth_hz: float = 1.0, sweep_method: str = "fft",
+                     min_coherence: float = DEFAULT_MIN_COHERENCE) -> tuple[MeasuredFRF, list[Any], Any]:
+    """:func:`load_frf` plus the joint data-quality verdict (``RecordingsFRF``; None for a UFF file)."""
     from ident.identification.uff import read_uff
 
     paths = [Path(f) for f in files]
@@ -66,27 +91,27 @@ def load_frf(files: list[str], band: tuple[float, float] | None, quiet: bool = T
         with warnings.catch_warnings():  # pyuff warns on damaged numbers; read_uff's own checks say what is wrong
             warnings.simplefilter("ignore", RuntimeWarning)
             frf = read_uff(paths[0])
-        return (frf.band(*band) if band else frf), []
+        return (frf.band(*band) if band else frf), [], None
     if len(mcaps) != len(paths):
         bad = next(p for p in paths if p not in mcaps)
         raise InputError(f"{bad}: not an MCAP recording (mixing UFF and MCAP files is not supported)")
     from tqdm import tqdm
 
-    from bench.recording.analysis import CutShortWarning, frf_from_recordings
+    from bench.recording.analysis import CutShortWarning, analyse_recordings
 
     show = not quiet and sys.stderr.isatty()
     with (tqdm(total=len(paths), desc="analysing recordings", disable=not show, file=sys.stderr) as bar,
           warnings.catch_warnings(record=True) as caught):
         warnings.simplefilter("always", CutShortWarning)
-        frf, runs = frf_from_recordings([str(p) for p in paths], band_hz=band, bandwidth_hz=bandwidth_hz,
-                                        sweep_method=sweep_method)
+        res = analyse_recordings([str(p) for p in paths], band_hz=band, bandwidth_hz=bandwidth_hz,
+                                 sweep_method=sweep_method, coherence_threshold=min_coherence)
         bar.update(len(paths))
     for w in caught:
         if issubclass(w.category, CutShortWarning):
             print(f"isobench: warning: {w.message}", file=sys.stderr)
         else:
             warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
-    return frf, runs
+    return res.frf, res.runs, res
 
 
 def _spec(args: argparse.Namespace) -> IsolatorSpec:
@@ -123,7 +148,7 @@ def _estimate(args: argparse.Namespace) -> tuple[ModalEstimate, MeasuredFRF, Iso
     from ident.identification.modal.estimate import estimate_modes
 
     band = _band(args.band)
-    frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method)
+    frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method, args.min_coherence)
     spec = _spec(args)
     weights = _label_weights(spec)[[DOF_NAMES.index(o) for o in frf.outputs]]  # a UFF may hold fewer outputs
     est = estimate_modes(frf, max_order=args.max_order, label_weights=weights)
@@ -167,7 +192,7 @@ def run_update(args: argparse.Namespace) -> int:
     from ident.model.isolator_file import load_isolator
 
     band = _band(args.band)
-    frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method)
+    frf, _ = load_frf(args.files, band, args.quiet, args.bandwidth, args.sweep_method, args.min_coherence)
     spec = load_isolator(args.isolator)
     res = update_legs(frf, spec.isolator, args.formulation)
     if args.json:
@@ -231,17 +256,39 @@ def run_frf(args: argparse.Namespace) -> int:
     """``isobench ident frf``."""
     from ident.identification.uff import write_csv, write_uff
 
-    frf, _ = load_frf(args.files, _band(args.band), args.quiet, args.bandwidth, args.sweep_method)
-    if args.output is None and args.csv is None:
-        raise InputError("ident frf: give -o FRF.uff and/or --csv FILE")
+    if args.output is None and args.csv is None and not args.json:
+        raise InputError("ident frf: give -o FRF.uff, --csv FILE and/or --json")
+    frf, _, res = load_frf_quality(args.files, _band(args.band), args.quiet, args.bandwidth, args.sweep_method,
+                                   args.min_coherence)
     if args.output is not None:
         write_uff(args.output, frf)
     if args.csv is not None:
         write_csv(args.csv, frf)
+    if args.json:
+        print(json.dumps(_frf_json(frf, res)))
+        return 0
     print(f"FRF {len(frf.outputs)}×{len(frf.inputs)} ({frf.method}), {frf.frequencies_hz.size} lines "
           f"{frf.frequencies_hz[0]:.3g}–{frf.frequencies_hz[-1]:.3g} Hz"
           + (f" → {args.output}" if args.output else "") + (f", {args.csv}" if args.csv else ""))
     return 0
+
+
+def _frf_json(frf: MeasuredFRF, res: Any) -> dict[str, Any]:
+    """``ident frf --json``: the FRF, its coherence and mask, and the data-quality verdict."""
+    import numpy as np
+
+    from ident.identification.json_values import nan_to_none
+
+    def cplx(a: np.ndarray) -> list[Any]:
+        return np.stack([a.real, a.imag], axis=-1).tolist()
+
+    out: dict[str, Any] = {
+        "outputs": list(frf.outputs), "inputs": list(frf.inputs), "kind": frf.kind, "method": frf.method,
+        "reference": frf.reference, "frequencies_hz": frf.frequencies_hz.tolist(), "matrix": cplx(frf.matrix),
+        "coherence": None if frf.coherence is None else nan_to_none(frf.coherence.tolist()),
+        "coherence_threshold": frf.coherence_threshold, "valid": frf.mask.tolist(),
+        "data_quality": None if res is None else res.quality_json()}
+    return dict(nan_to_none(out))
 
 
 def _common(p: argparse.ArgumentParser) -> None:
@@ -252,6 +299,9 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help="swept-sine recordings: whole-record transform (fft, default: exact, no sweep-rate lag)"
                         " or tracking demodulation at the drive frequency")
     p.add_argument("--bandwidth", type=float, default=1.0, help="tracking filter bandwidth (Hz, default 1)")
+    p.add_argument("--min-coherence", type=_coherence, default=DEFAULT_MIN_COHERENCE, metavar="GAMMA2",
+                   help="random-excitation recordings: FRF elements with coherence γ² below this are masked"
+                        f" (0 < γ² < 1, default {DEFAULT_MIN_COHERENCE})")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -284,4 +334,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     _common(fr)
     fr.add_argument("-o", "--output", metavar="FRF.uff", help="UFF file to write")
     fr.add_argument("--csv", metavar="FILE.csv", help="CSV file to write")
+    fr.add_argument("--json", action="store_true",
+                    help="print the FRF, its coherence, mask and data-quality verdict as JSON")
     fr.set_defaults(func=run_frf)

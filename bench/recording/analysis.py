@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.errors import RecordingError
+from bench.errors import InsufficientData, RecordingError
+from bench.recording.quality import DataQuality
 from bench.recording.reader import Recording, read_recording
 from drivers.can.stream_codec import StreamCodec
 from drivers.errors import DriverError
@@ -24,7 +25,8 @@ from ident.dof import DOF_NAMES
 from ident.errors import InputError
 from ident.identification.frf.sine import sine_run, sweep_fft_run, transmissibility_from_runs
 from ident.identification.frf.types import DrivePhase, MeasuredFRF, SineRunEstimate
-from ident.identification.frf.welch import random_frf
+from ident.identification.frf.quality import FRFQuality, assess_frf, random_excited_band, sine_excited_fraction
+from ident.identification.frf.welch import DEFAULT_COHERENCE_THRESHOLD, random_frf
 from ident.identification.signals import SensorSamples
 from ident.kinematics import Sensor
 from ident.model.isolator_file import IsolatorSpec, load_isolator, parse_isolator
@@ -52,6 +54,8 @@ class RunInputs:
         The excitation band.
     truth : dict
         The ``sim`` metadata (simulated truth) when present.
+    quality : DataQuality or None
+        The recording's data-quality verdict (lost chunks, truncation, lost samples).
     """
 
     source: str
@@ -62,6 +66,7 @@ class RunInputs:
     spec: IsolatorSpec | None
     band_hz: tuple[float, float] | None
     truth: dict[str, object]
+    quality: DataQuality | None = None
 
 
 def _recording(path: str | Path) -> Recording:
@@ -172,7 +177,8 @@ def run_inputs(path: str | Path, align_clocks: bool = True) -> RunInputs:
         drive = _drive_phase(rec, axis, samples, src)
     spec = _spec_from_text(rec.metadata["isolator"], src) if rec.metadata.get("isolator") else None
     truth = rec._json("sim", {})
-    return RunInputs(src, samples, axis, kind, drive, spec, band, truth if isinstance(truth, dict) else {})
+    return RunInputs(src, samples, axis, kind, drive, spec, band, truth if isinstance(truth, dict) else {},
+                     rec.quality)
 
 
 def _drive_phase(rec: Recording, axis: str, samples: Sequence[SensorSamples], src: str) -> DrivePhase:
@@ -214,17 +220,67 @@ def recording_spec(paths: Sequence[str | Path], isolator: str | Path | None = No
     return load_isolator()
 
 
+@dataclass(frozen=True)
+class RecordingsFRF:
+    """What :func:`analyse_recordings` gives: the FRF, the runs and the data-quality verdicts.
+
+    Attributes
+    ----------
+    frf : MeasuredFRF
+    runs : list of RunInputs
+    frf_quality : tuple of FRFQuality
+        One per run (its own column(s): kept lines, excited band).
+    """
+
+    frf: MeasuredFRF
+    runs: list[RunInputs]
+    frf_quality: tuple[FRFQuality, ...]
+
+    @property
+    def verdict(self) -> str:
+        """Worst of the recordings' and the FRFs' verdicts (``good`` < ``degraded`` < ``insufficient``)."""
+        order = ("good", "degraded", "insufficient")
+        vs = [q.verdict for q in self.frf_quality] + [r.quality.verdict for r in self.runs if r.quality is not None]
+        return max(vs, key=order.index) if vs else "good"
+
+    def quality_json(self) -> dict[str, object]:
+        """The joint data-quality verdict: overall, then per recording (recording and FRF)."""
+        return {"verdict": self.verdict, "runs": [
+            {"source": r.source, "recording": None if r.quality is None else r.quality.verdict,
+             "recording_reasons": [] if r.quality is None else list(r.quality.reasons), "frf": q.to_json()}
+            for r, q in zip(self.runs, self.frf_quality, strict=True)]}
+
+
 def frf_from_recordings(paths: Sequence[str | Path], *, band_hz: tuple[float, float] | None = None,
                         bandwidth_hz: float = 1.0, estimator: str = "H1", sweep_method: str = "tracking",
-                        height: float | None = None) -> tuple[MeasuredFRF, list[RunInputs]]:
-    """FRF matrix from one or more recordings.
+                        height: float | None = None, coherence_threshold: float = DEFAULT_COHERENCE_THRESHOLD
+                        ) -> tuple[MeasuredFRF, list[RunInputs]]:
+    """FRF matrix from one or more recordings (:func:`analyse_recordings` without the verdicts)."""
+    res = analyse_recordings(paths, band_hz=band_hz, bandwidth_hz=bandwidth_hz, estimator=estimator,
+                             sweep_method=sweep_method, height=height, coherence_threshold=coherence_threshold)
+    return res.frf, res.runs
+
+
+def analyse_recordings(paths: Sequence[str | Path], *, band_hz: tuple[float, float] | None = None,
+                       bandwidth_hz: float = 1.0, estimator: str = "H1", sweep_method: str = "tracking",
+                       height: float | None = None, coherence_threshold: float = DEFAULT_COHERENCE_THRESHOLD
+                       ) -> RecordingsFRF:
+    """FRF matrix from one or more recordings, with the data-quality verdict of each.
 
     Sine runs (one per driven DOF) are tracked/locked-in (``sweep_method="tracking"``, tracking filter
     ``bandwidth_hz``) or, for sweeps, transformed whole (``"fft"``, :func:`ident.identification.frf.sine.sweep_fft_run`:
     exact, no sweep-rate lag) and combined by
     :func:`ident.identification.frf.sine.transmissibility_from_runs` (full 6×6 when all six axes are present).  A random
     run with axis ``multi`` gives H1-MIMO over all six base DOFs; single-axis random runs give one
-    column each (``estimator`` H1, H2 or Hv), combined side by side.
+    column each (``estimator`` H1, H2 or Hv), combined side by side; their elements with a coherence
+    below ``coherence_threshold`` are masked.
+
+    Raises
+    ------
+    InsufficientData
+        A recording's verdict, or its FRF's (:func:`ident.identification.frf.quality.assess_frf`: too few
+        kept lines, too little of the commanded band excited), is insufficient: "unknown: insufficient
+        data (why)", exit code 3.
     """
     if not paths:
         raise InputError("no recording given")
@@ -235,6 +291,7 @@ def frf_from_recordings(paths: Sequence[str | Path], *, band_hz: tuple[float, fl
         h = float(spec.isolator.layout.height)
     sine: list[SineRunEstimate] = []
     random_cols: list[MeasuredFRF] = []
+    quality: list[FRFQuality] = []
     for r in runs:
         if r.kind in ("sweep", "stepped"):
             assert r.drive is not None
@@ -248,16 +305,24 @@ def frf_from_recordings(paths: Sequence[str | Path], *, band_hz: tuple[float, fl
             else:
                 sine.append(sine_run(r.samples, r.drive, r.axis, h, stepped=r.kind == "stepped",
                                      bandwidth_hz=bandwidth_hz, band_hz=lo_hi))
+            quality.append(assess_frf(sine[-1].column(), excited_band_hz=excited, commanded_band_hz=r.band_hz,
+                                      excited_fraction=sine_excited_fraction(excited, r.band_hz), source=r.source))
         else:
             inputs = DOF_NAMES if r.axis == "multi" else (r.axis,)
             rf = random_frf(r.samples, h, band_hz=band_hz or r.band_hz, inputs=inputs)
-            random_cols.append(rf.estimate("H1-MIMO" if r.axis == "multi" else estimator))
+            random_cols.append(rf.estimate("H1-MIMO" if r.axis == "multi" else estimator, coherence_threshold))
+            excited_rand, frac = random_excited_band(rf.frequencies_hz, rf.input_psd)
+            quality.append(assess_frf(random_cols[-1], excited_band_hz=excited_rand, commanded_band_hz=r.band_hz,
+                                      excited_fraction=frac, source=r.source))
+    for q in quality:
+        if not q.sufficient:
+            raise InsufficientData(f"unknown: insufficient data ({q.why()})")
     if sine and random_cols:
         raise InputError("recordings mix sine and random runs; analyse them separately")
     if sine:
-        return transmissibility_from_runs(sine), runs
+        return RecordingsFRF(transmissibility_from_runs(sine), runs, tuple(quality))
     if len(random_cols) == 1:
-        return random_cols[0], runs
+        return RecordingsFRF(random_cols[0], runs, tuple(quality))
     f0 = random_cols[0].frequencies_hz
     if any(c.frequencies_hz.shape != f0.shape or not np.allclose(c.frequencies_hz, f0) for c in random_cols):
         raise InputError("random runs are on different frequency lines (sample rate or segment length)")
@@ -267,8 +332,10 @@ def frf_from_recordings(paths: Sequence[str | Path], *, band_hz: tuple[float, fl
     order = sorted(range(len(inputs_all)), key=lambda k: DOF_NAMES.index(inputs_all[k]))
     mat = np.concatenate([c.matrix for c in random_cols], axis=2)[:, :, order]
     coh = np.concatenate([c.coherence for c in random_cols if c.coherence is not None], axis=2)[:, :, order]
-    return MeasuredFRF(f0, mat, DOF_NAMES, tuple(inputs_all[k] for k in order), coh,
-                       method=random_cols[0].method), runs
+    valid = np.concatenate([c.mask for c in random_cols], axis=2)[:, :, order]
+    frf = MeasuredFRF(f0, mat, DOF_NAMES, tuple(inputs_all[k] for k in order), coh, method=random_cols[0].method,
+                      valid=valid, coherence_threshold=random_cols[0].coherence_threshold)
+    return RecordingsFRF(frf, runs, tuple(quality))
 
 
 class CutShortWarning(UserWarning):

@@ -25,6 +25,7 @@ PAYLOAD_NODE = 1
 BASE_NODE = 2
 FUNC_FRF = 4
 FUNC_TRANSMISSIBILITY = 5
+FUNC_COHERENCE = 6
 FUNCTION_TYPES = {0: "general", 1: "time response", 2: "auto-spectrum", 3: "cross-spectrum", 4: "FRF",
                   5: "transmissibility", 6: "coherence", 7: "auto-correlation", 8: "cross-correlation",
                   9: "power spectral density", 10: "energy spectral density", 11: "probability density",
@@ -36,8 +37,16 @@ FUNCTION_TYPES = {0: "general", 1: "time response", 2: "auto-spectrum", 3: "cros
 
 
 def write_uff(path: str | Path, frf: MeasuredFRF, binary: bool = True) -> None:
-    """Write every element of ``frf`` as one dataset 58 (binary 58b by default: lossless)."""
+    """Write every element of ``frf`` as one dataset 58 (binary 58b by default: lossless).
+
+    With coherence (random excitation) every line is written, followed by one function type 6
+    (coherence) dataset per element, real, the same nodes and directions; its id3 holds the masking
+    threshold (``coherence threshold 0.8``), from which :func:`read_uff` restores the mask.  Without
+    coherence, masked lines (a sine run's lines that a lost stretch took) are left out.
+    """
     path = Path(path)
+    if frf.coherence is None and frf.masked:
+        frf = frf.kept_lines()
     f = frf.frequencies_hz
     func = FUNC_TRANSMISSIBILITY if frf.kind == "transmissibility" else FUNC_FRF
     sets = []
@@ -52,15 +61,29 @@ def write_uff(path: str | Path, frf: MeasuredFRF, binary: bool = True) -> None:
                   "abscissa_spacing": 0,  # abscissa stored explicitly: exact "abscissa_spec_data_type": 18,
                   "ordinate_spec_data_type": 0, "orddenom_spec_data_type": 0}
             sets.append(ds)
+    if frf.coherence is not None:
+        thr = frf.coherence_threshold
+        for o, out in enumerate(frf.outputs):
+            for i, inp in enumerate(frf.inputs):
+                sets.append({"type": 58, "binary": 1 if binary else 0, "func_type": FUNC_COHERENCE,
+                             "rsp_node": PAYLOAD_NODE, "rsp_dir": DOF_NAMES.index(out) + 1, "rsp_ent_name": "payload",
+                             "ref_node": BASE_NODE, "ref_dir": DOF_NAMES.index(inp) + 1, "ref_ent_name": "base",
+                             "id1": f"isobench {frf.method or 'measured'} coherence {out}/{inp}",
+                             "id2": f"reference {frf.reference}",
+                             "id3": "" if thr is None else f"coherence threshold {thr!r}", "ord_data_type": 4,
+                             "data": np.ascontiguousarray(np.nan_to_num(frf.coherence[:, o, i]), float),
+                             "x": np.ascontiguousarray(f), "abscissa_spacing": 0,
+                             "ordinate_spec_data_type": 0, "orddenom_spec_data_type": 0})
     # pyuff's writer only accepts function types 0–4, 6, 9: write type 4 and patch record 6's first
     # field (function type, I5) for transmissibilities.
     with tempfile.TemporaryDirectory() as tmp, open(path, "wb") as out_fh:
         tmp_path = str(Path(tmp) / "set.uff")
         for ds in sets:
             Path(tmp_path).unlink(missing_ok=True)
-            pyuff.UFF(tmp_path).write_sets(dict(ds, func_type=FUNC_FRF), mode="add")
+            own = ds["func_type"] == FUNC_COHERENCE
+            pyuff.UFF(tmp_path).write_sets(ds if own else dict(ds, func_type=FUNC_FRF), mode="add")
             raw = Path(tmp_path).read_bytes()
-            if func != FUNC_FRF:
+            if func != FUNC_FRF and not own:
                 pos = 0
                 for _ in range(7):  # "-1", "58[b]", id1…id5 → record 6 is line 8
                     pos = raw.index(b"\n", pos) + 1
@@ -90,8 +113,21 @@ def read_uff(path: str | Path) -> MeasuredFRF:
     kinds = set()
     quantities: set[tuple[int, int]] = set()
     skipped: list[str] = []
+    coherence: dict[tuple[int, int], np.ndarray] = {}
+    threshold: float | None = None
     for k, ds in enumerate(sets, start=1):
         func = int(ds.get("func_type", 0) or 0) if ds.get("type") == 58 else None
+        if func == FUNC_COHERENCE and int(ds.get("rsp_node", 0)) == PAYLOAD_NODE and int(ds.get("ref_node", 0)) == BASE_NODE:
+            rd, fd = int(ds["rsp_dir"]), int(ds["ref_dir"])
+            if 1 <= abs(rd) <= 6 and 1 <= abs(fd) <= 6:
+                coherence[(abs(rd) - 1, abs(fd) - 1)] = np.asarray(ds["data"], complex).real
+                words = str(ds.get("id3", "")).split()
+                if words[:2] == ["coherence", "threshold"] and len(words) == 3:
+                    try:
+                        threshold = float(words[2])
+                    except ValueError:
+                        threshold = None
+            continue
         if func not in (FUNC_FRF, FUNC_TRANSMISSIBILITY):
             skipped.append(f"record {k} is dataset {ds.get('type')}" if func is None else
                            f"record {k} is function type {func} ({FUNCTION_TYPES.get(func, 'unknown')})")
@@ -123,8 +159,18 @@ def read_uff(path: str | Path) -> MeasuredFRF:
     if np.isnan(h.real).any():
         raise InputError(f"{path}: the FRF matrix is incomplete (some response/reference pairs missing)")
     kind = "transmissibility" if kinds == {FUNC_TRANSMISSIBILITY} or _same_quantity(quantities) else "frf"
+    coh = None
+    if coherence and all(k in coherence and coherence[k].shape == freqs.shape for k in entries):
+        coh = np.empty(h.shape)
+        for (o, i) in entries:
+            coh[:, outs.index(o), ins.index(i)] = coherence[(o, i)]
+    valid = None
+    if coh is not None and threshold is not None and 0 < threshold < 1:
+        valid = coh >= threshold
+    else:
+        threshold = None
     return MeasuredFRF(freqs, h, tuple(DOF_NAMES[o] for o in outs), tuple(DOF_NAMES[i] for i in ins),
-                       kind=kind, method="uff")
+                       coherence=coh, kind=kind, method="uff", valid=valid, coherence_threshold=threshold)
 
 
 def _same_quantity(quantities: set[tuple[int, int]]) -> bool:
@@ -135,13 +181,24 @@ def _same_quantity(quantities: set[tuple[int, int]]) -> bool:
 
 
 def write_csv(path: str | Path, frf: MeasuredFRF) -> None:
-    """CSV: ``frequency_hz`` then ``H_<out>_<in>_re`` and ``_im`` columns for every element."""
+    """CSV: ``frequency_hz`` then ``H_<out>_<in>_re`` and ``_im`` columns for every element.
+
+    With coherence, ``coh_<out>_<in>`` (γ²) and ``kept_<out>_<in>`` (1 kept, 0 masked) columns follow;
+    without it, masked lines are left out.
+    """
+    if frf.coherence is None and frf.masked:
+        frf = frf.kept_lines()
     header = ["frequency_hz"]
     cols = [frf.frequencies_hz]
     for o, out in enumerate(frf.outputs):
         for i, inp in enumerate(frf.inputs):
             header += [f"H_{out}_{inp}_re", f"H_{out}_{inp}_im"]
             cols += [frf.matrix[:, o, i].real, frf.matrix[:, o, i].imag]
+    if frf.coherence is not None:
+        for o, out in enumerate(frf.outputs):
+            for i, inp in enumerate(frf.inputs):
+                header += [f"coh_{out}_{inp}", f"kept_{out}_{inp}"]
+                cols += [frf.coherence[:, o, i], frf.mask[:, o, i].astype(float)]
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(header)
