@@ -127,21 +127,25 @@ class CrossSpectra:
     reject_gaps
         Drop segments that contain bridged gaps (frame loss) instead of using the linear
         interpolation across them.  Exact, but with several lossy sensors few segments survive.
+    double
+        Run the FFT stage in double precision (default single: sensor data have ≤ 16 significant
+        bits, and single precision is twice as fast); the sums are double either way.
     """
 
     def __init__(self, base_kinematics: PlatformKinematics, payload_kinematics: PlatformKinematics,
                  sample_rate_hz: float, nperseg: int, *, overlap: float = 0.5, window: str = "hann",
                  band_hz: tuple[float, float] | None = None, height: float, reference_point: FloatArray | None = None,
                  inputs: Sequence[str] = DOF_NAMES, gyro_tilt: bool = True,
-                 tilt_highpass_hz: float | None = None, reject_gaps: bool = False) -> None:
+                 tilt_highpass_hz: float | None = None, reject_gaps: bool = False, double: bool = False) -> None:
         self.reject_gaps = reject_gaps
+        self._dtype = np.float64 if double else np.float32
         if not 0 <= overlap < 1 or nperseg < 8:
             raise InputError("Welch: need nperseg ≥ 8 and 0 ≤ overlap < 1")
         self.fs = float(sample_rate_hz)
         self.nperseg = int(nperseg)
         self.step = max(int(round(self.nperseg * (1 - overlap))), 1)
         self.window = get_window(window, self.nperseg)
-        self._window32 = self.window.astype(np.float32)
+        self._window32 = self.window.astype(self._dtype)
         freqs = np.fft.rfftfreq(self.nperseg, 1.0 / self.fs)
         lo, hi = band_hz if band_hz is not None else (0.0, self.fs / 2)
         # Lines 0 and 1 are dropped: the static (gravity) reading leaks into line 1 through the Hann
@@ -170,7 +174,7 @@ class CrossSpectra:
         self.syy = np.zeros((nf, 6, 6), complex)
         self.n_averages = 0
         self.n_rejected = 0
-        self._tail = np.empty((self._nb + self._np, 0), dtype=np.float32)
+        self._tail = np.empty((self._nb + self._np, 0), dtype=self._dtype)
         self._tail_ok = np.empty(0, dtype=bool)
 
     def add(self, base_block: FloatArray, payload_block: FloatArray, valid: np.ndarray | None = None) -> None:
@@ -181,7 +185,7 @@ class CrossSpectra:
         """
         if base_block.shape[1] != self._nb or payload_block.shape[1] != self._np:
             raise InputError("Welch: block channel count does not match the sensor layout")
-        self.add_channel_major(np.vstack([base_block.T, payload_block.T]).astype(np.float32), valid)
+        self.add_channel_major(np.vstack([base_block.T, payload_block.T]).astype(self._dtype), valid)
 
     def add_channel_major(self, block: FloatArray, valid: np.ndarray | None = None) -> None:
         """Append a (n_base + n_payload channels, n) block (base channels first); modified in place."""
