@@ -158,35 +158,81 @@ def test_too_much_damage_is_insufficient_and_ident_says_unknown(small_run: bytes
 AXES = ("Tx", "Ty", "Tz", "Rx", "Ry", "Rz")
 
 
-@pytest.mark.slow
-def test_identification_with_one_corrupt_chunk_gives_the_same_modes(tmp_path: Path, paper_spec: IsolatorSpec) -> None:
-    """Six sweeps (2–30 Hz, 8 oct/min); one chunk in the middle of the Tz run (near the Tz mode) corrupt."""
-    from bench.recording.analysis import frf_from_recordings
-    from ident.identification.modal.estimate import estimate_modes
-
+@pytest.fixture(scope="module")
+def six_sweeps(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, tuple[int, int]]:
+    """Six sweeps (2–30 Hz, 8 oct/min) and a copy of the set whose Tz run has one chunk in the middle
+    corrupt (near the Tz mode, 8 Hz).  Returns (intact folder, damaged folder, lost (t0, t1) ns)."""
+    root = tmp_path_factory.mktemp("six")
     for i, a in enumerate(AXES):
         amp = "0.3g" if a.startswith("T") else "0.5deg"
         assert main(["bench", "sweep", "--axis", a, "--from", "2", "--to", "30", "--rate", "8", "--amplitude", amp,
-                     "--sim", "--quiet", "--seed", str(i + 1), "-o", str(tmp_path / f"{a}.mcap")]) == 0
-    data = bytearray((tmp_path / "Tz.mcap").read_bytes())
+                     "--sim", "--quiet", "--seed", str(i + 1), "-o", str(root / f"{a}.mcap")]) == 0
+    data = bytearray((root / "Tz.mcap").read_bytes())
     chunks = _chunks(bytes(data))
     off, length, t0, t1 = chunks[len(chunks) // 2]
     data[off + 200] ^= 0xFF
-    (tmp_path / "bad").mkdir()
-    (tmp_path / "bad" / "Tz.mcap").write_bytes(bytes(data))
-    damaged = read_recording(tmp_path / "bad" / "Tz.mcap")
+    (root / "bad").mkdir()
+    (root / "bad" / "Tz.mcap").write_bytes(bytes(data))
+    return root, root / "bad", (t0, t1)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("method", ["fft", "tracking"])
+def test_identification_with_one_corrupt_chunk_gives_the_same_modes(six_sweeps: tuple[Path, Path, tuple[int, int]],
+                                                                    paper_spec: IsolatorSpec, method: str) -> None:
+    """Both sweep methods give every mode within 0.5 % of the intact set's.
+
+    Tracking: the blocks with the hole in them are re-estimated from the samples present, at their mean
+    drive frequency, and the six runs stay on one grid.  (Before, a 1e-4 shift of those blocks' nominal
+    frequencies, from the drive trace bridged across the hole, sent all six runs onto a new 100-line log
+    grid; the Rz mode, ζ ≈ 0.88 and ±2.2 Hz standard deviation on 50 lines, moved 2.3 % with the grid.)
+    """
+    from bench.recording.analysis import frf_from_recordings
+    from ident.identification.modal.estimate import estimate_modes
+
+    root, bad, (t0, t1) = six_sweeps
+    damaged = read_recording(bad / "Tz.mcap")
     assert damaged.quality.corrupt_chunks == 1 and damaged.quality.damage[0].start_s == pytest.approx(t0 * 1e-9)
     weights = np.diag(paper_spec.isolator.mass.mass_matrix(np.zeros(3)))
 
     def modes(paths: list[Path]) -> dict[str, float]:
-        frf, _ = frf_from_recordings(paths, sweep_method="fft")
+        frf, _ = frf_from_recordings(paths, sweep_method=method)
         return {m.dof: m.damped_hz for m in estimate_modes(frf, label_weights=weights).modes}
 
-    intact = modes([tmp_path / f"{a}.mcap" for a in AXES])
-    salvaged = modes([tmp_path / "bad" / "Tz.mcap" if a == "Tz" else tmp_path / f"{a}.mcap" for a in AXES])
+    intact = modes([root / f"{a}.mcap" for a in AXES])
+    salvaged = modes([bad / "Tz.mcap" if a == "Tz" else root / f"{a}.mcap" for a in AXES])
     assert sorted(intact) == sorted(salvaged) == sorted(AXES)
     errors = {d: abs(salvaged[d] / intact[d] - 1) for d in AXES}
     assert max(errors.values()) < 0.005, errors
+
+
+@pytest.mark.slow
+def test_tracking_reestimates_the_blocks_the_hole_cut(six_sweeps: tuple[Path, Path, tuple[int, int]]) -> None:
+    """The Tz run's blocks that overlap the lost range are re-estimated at the mean drive frequency of the
+    samples left (moved towards the side that kept its samples), none outside it; the drive law is the
+    recorded one, so the truth of each block's frequency is the controller's trace over its samples."""
+    from bench.recording.analysis import excited_band, inner_band, run_inputs
+    from ident.identification.frf.sine import sine_run
+
+    root, bad, (t0, t1) = six_sweeps
+    h = 0.0
+    runs = {k: run_inputs(p) for k, p in (("intact", root / "Tz.mcap"), ("bad", bad / "Tz.mcap"))}
+    est = {}
+    for k, r in runs.items():
+        assert r.drive is not None
+        est[k] = sine_run(r.samples, r.drive, r.axis, h, band_hz=inner_band(excited_band(r)))
+    assert est["intact"].reestimated is not None and not est["intact"].reestimated.any()
+    moved = est["bad"].reestimated
+    assert moved is not None and 1 <= np.count_nonzero(moved) <= 4
+    assert est["bad"].frequencies_hz.size == est["intact"].frequencies_hz.size
+    same = ~moved
+    np.testing.assert_allclose(est["bad"].frequencies_hz[same], est["intact"].frequencies_hz[same], rtol=1e-3)
+    # the moved lines lie around the drive frequency of the lost range
+    drive = runs["intact"].drive
+    assert drive is not None
+    f_lo, f_hi = drive.frequency(np.array([t0 * 1e-9 - 1.0, t1 * 1e-9 + 1.0]))
+    assert np.all((est["bad"].frequencies_hz[moved] > f_lo) & (est["bad"].frequencies_hz[moved] < f_hi))
+    assert np.any(np.abs(est["bad"].frequencies_hz[moved] / est["intact"].frequencies_hz[moved] - 1) > 5e-3)
 
 
 # --------------------------------------------------------------------------- fuzz

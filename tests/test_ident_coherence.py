@@ -13,6 +13,7 @@ from scipy import signal
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
+from ident.identification.comparison import model_transmissibility_at_payload_centre
 from ident.identification.frf.quality import MIN_KEPT_FRACTION, assess_frf
 from ident.identification.frf.types import MeasuredFRF
 from ident.identification.frf.welch import DEFAULT_COHERENCE_THRESHOLD, CrossSpectra, check_coherence_threshold
@@ -21,7 +22,6 @@ from ident.identification.uff import read_uff, write_uff
 from ident.identification.updating import update_legs
 from ident.kinematics import PlatformKinematics, Sensor
 from ident.model.isolator_file import IsolatorSpec
-from ident.identification.comparison import model_transmissibility_at_payload_centre
 from procedures.cli import main
 from procedures.cli_ident import DEFAULT_MIN_COHERENCE
 
@@ -167,6 +167,7 @@ def test_uff_keeps_coherence_and_the_mask(tmp_path: Path) -> None:
     write_uff(tmp_path / "h.uff", frf)
     back = read_uff(tmp_path / "h.uff")
     assert back.coherence is not None and back.coherence_threshold == 0.7
+    assert frf.coherence is not None
     np.testing.assert_allclose(back.coherence, frf.coherence, rtol=1e-12)
     np.testing.assert_array_equal(back.mask, frf.mask)
 
@@ -215,8 +216,9 @@ def test_ident_frf_json_reports_coherence_and_verdict(random_run: Path, capsys: 
     q = out["data_quality"]
     run_q = q["runs"][0]["frf"]
     assert q["verdict"] == "degraded" and run_q["coherence_threshold"] == DEFAULT_COHERENCE_THRESHOLD
-    assert run_q["excited_band_hz"][0] == pytest.approx(10, abs=1.0) and run_q["excited_band_hz"][1] == pytest.approx(80, abs=1.5)
-    assert run_q["kept_fraction"] == pytest.approx(float(valid.any(axis=1).all(axis=1).mean()))
+    lo, hi = run_q["excited_band_hz"]
+    assert lo == pytest.approx(10, abs=1.0) and hi == pytest.approx(80, abs=1.5)
+    assert run_q["kept_fraction"] == pytest.approx(float(np.all(np.any(valid, axis=1), axis=1).mean()))
 
 
 @pytest.mark.slow
@@ -229,6 +231,8 @@ def test_too_little_coherence_is_unknown_exit_3(random_run: Path, tmp_path: Path
     assert code == 3 and "unknown: insufficient data" in err and "coherence" in err, err
     assert len(err.strip().splitlines()) == 1 and not (tmp_path / "h.csv").exists()
     for bad in ("0", "1", "1.2", "x", "nan"):
-        assert main(["ident", "frf", str(random_run), "--quiet", "--min-coherence", bad, "--json"]) == 2
+        with pytest.raises(SystemExit) as stop:  # argparse's own exit, code 2
+            main(["ident", "frf", str(random_run), "--quiet", "--min-coherence", bad, "--json"])
+        assert stop.value.code == 2
         err = capsys.readouterr().err
         assert "--min-coherence" in err and len(err.strip().splitlines()) == 1

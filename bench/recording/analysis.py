@@ -23,9 +23,9 @@ from drivers.can.stream_codec import StreamCodec
 from drivers.errors import DriverError
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
+from ident.identification.frf.quality import FRFQuality, assess_frf, random_excited_band, sine_excited_fraction
 from ident.identification.frf.sine import sine_run, sweep_fft_run, transmissibility_from_runs
 from ident.identification.frf.types import DrivePhase, MeasuredFRF, SineRunEstimate
-from ident.identification.frf.quality import FRFQuality, assess_frf, random_excited_band, sine_excited_fraction
 from ident.identification.frf.welch import DEFAULT_COHERENCE_THRESHOLD, random_frf
 from ident.identification.signals import SensorSamples
 from ident.kinematics import Sensor

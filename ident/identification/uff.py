@@ -117,10 +117,16 @@ def read_uff(path: str | Path) -> MeasuredFRF:
     threshold: float | None = None
     for k, ds in enumerate(sets, start=1):
         func = int(ds.get("func_type", 0) or 0) if ds.get("type") == 58 else None
-        if func == FUNC_COHERENCE and int(ds.get("rsp_node", 0)) == PAYLOAD_NODE and int(ds.get("ref_node", 0)) == BASE_NODE:
-            rd, fd = int(ds["rsp_dir"]), int(ds["ref_dir"])
-            if 1 <= abs(rd) <= 6 and 1 <= abs(fd) <= 6:
-                coherence[(abs(rd) - 1, abs(fd) - 1)] = np.asarray(ds["data"], complex).real
+        if func == FUNC_COHERENCE:
+            try:
+                nodes = (int(ds["rsp_node"]), int(ds["ref_node"]))
+                rd, fd = int(ds["rsp_dir"]), int(ds["ref_dir"])
+                values = np.asarray(ds["data"], complex).real
+            except (KeyError, TypeError, ValueError):
+                skipped.append(f"record {k} is a coherence record without nodes, directions or data")
+                continue
+            if nodes == (PAYLOAD_NODE, BASE_NODE) and 1 <= abs(rd) <= 6 and 1 <= abs(fd) <= 6:
+                coherence[(abs(rd) - 1, abs(fd) - 1)] = values
                 words = str(ds.get("id3", "")).split()
                 if words[:2] == ["coherence", "threshold"] and len(words) == 3:
                     try:

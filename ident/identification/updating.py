@@ -205,7 +205,7 @@ def update_legs(frf: MeasuredFRF, isolator: Isolator, formulation: str = DEFAULT
     floor = eps * unit  # ε_j with the measured phase
     h_reg = h + floor
     keep = data.mask.astype(float)  # masked elements (low coherence, lost lines): residual 0
-    norm = 1.0 / np.sqrt(max(np.count_nonzero(keep), 1))
+    norm = 1.0 / np.sqrt(max(int(np.count_nonzero(keep)), 1))
     nominal = Isolator(isolator.layout, k0, c0, isolator.mass, None, isolator.name)
 
     def params(x: FloatArray) -> tuple[FloatArray, FloatArray]:

@@ -90,7 +90,7 @@ class FRFQuality:
 
 def kept_line_mask(frf: MeasuredFRF) -> np.ndarray:
     """(n_freq,) bool: lines where every input column holds at least one unmasked element."""
-    return np.asarray(frf.mask.any(axis=1).all(axis=1), bool)
+    return np.asarray(np.all(np.any(frf.mask, axis=1), axis=1), bool)
 
 
 def random_excited_band(frequencies_hz: FloatArray, input_psd: FloatArray) -> tuple[tuple[float, float] | None, float]:

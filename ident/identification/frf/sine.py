@@ -345,7 +345,7 @@ def transmissibility_from_runs(runs: Sequence[SineRunEstimate], frequencies_hz: 
         known[:, j] = _bridged(grid, r.frequencies_hz, r.lost_mask)
     method = runs_sorted[0].method
     if len(runs) == 6:
-        line_ok = known.all(axis=1)  # H = Q P⁻¹ mixes every run at each line
+        line_ok = np.asarray(np.all(known, axis=1), bool)  # H = Q P⁻¹ mixes every run at each line
         p[~line_ok] = np.eye(6)
         q[~line_ok] = 0.0
         h = np.linalg.solve(np.swapaxes(p, 1, 2), np.swapaxes(q, 1, 2))

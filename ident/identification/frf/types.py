@@ -103,7 +103,7 @@ class MeasuredFRF:
         """
         if self.valid is None:
             return self
-        sel = self.valid.any(axis=(1, 2))
+        sel = np.asarray(np.any(self.valid, axis=(1, 2)), bool)
         if np.count_nonzero(sel) < 4:
             why = (f"below the coherence threshold γ² = {self.coherence_threshold:g}"
                    if self.coherence_threshold is not None else "masked")

@@ -22,7 +22,6 @@ from ident.kinematics import G0 as G0_TILT
 from ident.kinematics import PlatformKinematics
 from ident.linalg import ComplexArray, FloatArray
 
-
 #: Default coherence threshold γ²: FRF elements of a random run below it are masked (not estimated from).
 DEFAULT_COHERENCE_THRESHOLD = 0.8
 
