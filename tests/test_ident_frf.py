@@ -128,3 +128,37 @@ def test_runs_must_overlap_and_be_distinct(plant: tuple[SystemMatrices, float]) 
         transmissibility_from_runs([run, run])
     with pytest.raises(InputError, match="axis"):
         sine_run(samples, DrivePhase(m.time_s[::20], m.drive_hz[::20]), "Qx", h)
+
+
+@pytest.mark.slow
+def test_tracking_block_with_a_hole_is_reestimated_at_its_samples_frequency(plant: tuple[SystemMatrices, float]
+                                                                              ) -> None:
+    """A 0.6 s stretch cut from every sensor near the Tz mode (a lost chunk): the blocks it cut are fitted
+    on the samples left and put at their mean drive frequency, where they match the model as well as the
+    intact run's lines do; left at their nominal frequency they would not."""
+    sm, h = plant
+    m = log_sweep("Tz", 2.0, 30.0, 2.0, 3.0, 2000.0, h, amplitude_kind="acceleration")
+    samples = simulate_sensors(sm, m, default_sensors(), h, IMPERFECT, decimate=4)
+    status = DrivePhase(m.time_s[::40], m.drive_hz[::40])
+    t_hole = float(np.interp(6.0, m.drive_hz[m.time_s > 3.5], m.time_s[m.time_s > 3.5]))  # drive at 6 Hz
+    cut = [type(s)(s.sensor, s.time_s[keep], None if s.accel is None else s.accel[keep],
+                   None if s.gyro is None else s.gyro[keep], s.lost)
+           for s in samples for keep in [(s.time_s < t_hole) | (s.time_s > t_hole + 0.6)]]
+    intact = sine_run(samples, status, "Tz", h, band_hz=(3.0, 25.0))
+    holed = sine_run(cut, status, "Tz", h, band_hz=(3.0, 25.0))
+    moved = holed.reestimated
+    assert moved is not None and 1 <= np.count_nonzero(moved) <= 3 and not np.any(holed.lost_mask)
+    assert intact.reestimated is not None and not intact.reestimated.any()  # frame loss alone is no hole
+    np.testing.assert_array_equal(holed.frequencies_hz[~moved], intact.frequencies_hz[~moved])
+
+    def error(run_h: np.ndarray, f: np.ndarray) -> np.ndarray:
+        model = transmissibility_response(sm, f).matrix[:, 2, 2]
+        return np.asarray(np.abs(run_h - model) / np.abs(model))
+
+    col = holed.column().matrix[moved, 2, 0]
+    at_samples = error(col, holed.frequencies_hz[moved])
+    at_nominal = error(col, intact.frequencies_hz[moved])
+    reference = error(intact.column().matrix[moved, 2, 0], intact.frequencies_hz[moved])
+    assert at_samples.max() < reference.max() + 0.01, (at_samples, reference)
+    assert at_nominal.max() > 2 * at_samples.max(), (at_nominal, at_samples)
+    print('hole errors', at_samples, at_nominal, reference)

@@ -97,9 +97,10 @@ def lockin_phasors(samples: SensorSamples, drive: DrivePhase, blocks: Sequence[t
     return out
 
 
-#: A tracking block whose samples (any sensor) cover less than this share of it is re-estimated from
-#: the samples present, at their mean drive frequency (a lost stretch of the recording inside it).
-FULL_BLOCK_COVERAGE = 0.98
+#: A tracking block with a stretch without samples (any sensor) longer than this share of it is
+#: re-estimated from the samples present, at their mean drive frequency (a lost stretch of the recording
+#: inside it); scattered frame loss (a few ms here and there) leaves the block at its nominal frequency.
+HOLE_FRACTION = 0.05
 #: A tracking block whose samples cover less than this share of it, or hold fewer than
 #: :data:`MIN_BLOCK_CYCLES` drive cycles, is not estimated at all (its line is masked).
 MIN_BLOCK_COVERAGE = 0.25
@@ -107,7 +108,7 @@ MIN_BLOCK_CYCLES = 2.0
 
 
 def block_coverage(samples: Sequence[SensorSamples], drive: DrivePhase, blocks: Sequence[tuple[float, float]]
-                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
+                   ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
     """How much of each block the samples cover, and the drive frequency they see.
 
     Returns
@@ -120,24 +121,31 @@ def block_coverage(samples: Sequence[SensorSamples], drive: DrivePhase, blocks: 
     mean_hz : (n_blocks,) array
         Mean instantaneous drive frequency at the present samples of the least covered sensor (Hz):
         what the lock-in of a block with a hole in it estimates the response at.
+    longest_gap : (n_blocks,) array
+        Longest stretch of the block without samples, over the sensors, as a share of the block
+        (the block's edges count as samples).
     """
     edges_t = np.asarray(blocks, float).reshape(-1, 2)
     coverage = np.full(edges_t.shape[0], np.inf)
     cycles = np.full(edges_t.shape[0], np.inf)
     mean_hz = np.full(edges_t.shape[0], np.nan)
+    longest = np.zeros(edges_t.shape[0])
     for s in samples:
         t = np.asarray(s.time_s, float)
         period = float(np.median(np.diff(t[: min(t.size, 10001)])))
         edges = np.searchsorted(t, edges_t)
         for k, (i0, i1) in enumerate(edges):
             tt = t[i0:i1]
-            cov = tt.size * period / (edges_t[k, 1] - edges_t[k, 0])
+            length = edges_t[k, 1] - edges_t[k, 0]
+            cov = tt.size * period / length
+            gaps = np.diff(np.concatenate([[edges_t[k, 0]], tt, [edges_t[k, 1]]]))
+            longest[k] = max(longest[k], float(gaps.max()) / length)
             if cov < coverage[k]:
                 coverage[k] = cov
                 f = drive.frequency(tt) if tt.size else np.zeros(0)
                 mean_hz[k] = float(f.mean()) if f.size else np.nan
                 cycles[k] = float(np.sum(f) * period)
-    return coverage, cycles, mean_hz
+    return coverage, cycles, mean_hz, longest
 
 
 def _platform_twists(kin: PlatformKinematics, samples: Sequence[SensorSamples], drive: DrivePhase,
@@ -195,8 +203,8 @@ def sine_run(samples: Sequence[SensorSamples], drive: DrivePhase, axis: str, hei
     # lock-in uses the samples present only (the fit needs no contiguous record), and the line is put
     # at the mean drive frequency of those samples — not at the block's nominal frequency, which the
     # missing half would have pulled towards its side.  Too little left: the block is lost.
-    coverage, cycles, mean_hz = block_coverage(samples, drive, blocks)
-    holed = coverage < FULL_BLOCK_COVERAGE
+    coverage, cycles, mean_hz, longest_gap = block_coverage(samples, drive, blocks)
+    holed = longest_gap > HOLE_FRACTION
     lost = (coverage < MIN_BLOCK_COVERAGE) | (cycles < MIN_BLOCK_CYCLES)
     freqs = np.where(holed & ~lost, mean_hz, freqs)
     kin_b.check(2 * np.pi * float(freqs.mean()))
