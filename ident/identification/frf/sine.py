@@ -104,7 +104,7 @@ HOLE_FRACTION = 0.05
 #: A tracking block whose samples cover less than this share of it, or hold fewer than
 #: :data:`MIN_BLOCK_CYCLES` drive cycles, is not estimated at all (its line is masked).
 MIN_BLOCK_COVERAGE = 0.25
-MIN_BLOCK_CYCLES = 2.0
+MIN_BLOCK_CYCLES = 1.0
 
 
 def block_coverage(samples: Sequence[SensorSamples], drive: DrivePhase, blocks: Sequence[tuple[float, float]]
