@@ -163,20 +163,21 @@ def model_shapes_at_payload_centre(isolator: Isolator, formulation: str) -> tupl
 
 
 def frf_residual_db(measured: MeasuredFRF, model: ComplexArray) -> float:
-    """Weighted RMS of 20 log10 |H_meas/H_model| (dB), see the module docstring."""
+    """Weighted RMS of 20 log10 |H_meas/H_model| (dB), see the module docstring; masked elements weigh 0."""
     out_idx = [DOF_NAMES.index(d) for d in measured.outputs]
     in_idx = [DOF_NAMES.index(d) for d in measured.inputs]
     m = model[:, out_idx][:, :, in_idx]
     h = measured.matrix
     mag = np.abs(h)
     eps = 0.01 * mag.max(axis=(0, 1), keepdims=True)
-    w = mag / (mag + eps)
+    w = mag / (mag + eps) * measured.mask
     r = 20 * np.log10((mag + eps) / (np.abs(m) + eps))
     return float(np.sqrt(np.sum(w * r**2) / np.sum(w)))
 
 
 def frf_chi2(measured: MeasuredFRF, model: ComplexArray) -> float | None:
-    """Mean |H_meas − H_model|²/σ² with σ estimated from the data; None with fewer than 200 lines."""
+    """Mean |H_meas − H_model|²/σ² over the unmasked elements, σ estimated from the data; None with fewer
+    than 200 lines."""
     if measured.frequencies_hz.size < 200:
         return None
     out_idx = [DOF_NAMES.index(d) for d in measured.outputs]
@@ -184,7 +185,8 @@ def frf_chi2(measured: MeasuredFRF, model: ComplexArray) -> float | None:
     m = model[:, out_idx][:, :, in_idx]
     col = np.abs(measured.matrix).max(axis=(0, 1), keepdims=True)
     sigma = np.maximum(noise_sigma(measured), 1e-4 * col)
-    return float(np.mean(np.abs(measured.matrix - m) ** 2 / sigma**2))
+    keep = measured.mask
+    return float(np.mean((np.abs(measured.matrix - m) ** 2 / sigma**2)[keep])) if keep.any() else None
 
 
 def compare_formulations(estimate: ModalEstimate, isolator: Isolator, frf: MeasuredFRF | None = None
@@ -200,7 +202,7 @@ def compare_formulations(estimate: ModalEstimate, isolator: Isolator, frf: Measu
     frf
         The measured FRF for the log-magnitude residual (default: the estimate's data).
     """
-    data = frf if frf is not None else estimate.frf
+    data = (frf if frf is not None else estimate.frf).kept_lines()  # masked lines feed nothing
     results: dict[str, FormulationComparison] = {}
     meas_shapes: ComplexArray = (np.column_stack([m.shape for m in estimate.modes]) if estimate.modes
                                  else np.zeros((6, 0), complex))
