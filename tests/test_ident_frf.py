@@ -161,4 +161,3 @@ def test_tracking_block_with_a_hole_is_reestimated_at_its_samples_frequency(plan
     reference = error(intact.column().matrix[moved, 2, 0], intact.frequencies_hz[moved])
     assert at_samples.max() < reference.max() + 0.01, (at_samples, reference)
     assert at_nominal.max() > 2 * at_samples.max(), (at_nominal, at_samples)
-    print('hole errors', at_samples, at_nominal, reference)
