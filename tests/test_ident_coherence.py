@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from scipy import signal
+from test_contracts import documented_keys, json_keys
 
 from ident.dof import DOF_NAMES
 from ident.errors import InputError
@@ -205,6 +206,7 @@ def test_ident_frf_json_reports_coherence_and_verdict(random_run: Path, capsys: 
     capsys.readouterr()
     assert main(["ident", "frf", str(random_run), "--quiet", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
+    assert json_keys(out) == documented_keys("### `isobench ident frf --json`")  # docs/contracts.md
     coh = np.array(out["coherence"], float)
     valid = np.array(out["valid"], bool)
     f = np.array(out["frequencies_hz"])
