@@ -281,6 +281,15 @@ def test_time_histories_give_welch_h1_against_the_reference(
     back = read_uff(tmp_path / "h.uff")
     np.testing.assert_array_equal(back.matrix, frf.matrix)
     assert back.quantity == "accelerance" and back.outputs == frf.outputs
+    # Random excitation: lines below the coherence threshold are masked (scipy's coherence decides), and
+    # the coherence and mask come back from the UFF's function-type-6 records on the channel labels.
+    strict = read_uff(path, reference="9:+Z", nperseg=1024, coherence_threshold=0.95)
+    scipy_coh = np.stack([signal.coherence(force, y, fs=FS, window="hann", nperseg=1024, detrend=False)[1][sel]
+                          for y in resp], axis=1)
+    assert strict.coherence_threshold == 0.95 and strict.masked
+    np.testing.assert_array_equal(strict.mask[:, :, 0], scipy_coh >= 0.95)
+    np.testing.assert_allclose(back.coherence, frf.coherence, atol=1e-7)  # type: ignore[arg-type]
+    np.testing.assert_array_equal(back.mask, frf.mask)
 
 
 def test_time_histories_on_mapped_isolator_channels_give_a_transmissibility(

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import csv
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -36,6 +36,7 @@ from ident.dof import DOF_NAMES
 from ident.errors import InputError
 from ident.identification.frf.channels import channel_h1
 from ident.identification.frf.types import MeasuredFRF
+from ident.identification.frf.welch import DEFAULT_COHERENCE_THRESHOLD
 from ident.identification.uff_channels import (
     BASE_NODE,
     PAYLOAD_NODE,
@@ -51,6 +52,7 @@ from ident.linalg import ComplexArray, FloatArray
 FUNC_TIME = 1
 FUNC_FRF = 4
 FUNC_TRANSMISSIBILITY = 5
+FUNC_COHERENCE = 6
 FUNCTION_TYPES = {0: "general", 1: "time response", 2: "auto-spectrum", 3: "cross-spectrum", 4: "FRF",
                   5: "transmissibility", 6: "coherence", 7: "auto-correlation", 8: "cross-correlation",
                   9: "power spectral density", 10: "energy spectral density", 11: "probability density",
@@ -86,8 +88,16 @@ class _Element:
 
 
 def write_uff(path: str | Path, frf: MeasuredFRF, binary: bool = True) -> None:
-    """Write every element of ``frf`` as one dataset 58 (binary 58b by default: lossless)."""
+    """Write every element of ``frf`` as one dataset 58 (binary 58b by default: lossless).
+
+    With coherence (random excitation) every line is written, followed by one function type 6
+    (coherence) dataset per element, real, the same nodes and directions; its id3 holds the masking
+    threshold (``coherence threshold 0.8``), from which :func:`read_uff` restores the mask.  Without
+    coherence, masked lines (a sine run's lines that a lost stretch took) are left out.
+    """
     path = Path(path)
+    if frf.coherence is None and frf.masked:
+        frf = frf.kept_lines()
     f = frf.frequencies_hz
     func = FUNC_TRANSMISSIBILITY if frf.kind == "transmissibility" else FUNC_FRF
     ord_type, den_type = QUANTITY_TYPES.get(frf.quantity, (0, 0))
@@ -108,15 +118,33 @@ def write_uff(path: str | Path, frf: MeasuredFRF, binary: bool = True) -> None:
                   "ordinate_spec_data_type": ord_type, "orddenom_spec_data_type": den_type,
                   "ordinate_axis_units_lab": frf.units[0] or "NONE", "orddenom_axis_units_lab": frf.units[1] or "NONE"}
             sets.append(ds)
+    if frf.coherence is not None:
+        thr = frf.coherence_threshold
+        for o, out in enumerate(frf.outputs):
+            rsp = _label_channel(out, "payload")
+            for i, inp in enumerate(frf.inputs):
+                ref = _label_channel(inp, "base")
+                sets.append({"type": 58, "binary": 1 if binary else 0, "func_type": FUNC_COHERENCE,
+                             "rsp_node": rsp.node, "rsp_dir": rsp.direction,
+                             "rsp_ent_name": "payload" if out in DOF_NAMES else out[:10],
+                             "ref_node": ref.node, "ref_dir": ref.direction,
+                             "ref_ent_name": "base" if inp in DOF_NAMES else inp[:10],
+                             "id1": f"isobench {frf.method or 'measured'} coherence {out}/{inp}",
+                             "id2": f"reference {frf.reference}",
+                             "id3": "" if thr is None else f"coherence threshold {thr!r}", "ord_data_type": 4,
+                             "data": np.ascontiguousarray(np.nan_to_num(frf.coherence[:, o, i]), float),
+                             "x": np.ascontiguousarray(f), "abscissa_spacing": 0,
+                             "ordinate_spec_data_type": 0, "orddenom_spec_data_type": 0})
     # pyuff's writer only accepts function types 0–4, 6, 9: write type 4 and patch record 6's first
     # field (function type, I5) for transmissibilities.
     with tempfile.TemporaryDirectory() as tmp, open(path, "wb") as out_fh:
         tmp_path = str(Path(tmp) / "set.uff")
         for ds in sets:
             Path(tmp_path).unlink(missing_ok=True)
-            pyuff.UFF(tmp_path).write_sets(dict(ds, func_type=FUNC_FRF), mode="add")
+            own = ds["func_type"] == FUNC_COHERENCE
+            pyuff.UFF(tmp_path).write_sets(ds if own else dict(ds, func_type=FUNC_FRF), mode="add")
             raw = Path(tmp_path).read_bytes()
-            if func != FUNC_FRF:
+            if func != FUNC_FRF and not own:
                 pos = 0
                 for _ in range(7):  # "-1", "58[b]", id1…id5 → record 6 is line 8
                     pos = raw.index(b"\n", pos) + 1
@@ -139,7 +167,8 @@ def _label_channel(label: str, side: str) -> Channel:
 
 
 def read_uff(path: str | Path, dof_map: DofMap | None = None, reference: str | None = None, *,
-             nperseg: int | None = None, overlap: float = 0.5, window: str = "hann") -> MeasuredFRF:
+             nperseg: int | None = None, overlap: float = 0.5, window: str = "hann",
+             coherence_threshold: float = DEFAULT_COHERENCE_THRESHOLD) -> MeasuredFRF:
     """Read the FRF matrix of a UFF file: its dataset-58 FRFs, or H1 estimated from its time histories.
 
     Parameters
@@ -155,6 +184,9 @@ def read_uff(path: str | Path, dof_map: DofMap | None = None, reference: str | N
     nperseg, overlap, window
         Welch parameters for time histories; ``nperseg`` default the largest power of two ≤ n/8 (at most
         4096).
+    coherence_threshold
+        γ² below which the H1 of time histories is masked (FRF records carry their own threshold in
+        their coherence records, if any).
 
     Returns
     -------
@@ -190,9 +222,10 @@ def read_uff(path: str | Path, dof_map: DofMap | None = None, reference: str | N
         check_points(path, k, extents[k - 1], header)
         headers[k] = header
     frf_records = [k for k, h in headers.items() if _func(h) in (FUNC_FRF, FUNC_TRANSMISSIBILITY)]
+    coh_records = [k for k, h in headers.items() if _func(h) == FUNC_COHERENCE]
     time_records = [k for k, h in headers.items() if _func(h) == FUNC_TIME]
     skipped += [f"record {k} is function type {_func(h)} ({FUNCTION_TYPES.get(_func(h), 'unknown')})"
-                for k, h in headers.items() if k not in frf_records]
+                for k, h in headers.items() if k not in frf_records and k not in coh_records]
     # The map's reference applies to a file of time histories; --reference always selects them.
     ref_spec = reference if reference is not None else (dmap.reference if not frf_records else None)
     if ref_spec is not None:
@@ -200,6 +233,7 @@ def read_uff(path: str | Path, dof_map: DofMap | None = None, reference: str | N
             raise InputError(f"{path}: a reference channel was given but no record is a time history "
                              f"(function type 1){_why(skipped)}")
         elements = _time_history_elements(path, uff, headers, time_records, ref_spec, dmap, nperseg, overlap, window)
+        threshold: float | None = coherence_threshold
         method = "H1"
     else:
         if not frf_records:
@@ -209,8 +243,42 @@ def read_uff(path: str | Path, dof_map: DofMap | None = None, reference: str | N
                                  "(--reference NODE:DIR, or reference in the DOF map)")
             raise InputError(f"{path}: no dataset 58 FRF (function type 4 or 5){_why(skipped)}")
         elements = [_frf_element(path, k, headers[k], _read_record(uff, path, k)) for k in frf_records]
+        threshold = _attach_coherence(path, uff, headers, coh_records, elements)
         method = "uff"
-    return _assemble(path, elements, dmap, method)
+    return _assemble(path, elements, dmap, method, threshold)
+
+
+def _attach_coherence(path: Path, uff: pyuff.UFF, headers: dict[int, dict[str, Any]], records: list[int],
+                      elements: list[_Element]) -> float | None:
+    """Give each FRF element the coherence record (function type 6) of the same channels, in place.
+
+    Returns the masking threshold written in the coherence records' id3 (``coherence threshold G``),
+    None when there is none or it is not a number in (0, 1).  Coherence that does not match an
+    element's channels and abscissa is ignored; the FRF is then read without it.
+    """
+    threshold: float | None = None
+    by_pair: dict[tuple[int, int, int, int], tuple[FloatArray, FloatArray]] = {}
+    for k in records:
+        h = headers[k]
+        r = _channel(path, k, h.get("rsp_node"), h.get("rsp_dir"), "response")
+        f = _channel(path, k, h.get("ref_node"), h.get("ref_dir"), "reference")
+        ds = _read_record(uff, path, k)
+        values = np.asarray(ds.get("data"), complex).real
+        _check_count(path, k, h, values.size)
+        by_pair[(r.node, r.axis, f.node, f.axis)] = (np.asarray(ds.get("x"), float),
+                                                     np.where(np.isfinite(values), values, np.nan))
+        words = str(h.get("id3", "")).split()
+        if words[:2] == ["coherence", "threshold"] and len(words) == 3:
+            try:
+                value = float(words[2])
+            except ValueError:
+                continue
+            threshold = value if np.isfinite(value) and 0 < value < 1 else None
+    for i, e in enumerate(elements):
+        hit = by_pair.get((e.response.node, e.response.axis, e.reference.node, e.reference.axis))
+        if hit is not None and hit[0].shape == e.x.shape and np.allclose(hit[0], e.x, rtol=1e-9):
+            elements[i] = replace(e, coherence=hit[1])
+    return threshold
 
 
 def _why(skipped: list[str]) -> str:
@@ -381,8 +449,12 @@ def quantity_of(func: int, types: tuple[int, int], isolator: bool) -> str:
     return ""
 
 
-def _assemble(path: Path, elements: list[_Element], dmap: DofMap, method: str) -> MeasuredFRF:
-    """One (n_freq, n_out, n_in) matrix from the elements, labelled and sign-corrected by the map."""
+def _assemble(path: Path, elements: list[_Element], dmap: DofMap, method: str,
+              threshold: float | None) -> MeasuredFRF:
+    """One (n_freq, n_out, n_in) matrix from the elements, labelled and sign-corrected by the map.
+
+    ``threshold``: γ² below which elements with coherence are masked (None: no mask).
+    """
     iso = []
     for e in elements:
         r, f = dmap.resolve(e.response), dmap.resolve(e.reference)
@@ -438,18 +510,34 @@ def _assemble(path: Path, elements: list[_Element], dmap: DofMap, method: str) -
     unit_set = {e.units for e, _ in cells.values()}
     units = unit_set.pop() if len(unit_set) == 1 else ("", "")
     kind = "transmissibility" if quantity == "transmissibility" else "frf"
+    valid = None
+    if coh is not None and threshold is not None and 0 < threshold < 1 and np.isfinite(coh).all():
+        valid = coh >= threshold
+    else:
+        threshold = None
     return MeasuredFRF(freqs, h, tuple(outs), tuple(ins), coh, kind=kind, method=method, quantity=quantity,
-                       units=units)
+                       units=units, valid=valid, coherence_threshold=threshold)
 
 
 def write_csv(path: str | Path, frf: MeasuredFRF) -> None:
-    """CSV: ``frequency_hz`` then ``H_<out>_<in>_re`` and ``_im`` columns for every element."""
+    """CSV: ``frequency_hz`` then ``H_<out>_<in>_re`` and ``_im`` columns for every element.
+
+    With coherence, ``coh_<out>_<in>`` (γ²) and ``kept_<out>_<in>`` (1 kept, 0 masked) columns follow;
+    without it, masked lines are left out.
+    """
+    if frf.coherence is None and frf.masked:
+        frf = frf.kept_lines()
     header = ["frequency_hz"]
     cols = [frf.frequencies_hz]
     for o, out in enumerate(frf.outputs):
         for i, inp in enumerate(frf.inputs):
             header += [f"H_{out}_{inp}_re", f"H_{out}_{inp}_im"]
             cols += [frf.matrix[:, o, i].real, frf.matrix[:, o, i].imag]
+    if frf.coherence is not None:
+        for o, out in enumerate(frf.outputs):
+            for i, inp in enumerate(frf.inputs):
+                header += [f"coh_{out}_{inp}", f"kept_{out}_{inp}"]
+                cols += [frf.coherence[:, o, i], frf.mask[:, o, i].astype(float)]
     with open(path, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(header)

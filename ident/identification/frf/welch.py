@@ -22,6 +22,17 @@ from ident.kinematics import G0 as G0_TILT
 from ident.kinematics import PlatformKinematics
 from ident.linalg import ComplexArray, FloatArray
 
+#: Default coherence threshold γ²: FRF elements of a random run below it are masked (not estimated from).
+DEFAULT_COHERENCE_THRESHOLD = 0.8
+
+
+def check_coherence_threshold(value: float, name: str = "coherence threshold") -> float:
+    """``value`` as a float if 0 < value < 1, else :class:`InputError` naming ``name``."""
+    v = float(value)
+    if not 0.0 < v < 1.0:  # NaN fails both comparisons
+        raise InputError(f"{name}: expected 0 < γ² < 1, got {value!r}")
+    return v
+
 
 @dataclass(frozen=True)
 class RandomFRF:
@@ -43,6 +54,9 @@ class RandomFRF:
         Multiple coherence of each output with all inputs.
     n_averages : int
         Number of Welch segments averaged.
+    input_psd : (n_freq, n_in) array
+        Welch auto-spectrum S_xx of each input twist (one-sided density scaling, (m/s²)²/Hz or
+        (rad/s²)²/Hz): what the excitation put in at each line.
     """
 
     frequencies_hz: FloatArray
@@ -54,16 +68,27 @@ class RandomFRF:
     h1_mimo: ComplexArray
     multiple_coherence: FloatArray
     n_averages: int
+    input_psd: FloatArray
 
-    def estimate(self, estimator: str = "H1") -> MeasuredFRF:
-        """One estimator as a :class:`MeasuredFRF` (``"H1"``, ``"H2"``, ``"Hv"`` or ``"H1-MIMO"``)."""
+    def estimate(self, estimator: str = "H1", coherence_threshold: float = DEFAULT_COHERENCE_THRESHOLD
+                 ) -> MeasuredFRF:
+        """One estimator as a :class:`MeasuredFRF` (``"H1"``, ``"H2"``, ``"Hv"`` or ``"H1-MIMO"``).
+
+        The FRF carries the ordinary coherence (single-input estimators) or the multiple coherence
+        (H1-MIMO, repeated over the inputs), and masks (``valid`` False) every element whose coherence
+        is below ``coherence_threshold`` (0 < γ² < 1) or not finite.
+        """
         table = {"H1": self.h1, "H2": self.h2, "Hv": self.hv, "H1-MIMO": self.h1_mimo}
         if estimator not in table:
             raise InputError(f"estimator: expected one of {', '.join(table)}, got {estimator!r}")
+        thr = check_coherence_threshold(coherence_threshold)
         coh = (np.repeat(self.multiple_coherence[:, :, None], len(self.inputs), axis=2)
                if estimator == "H1-MIMO" else self.coherence)
-        return MeasuredFRF(self.frequencies_hz, table[estimator], DOF_NAMES, self.inputs, coh,
-                           method=estimator)
+        h = table[estimator]
+        with np.errstate(invalid="ignore"):
+            valid = np.isfinite(coh) & (coh >= thr) & np.isfinite(h)
+        return MeasuredFRF(self.frequencies_hz, np.where(np.isfinite(h), h, 0.0), DOF_NAMES, self.inputs, coh,
+                           method=estimator, valid=valid, coherence_threshold=thr)
 
 
 class CrossSpectra:
@@ -101,21 +126,25 @@ class CrossSpectra:
     reject_gaps
         Drop segments that contain bridged gaps (frame loss) instead of using the linear
         interpolation across them.  Exact, but with several lossy sensors few segments survive.
+    double
+        Run the FFT stage in double precision (default single: sensor data have ≤ 16 significant
+        bits, and single precision is twice as fast); the sums are double either way.
     """
 
     def __init__(self, base_kinematics: PlatformKinematics, payload_kinematics: PlatformKinematics,
                  sample_rate_hz: float, nperseg: int, *, overlap: float = 0.5, window: str = "hann",
                  band_hz: tuple[float, float] | None = None, height: float, reference_point: FloatArray | None = None,
                  inputs: Sequence[str] = DOF_NAMES, gyro_tilt: bool = True,
-                 tilt_highpass_hz: float | None = None, reject_gaps: bool = False) -> None:
+                 tilt_highpass_hz: float | None = None, reject_gaps: bool = False, double: bool = False) -> None:
         self.reject_gaps = reject_gaps
+        self._dtype = np.float64 if double else np.float32
         if not 0 <= overlap < 1 or nperseg < 8:
             raise InputError("Welch: need nperseg ≥ 8 and 0 ≤ overlap < 1")
         self.fs = float(sample_rate_hz)
         self.nperseg = int(nperseg)
         self.step = max(int(round(self.nperseg * (1 - overlap))), 1)
         self.window = get_window(window, self.nperseg)
-        self._window32 = self.window.astype(np.float32)
+        self._window32 = self.window.astype(self._dtype)
         freqs = np.fft.rfftfreq(self.nperseg, 1.0 / self.fs)
         lo, hi = band_hz if band_hz is not None else (0.0, self.fs / 2)
         # Lines 0 and 1 are dropped: the static (gravity) reading leaks into line 1 through the Hann
@@ -144,7 +173,7 @@ class CrossSpectra:
         self.syy = np.zeros((nf, 6, 6), complex)
         self.n_averages = 0
         self.n_rejected = 0
-        self._tail = np.empty((self._nb + self._np, 0), dtype=np.float32)
+        self._tail = np.empty((self._nb + self._np, 0), dtype=self._dtype)
         self._tail_ok = np.empty(0, dtype=bool)
 
     def add(self, base_block: FloatArray, payload_block: FloatArray, valid: np.ndarray | None = None) -> None:
@@ -155,7 +184,7 @@ class CrossSpectra:
         """
         if base_block.shape[1] != self._nb or payload_block.shape[1] != self._np:
             raise InputError("Welch: block channel count does not match the sensor layout")
-        self.add_channel_major(np.vstack([base_block.T, payload_block.T]).astype(np.float32), valid)
+        self.add_channel_major(np.vstack([base_block.T, payload_block.T]).astype(self._dtype), valid)
 
     def add_channel_major(self, block: FloatArray, valid: np.ndarray | None = None) -> None:
         """Append a (n_base + n_payload channels, n) block (base channels first); modified in place."""
@@ -212,9 +241,11 @@ class CrossSpectra:
             h_mimo = np.swapaxes(np.linalg.solve(np.swapaxes(self.sxx, 1, 2), np.swapaxes(syx, 1, 2)), 1, 2)
             explained = np.real(np.einsum("foi,fij,foj->fo", h_mimo, self.sxx, np.conj(h_mimo)))
             mcoh = explained / syy_d
+        # one-sided PSD scaling of the Welch sums (scipy.signal.csd's "density")
+        psd_scale = 2.0 / (self.fs * float(np.sum(self.window**2)) * self.n_averages)
         return RandomFRF(self.frequencies_hz, self.inputs, h1, h2, np.asarray(hv, complex), np.asarray(coh, float),
                          np.asarray(h_mimo, complex),
-                         np.asarray(mcoh, float), self.n_averages)
+                         np.asarray(mcoh, float), self.n_averages, np.asarray(sxx_d * psd_scale, float))
 
 
 class _TiltRemoval:
