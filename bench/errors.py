@@ -21,3 +21,23 @@ class SessionAborted(Undecided):
 
 class InsufficientData(Undecided):
     """Data too damaged or too sparse to decide (exit code 3: "unknown: insufficient data (why)")."""
+
+
+class SessionInterrupted(KeyboardInterrupt):
+    """A bench run ended by SIGINT or SIGTERM: its drives were stopped and its recording closed.
+
+    A :class:`KeyboardInterrupt`, so whoever already handles Ctrl-C (a campaign, the command line)
+    handles it; the message is one line (``interrupted (SIGTERM): …``).
+
+    Parameters
+    ----------
+    signal_name : str
+        ``SIGINT`` or ``SIGTERM``.
+    message : str
+        The whole one-line message (default ``interrupted (SIGNAL)``).
+    """
+
+    def __init__(self, signal_name: str, message: str | None = None) -> None:
+        self.signal_name = signal_name
+        self.recorded = False
+        super().__init__(message or f"interrupted ({signal_name})")

@@ -24,11 +24,12 @@ from typing import IO, Any
 from tqdm import tqdm
 
 from bench.config import BenchConfig
-from bench.errors import BenchError, SessionAborted
+from bench.errors import BenchError, SessionAborted, SessionInterrupted
 from bench.faults import BENCH, Fault, apply_leg_faults, check_faults
+from bench.interrupts import InterruptGuard
 from bench.recording import SessionRecorder
 from bench.recording.quality import MAX_LOST_SAMPLE_FRACTION
-from bench.safety import SafetyRefusal, SafetySupervisor
+from bench.safety import EventSink, SafetyRefusal, SafetySupervisor
 from bench.sim.clock import RealTimeRunner, VirtualClock
 from bench.sim.devices import SimulatedBench
 from drivers.can.bus import open_bus
@@ -272,7 +273,20 @@ class BenchSession:
         ------
         SessionError, BenchError, DriverError
             One line; whatever was recorded up to then is kept.
+        SessionInterrupted
+            SIGINT or SIGTERM came (:mod:`bench.interrupts`): the drives were ramped down and the
+            recording closed with an ``interrupted`` event before it is raised.
         """
+        guard = InterruptGuard()
+        with guard:
+            result = self._run_guarded(request, output, timeout_s, guard)
+        if guard.received is not None:  # came after the last poll of the bus (while closing): the run is complete
+            raise SessionInterrupted(guard.received, f"interrupted ({guard.received}) as the run ended; "
+                                                     f"recording {output} complete")
+        return result
+
+    def _run_guarded(self, request: ExcitationRequest, output: str | Path | IO[bytes], timeout_s: float | None,
+                     guard: InterruptGuard) -> SessionResult:
         cfg = self.config
         if request.device == "shaker" and (cfg.shaker is None or request.axis not in cfg.shaker.axes):
             raise SessionError(f"{cfg.source}: axis {request.axis} is not available on this bench (no shaker axis)")
@@ -313,20 +327,26 @@ class BenchSession:
             network = CanNetwork(bus, clock, owns_bus=True, rebase_timestamps=sim is None)
             if runner is not None:
                 runner.start()
-            result = self._run(request, network, recorder, events, sim, timeout_s, wall0, str(output))
+            result = self._run(request, network, recorder, events, sim, timeout_s, wall0, str(output), guard)
         except BaseException as exc:
             t = network.clock.now() if network is not None else 0.0
             message = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             device_fault = isinstance(exc, DEVICE_FAULTS)
-            try:
-                recorder.write_event(t, "error", message)
-                recorder.add_metadata("isobench.session", {
-                    "aborted": True, "refused": isinstance(exc, SafetyRefusal), "reason": message,
-                    "bench_duration_s": t})
-            except Exception:
-                pass
+            intr = exc if isinstance(exc, SessionInterrupted) else None
+            if intr is None or not intr.recorded:
+                try:
+                    recorder.write_event(t, "error" if intr is None else "interrupted", message)
+                    recorder.add_metadata("isobench.session", {
+                        "aborted": True, "refused": isinstance(exc, SafetyRefusal), "reason": message,
+                        "interrupted": intr.signal_name if intr is not None else "", "bench_duration_s": t})
+                except Exception:
+                    pass
             if device_fault:
                 raise SessionAborted(f"aborted: device fault: {message}") from exc
+            if intr is not None:
+                raise SessionInterrupted(intr.signal_name, f"interrupted ({intr.signal_name}): drives stopped; "
+                                                           f"recording {output} kept ({t:.1f} s of bench time)"
+                                         ) from None
             raise
         finally:
             if runner is not None:
@@ -342,10 +362,9 @@ class BenchSession:
 
     def _run(self, request: ExcitationRequest, network: CanNetwork, recorder: SessionRecorder,
              events: list[tuple[float, str, str]], sim: SimulatedBench | None, timeout_s: float | None,
-             wall0: float, output: str) -> SessionResult:
+             wall0: float, output: str, guard: InterruptGuard) -> SessionResult:
         cfg = self.config
         tm = cfg.timing
-        clock = network.clock
 
         def event(t: float, kind: str, message: str) -> None:
             events.append((t, kind, message))
@@ -372,11 +391,68 @@ class BenchSession:
         supervisor.install()
         host_hb = HostHeartbeat(network, tm.heartbeat_period_s)
         network.add_poll_hook(host_hb.tick)
+        network.add_poll_hook(guard.check)  # SIGINT / SIGTERM surface here, between frames
+        drive = drives[request.device]
+        try:
+            return self._excite(request, network, recorder, events, drives, stream, supervisor, timeout_s, wall0,
+                                output, sim is not None)
+        except SessionInterrupted as exc:
+            guard.hold()
+            self._stop_interrupted(exc, network, recorder, event, drives, drive, stream, supervisor)
+            raise
+
+    def _stop_interrupted(self, exc: SessionInterrupted, network: CanNetwork, recorder: SessionRecorder,
+                          event: EventSink, drives: dict[str, DeviceClient], drive: DeviceClient,
+                          stream: SensorStream, supervisor: SafetySupervisor) -> None:
+        """Ramp every drive down, stop the streams, record why: the run was interrupted by ``exc``."""
+        clock, ramp = network.clock, self.config.safety.ramp_down_s
+        event(clock.now(), "interrupted", f"{exc}: every drive ramps down over {ramp:g} s")
+        for name, d in drives.items():
+            try:
+                d.send_nowait("STOP", guarded=False, RampTime=ramp)
+            except CanError as err:
+                event(clock.now(), "error", f"{name}: STOP after the interrupt failed ({err})")
+        try:
+            network.wait_until(lambda: all(d.status.get("state") not in ("RAMP_UP", "RUNNING", "RAMP_DOWN")
+                                           for d in drives.values()), max(1.0, 5 * ramp), poll_s=0.02)
+            supervisor.disarm()
+            stream.stop()
+            network.run_for(0.02)
+            drive.command("DISABLE")
+        except (CanError, BenchError) as err:
+            event(clock.now(), "error", f"shutdown after the interrupt: {str(err).splitlines()[0]}")
+        stream.flush()
+        t = clock.now()
+        states = {name: str(d.status.get("state", d.heartbeat_state)) for name, d in drives.items()}
+        event(t, "session-end", f"interrupted ({exc.signal_name}); drives: "
+                                + ", ".join(f"{k} {v}" for k, v in states.items()))
+        stats = stream.stats
+        recorder.add_metadata("isobench.session", {
+            "aborted": True, "refused": False, "reason": str(exc), "interrupted": exc.signal_name,
+            "bench_duration_s": t, "insufficient": "", "stream_stats": {k: v.as_dict() for k, v in stats.items()}})
+        exc.recorded = True
+
+    def _excite(self, request: ExcitationRequest, network: CanNetwork, recorder: SessionRecorder,
+                events: list[tuple[float, str, str]], drives: dict[str, DeviceClient], stream: SensorStream,
+                supervisor: SafetySupervisor,
+                timeout_s: float | None, wall0: float, output: str, simulated: bool) -> SessionResult:
+        """Start the drive of ``request``, follow it to its end (or an abort), stop and summarise."""
+        cfg, tm, clock = self.config, self.config.timing, network.clock
+
+        def event(t: float, kind: str, message: str) -> None:
+            events.append((t, kind, message))
+            recorder.write_event(t, kind, message)
+
+        shaker = drives.get("shaker")
+        stage = drives.get("stage")
+        assert shaker is None or isinstance(shaker, ShakerController)
+        assert stage is None or isinstance(stage, RotaryStage)
+        watched: dict[str, DeviceClient] = {**drives, **stream.nodes}
         drive = drives[request.device]
 
         event(clock.now(), "session-start",
               f"{request.kind} {request.axis} {request.from_hz:g}-{request.to_hz:g} Hz {request.amplitude} "
-              f"on bench {cfg.name}" + (" (simulated)" if sim is not None else ""))
+              f"on bench {cfg.name}" + (" (simulated)" if simulated else ""))
         # devices alive?
         for client in watched.values():
             client.wait_heartbeat(max(1.0, 10 * tm.heartbeat_period_s))
@@ -389,7 +465,15 @@ class BenchSession:
         drive.command("ENABLE")
         stream.start(reset_counters=True)
         network.run_for(0.05)
-        self._start(request, shaker, stage)
+        reason: str | None = None
+        try:
+            if not supervisor.tripped:
+                self._start(request, shaker, stage)
+        except SafetyRefusal:
+            if not supervisor.tripped:  # a command beyond the bench's limits: the caller's input
+                raise
+        if supervisor.tripped:  # a device fell silent (or alarmed) before the drive started: an abort, not a refusal
+            reason = supervisor.trips[0].reason
         expected = request.expected_duration_s()
         deadline = clock.now() + (timeout_s if timeout_s is not None else expected * 1.5 + 5.0)
         show = self.progress if self.progress is not None else sys.stderr.isatty()
@@ -397,12 +481,11 @@ class BenchSession:
         bar = tqdm(total=round(expected, 1), unit="s", desc=f"{request.kind} {request.axis}", disable=not show,
                    file=sys.stderr, leave=False,
                    bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}{postfix}]")
-        reason: str | None = None
         # a virtual clock jumps to the next frame or watchdog deadline; in real time, look at least every 20 ms
         poll_s = self.max_step_s if isinstance(clock, VirtualClock) else 0.02
         try:
             started = False
-            while True:
+            while reason is None:
                 network.poll(poll_s)
                 bar.n = round(min(expected, clock.now() - t_start), 1)
                 if show and drive.status:   # the drive frequency and the level the controller measures

@@ -32,7 +32,7 @@ import numpy as np
 from tqdm import tqdm
 
 from bench.config import load_bench_config
-from bench.errors import BenchError, InsufficientData, SessionAborted
+from bench.errors import BenchError, InsufficientData, SessionAborted, SessionInterrupted
 from bench.faults import BENCH, parse_faults
 from bench.recording.analysis import frf_from_recordings, inner_band
 from bench.session import BenchSession, ExcitationRequest
@@ -223,9 +223,10 @@ def continue_campaign(directory: str | Path, *, progress: bool | None = None,
                                    seed=settings.seed * 1000 + index, progress=show)
             try:
                 result = session.run(_request(run), partial)
-            except KeyboardInterrupt:
+            except KeyboardInterrupt as exc:  # SIGINT / SIGTERM: the session stopped the drives, kept the recording
                 state["interruptions"] = state.get("interruptions", 0) + 1
-                _keep_partial(out, state, run.name, partial, "interrupted (SIGINT)")
+                signal_name = exc.signal_name if isinstance(exc, SessionInterrupted) else "SIGINT"
+                _keep_partial(out, state, run.name, partial, f"interrupted ({signal_name})")
                 _write_state(out, state)
                 return _stop(out, state, settings, proc, "interrupted", f"interrupted during run {run.name}")
             except SessionAborted as exc:  # a device fault, a unit that cannot stand: nothing to judge

@@ -93,8 +93,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             message = f"{exc.filename}: {exc.strerror}"
         print(f"isobench: error: {message}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("isobench: interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # a bench run says what it stopped and kept (bench.errors.SessionInterrupted)
+        detail = str(exc).splitlines()[0] if str(exc) else ""
+        print(f"isobench: {detail}" if detail.startswith("interrupted") else "isobench: interrupted", file=sys.stderr)
         return EXIT_ABORTED
     return code
 
