@@ -188,6 +188,19 @@ class SessionResult:
         return self.bench_duration_s / self.wall_duration_s if self.wall_duration_s > 0 else float("inf")
 
 
+def progress_postfix(status: dict[str, Any]) -> str:
+    """The progress bar's drive frequency and level from a drive's latest status.
+
+    The shaker's level is the acceleration amplitude its controller measures (``control_accel_g``, g);
+    the stage's the angle amplitude it reports driving (``amplitude``, deg) — its ``rate_deg_s`` and
+    angles are instantaneous values, not a level.  E.g. ``"6.61 Hz, 0.2 g"``.
+    """
+    f = float(status.get("frequency_hz", 0.0))
+    if "control_accel_g" in status:
+        return f"{f:.2f} Hz, {abs(float(status['control_accel_g'])):.3g} g"
+    return f"{f:.2f} Hz, {abs(float(status.get('amplitude', 0.0))):.3g} deg"
+
+
 #: Errors that are a device's fault, not the user's: the run ends as aborted (exit code 3).
 DEVICE_FAULTS: tuple[type[BaseException], ...] = (HeartbeatLost, DeviceAlarm, CommandTimeout, DeviceClosed, BusError)
 
@@ -488,11 +501,8 @@ class BenchSession:
             while reason is None:
                 network.poll(poll_s)
                 bar.n = round(min(expected, clock.now() - t_start), 1)
-                if show and drive.status:   # the drive frequency and the level the controller measures
-                    st = drive.status
-                    level = f"{st['control_accel_g']:.3g} g" if "control_accel_g" in st else \
-                        f"{st.get('rate_deg_s', 0.0):.3g} deg/s"
-                    bar.set_postfix_str(f"{st.get('frequency_hz', 0.0):.2f} Hz, {level}", refresh=False)
+                if show and drive.status:
+                    bar.set_postfix_str(progress_postfix(drive.status), refresh=False)
                 bar.refresh()
                 state = drive.status.get("state") if drive.status else None
                 if state in ("RAMP_UP", "RUNNING", "RAMP_DOWN"):

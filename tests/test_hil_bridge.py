@@ -16,7 +16,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hil_processes import Served, env, isobench
+from hil_processes import Served, env, isobench, prioritise, prioritised
+from test_bench_progress import check_sweep_progress, sweep_progress
 
 from bench.config import load_bench_config
 from bench.recording import read_recording
@@ -40,6 +41,8 @@ pytestmark = pytest.mark.slow
 @pytest.fixture
 def bridge(tmp_path: Path) -> Iterator[LocalBridge]:
     with LocalBridge(log=tmp_path / "bridge.log") as b:
+        assert b.process is not None
+        prioritise(b.process.pid)
         yield b
 
 
@@ -60,7 +63,8 @@ def served(bench_file: Path, tmp_path: Path, hardware_bench: Path | None) -> Ite
 
 
 def _host(*args: str | Path, timeout_s: float = 120.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(isobench(*args), capture_output=True, text=True, env=env(), timeout=timeout_s)
+    return subprocess.run(isobench(*args), capture_output=True, text=True, env=env(), timeout=timeout_s,
+                          preexec_fn=prioritised)
 
 
 def _wait_for_sweep(output: Path, timeout_s: float = 40.0, into_s: float = 3.0) -> None:
@@ -137,7 +141,8 @@ def test_devices_killed_mid_sweep_abort_the_host_with_exit_3(served: Served, ben
                                                             tmp_path: Path) -> None:
     out = tmp_path / "killed.mcap"
     host = subprocess.Popen(isobench("bench", "sweep", "--bench", bench_file, *LONG_SWEEP, "--quiet", "-o", out),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env())
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(),
+                            preexec_fn=prioritised)
     _wait_for_sweep(out)
     served.stop(signal.SIGKILL)
     _, err = host.communicate(timeout=60)
@@ -155,7 +160,8 @@ def test_host_killed_mid_sweep_the_devices_ramp_down_within_the_watchdog(served:
                                                                         tmp_path: Path) -> None:
     out = tmp_path / "host-killed.mcap"
     host = subprocess.Popen(isobench("bench", "sweep", "--bench", bench_file, *LONG_SWEEP, "--quiet", "-o", out),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env())
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env(),
+                            preexec_fn=prioritised)
     _wait_for_sweep(out)
     host.kill()
     host.wait(20)
@@ -176,7 +182,8 @@ def test_bridge_restarted_mid_sweep_is_a_one_line_error_and_the_recording_is_kep
         served: Served, bridge: LocalBridge, bench_file: Path, tmp_path: Path) -> None:
     out = tmp_path / "bridge-restart.mcap"
     host = subprocess.Popen(isobench("bench", "sweep", "--bench", bench_file, *LONG_SWEEP, "--quiet", "-o", out),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env())
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env(),
+                            preexec_fn=prioritised)
     _wait_for_sweep(out)
     bridge.restart()
     _, err = host.communicate(timeout=60)
@@ -191,3 +198,9 @@ def test_bridge_restarted_mid_sweep_is_a_one_line_error_and_the_recording_is_kep
     assert not rec.truncated and rec.summary.extent.lost_bytes == 0
     assert any(e.kind == "error" and "bridge" in e.message for e in rec.events)
     assert sum(1 for _ in rec.raw_frames()) > 1000 and all(s.lost == 0 for s in rec.sensors.values())
+
+
+def test_served_sweep_progress_shows_the_drive_frequency_and_level(served: Served, bench_file: Path,
+                                                                   tmp_path: Path) -> None:
+    points = sweep_progress(["--bench", bench_file], "Tx", "0.2g", tmp_path / "progress.mcap")
+    check_sweep_progress(points, 0.2, "g")
