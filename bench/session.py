@@ -496,14 +496,17 @@ class BenchSession:
                    bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}{postfix}]")
         # a virtual clock jumps to the next frame or watchdog deadline; in real time, look at least every 20 ms
         poll_s = self.max_step_s if isinstance(clock, VirtualClock) else 0.02
+        drawn = -math.inf  # wall time (s) the bar was last drawn: a few times a second, not at every poll
         try:
             started = False
             while reason is None:
                 network.poll(poll_s)
-                bar.n = round(min(expected, clock.now() - t_start), 1)
-                if show and drive.status:
-                    bar.set_postfix_str(progress_postfix(drive.status), refresh=False)
-                bar.refresh()
+                if show and time.monotonic() - drawn >= 0.1:
+                    drawn = time.monotonic()
+                    bar.n = round(min(expected, clock.now() - t_start), 1)
+                    if drive.status:
+                        bar.set_postfix_str(progress_postfix(drive.status), refresh=False)
+                    bar.refresh()
                 state = drive.status.get("state") if drive.status else None
                 if state in ("RAMP_UP", "RUNNING", "RAMP_DOWN"):
                     started = True
@@ -549,7 +552,7 @@ class BenchSession:
         if insufficient:
             event(clock.now(), "insufficient", insufficient)
         recorder.add_metadata("isobench.session", {
-            "aborted": reason is not None, "reason": reason or "", "bench_duration_s": clock.now(),
+            "aborted": reason is not None, "reason": reason or "", "interrupted": "", "bench_duration_s": clock.now(),
             "insufficient": insufficient or "", "stream_stats": {k: v.as_dict() for k, v in stats.items()}})
         return SessionResult(
             output=output, aborted=reason is not None, reason=reason, bench_duration_s=clock.now(),
