@@ -522,3 +522,23 @@ def test_frame_batches_round_trip_any_frames(frames):
         assert b.channel == want_channel
         b.channel = a.channel
         assert _frames_equal(a, b)
+
+
+def test_drive_status_times_follow_the_drive_clock_not_the_arrival() -> None:
+    """A bridge delays status frames by 0–150 ms; the drive's own clock, lowered onto the earliest, gives bench time."""
+    from bench.recording.analysis import DEVICE_CLOCK_WRAP_S, device_clock_times
+
+    rng = np.random.default_rng(3)
+    sent_bench = np.arange(0.0, 12.0, 0.02)                       # sent every 20 ms of bench time
+    device = (DEVICE_CLOCK_WRAP_S - 4.0) + sent_bench * (1 + 30e-6)  # the drive's clock: 30 ppm fast, wraps at 4 s
+    device_wrapped = np.mod(device, DEVICE_CLOCK_WRAP_S)
+    delay = rng.exponential(0.03, sent_bench.size)
+    delay[::50] = 0.0                                              # now and then a frame goes straight through
+    delay[100:110] += 0.15                                         # a stall
+    arrived = sent_bench + delay
+    t = device_clock_times(arrived, device_wrapped)
+    assert np.max(np.abs(t - sent_bench)) < 2e-4
+    assert np.all(np.diff(t) > 0)
+    # unusable clocks leave the arrival times alone
+    assert np.array_equal(device_clock_times(arrived, np.zeros_like(arrived)), arrived)
+    assert np.array_equal(device_clock_times(arrived[:1], device_wrapped[:1]), arrived[:1])

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.optimize import linprog
 
 from bench.errors import RecordingError
 from bench.recording.reader import Recording, read_recording
@@ -27,6 +28,7 @@ from ident.identification.frf.types import DrivePhase, MeasuredFRF, SineRunEstim
 from ident.identification.frf.welch import random_frf
 from ident.identification.signals import SensorSamples
 from ident.kinematics import Sensor
+from ident.linalg import FloatArray
 from ident.model.isolator_file import IsolatorSpec, load_isolator, parse_isolator
 
 DRIVE_DEVICES = ("shaker", "stage")
@@ -87,10 +89,11 @@ def node_clock_maps(rec: Recording) -> dict[str, tuple[float, float]]:
     """Per sensor, bench time = a + b · node time, from the raw streaming frames.
 
     Each streaming frame carries its node's clock at its first sample and arrives at a bench time
-    (the recorded frame timestamp) just after its last sample.  A straight-line fit of bench time
-    against the node time of the last sample gives the node clock's rate error and offset; the line is
-    lowered onto the earliest frame (the transport latency only ever delays a frame).  Sensors whose
-    frames cannot be found are left out (their node clock is then used as it is).
+    (the recorded frame timestamp) just after its last sample.  The straight line of bench time against
+    the node time of the last sample that lies under every frame (the transport latency only ever delays
+    a frame) and closest to them all (:func:`lower_envelope_line`) gives the node clock's rate error and
+    offset; where that line cannot be found, a least-squares line lowered onto the earliest frame.
+    Sensors whose frames cannot be found are left out (their node clock is then used as it is).
     """
     described = rec._json("sensors", [])
     codecs: dict[int, tuple[str, StreamCodec]] = {}
@@ -120,10 +123,13 @@ def node_clock_maps(rec: Recording) -> dict[str, tuple[float, float]]:
         first_us = np.unwrap(fr.timestamp_us[ok].astype(float), period=2.0**32)
         t_node = (first_us + (fr.nsamples[ok] - 1) * fr.period_us[ok]) * 1e-6
         t_bench = np.asarray(stamps[fid], float)[ok]
-        design = np.column_stack([np.ones_like(t_node), t_node])
-        (a, b), *_ = np.linalg.lstsq(design, t_bench, rcond=None)
-        a += float(np.min(t_bench - design @ np.array([a, b])))
-        out[name] = (float(a), float(b))
+        line = lower_envelope_line(t_node, t_bench)
+        if line is None:
+            design = np.column_stack([np.ones_like(t_node), t_node])
+            (a, b), *_ = np.linalg.lstsq(design, t_bench, rcond=None)
+            a += float(np.min(t_bench - design @ np.array([a, b])))
+            line = (float(a), float(b))
+        out[name] = line
     return out
 
 
@@ -175,6 +181,67 @@ def run_inputs(path: str | Path, align_clocks: bool = True) -> RunInputs:
     return RunInputs(src, samples, axis, kind, drive, spec, band, truth if isinstance(truth, dict) else {})
 
 
+def lower_envelope_line(clock_s: FloatArray, arrival_s: FloatArray) -> tuple[float, float] | None:
+    """``(a, b)`` of arrival = a + b · clock for frames a transport only ever delays (s).
+
+    The line under every frame that is closest to all of them, a linear programme (maximise
+    Σ(a + b·clock) subject to a + b·clock_i ≤ arrival_i): it rests on the least-delayed frames, so a
+    stall or a burst of late frames neither raises nor tilts it (a least-squares fit would).  None when
+    there are fewer than two frames, the programme fails, or the rate b is more than 1 % from 1.
+    """
+    c = np.asarray(clock_s, float)
+    y = np.asarray(arrival_s, float)
+    if c.size < 2 or c.shape != y.shape:
+        return None
+    c0 = float(c[0])
+    x = c - c0  # conditioning
+    fit = linprog(c=[-float(x.size), -float(x.sum())], A_ub=np.column_stack([np.ones_like(x), x]), b_ub=y,
+                  bounds=[(None, None), (None, None)], method="highs")
+    if not fit.success:
+        return None
+    a, b = (float(v) for v in fit.x)
+    if not 0.99 < b < 1.01:
+        return None
+    return a - b * c0, b
+
+
+#: A drive status's ``device_time_s`` comes from a 32-bit µs counter: it wraps every 2³² µs (s).
+DEVICE_CLOCK_WRAP_S = 2.0**32 * 1e-6
+
+
+def device_clock_times(time_s: FloatArray, device_time_s: FloatArray) -> FloatArray:
+    """Bench times of a drive's status frames, from the clock the drive stamped them with.
+
+    The recorded time of a frame is when it reached the host: a bus delays it little, a bridge between
+    processes or a busy host by a varying amount (tens to a hundred ms), and a drive phase integrated over
+    such times is wrong by as much (72° at 20 Hz for 10 ms).  Each status carries the drive's own clock at
+    sending (``device_time_s``); the straight line of bench time against it that lies under every frame
+    (transport only ever delays) and closest to them all — it rests on the least-delayed frames, so a
+    stall does not tilt the rate — maps it to bench time.  ``time_s`` is returned unchanged when the
+    device clock cannot be used (fewer than two finite stamps, not increasing, or a rate more than 1 % off).
+
+    Parameters
+    ----------
+    time_s, device_time_s : (n,) arrays
+        Recorded (bench) time and device clock of each status frame (s).
+    """
+    t = np.asarray(time_s, float)
+    dev = np.asarray(device_time_s, float)
+    ok = np.isfinite(t) & np.isfinite(dev)
+    if np.count_nonzero(ok) < 2:
+        return t
+    d = np.unwrap(dev[ok], period=DEVICE_CLOCK_WRAP_S)
+    if not np.all(np.diff(d) > 0):
+        return t
+    line = lower_envelope_line(d, t[ok])
+    if line is None:
+        return t
+    a, b = line
+    out = t.copy()
+    out[ok] = a + b * d
+    return out
+
+
 def _drive_phase(rec: Recording, axis: str, samples: Sequence[SensorSamples], src: str) -> DrivePhase:
     preferred = ["shaker", "stage"] if axis.startswith("T") else ["stage", "shaker"]
     for dev in preferred + [d for d in rec.devices if d not in DRIVE_DEVICES]:
@@ -187,7 +254,10 @@ def _drive_phase(rec: Recording, axis: str, samples: Sequence[SensorSamples], sr
             sel = np.array([a in (axis, None, "") for a in st["axis"]])
         else:
             sel = np.ones(st["time_s"].size, dtype=bool)
-        t, f = st["time_s"][sel], st["frequency_hz"][sel]
+        times = st["time_s"]
+        if "device_time_s" in st and st["device_time_s"].dtype != object:
+            times = device_clock_times(times, st["device_time_s"])
+        t, f = times[sel], st["frequency_hz"][sel]
         good = np.isfinite(t) & np.isfinite(f)
         if np.count_nonzero(good) >= 2:
             return DrivePhase(t[good], f[good])
