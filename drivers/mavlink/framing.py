@@ -20,6 +20,7 @@ MAGIC_V2 = 0xFD
 _MIN_FRAME = 8  # smallest MAVLink 1 frame (empty payload)
 MAX_FRAME = 12 + 255 + 13  # largest MAVLink 2 frame (signed)
 CRC_CHUNK = 262_144  # frames checked at once
+CRC_BLOCK = 8_192  # frames of one length whose CRC runs together (their bytes stay in cache)
 
 
 @dataclass(frozen=True)
@@ -91,6 +92,64 @@ def _plausible_stamp(buf: bytes, at: int) -> bool:
     return 10**14 <= int.from_bytes(buf[at:at + 8], "big") <= 10**17
 
 
+CANDIDATE_CHUNK = 1 << 24  # bytes searched for magic bytes at once (bounded temporary memory)
+
+
+def _record_candidates(raw: NDArray[np.uint8]) -> NDArray[np.int64]:
+    """Offsets p of possible records: a magic byte at p + 8 and room for the smallest frame after it."""
+    n = raw.size
+    last = n - 8 - _MIN_FRAME  # largest p with p + 8 + _MIN_FRAME <= n
+    if last < 0:
+        return np.zeros(0, dtype=np.int64)
+    out = []
+    three = np.uint8(3)
+    for a in range(0, last + 1, CANDIDATE_CHUNK):
+        b = min(a + CANDIDATE_CHUNK, last + 1)
+        seg = raw[a + 8:b + 8]
+        out.append(np.flatnonzero((seg + three) < 2) + a)  # 0xFD + 3 = 0, 0xFE + 3 = 1 (uint8 wraps)
+    return np.concatenate(out).astype(np.int64, copy=False)
+
+
+HEAD_BYTES = 18  # record bytes read per candidate: 8 stamp bytes, then a MAVLink 2 header up to its msgid
+
+
+def window_rows(raw: NDArray[np.uint8], at: NDArray[np.int64], width: int) -> NDArray[np.uint8]:
+    """Bytes ``raw[at[i] : at[i] + width]`` as rows of a (len(at), width) array, zero past the buffer's end.
+
+    One gather of whole rows (no copy of the buffer); the few rows that run past the end come from a small
+    zero-padded copy of the tail.
+    """
+    if at.size == 0:
+        return np.zeros((0, width), dtype=np.uint8)
+    full = at + width <= raw.size
+    if raw.size >= width and full.all():
+        rows: NDArray[np.uint8] = np.lib.stride_tricks.sliding_window_view(raw, width)[at]
+        return rows
+    out = np.zeros((at.size, width), dtype=np.uint8)
+    if raw.size >= width:
+        out[full] = np.lib.stride_tricks.sliding_window_view(raw, width)[at[full]]
+    if not full.all():
+        lo = max(int(at[~full].min()), 0)
+        tail = np.concatenate([raw[lo:], np.zeros(width, dtype=np.uint8)])
+        out[~full] = np.lib.stride_tricks.sliding_window_view(tail, width)[at[~full] - lo]
+    return out
+
+
+def _path_from(succ: NDArray[np.int64], first: int, stop: int) -> NDArray[np.int64]:
+    """Nodes first, succ[first], succ[succ[first]], … up to (not including) ``stop``, by pointer doubling.
+
+    ``succ`` maps every node to a later one or to ``stop`` (which maps to itself).
+    """
+    if first == stop:
+        return np.zeros(0, dtype=np.int64)
+    path = np.array([first], dtype=np.int64)
+    jump = succ
+    while path[-1] != stop:
+        path = np.concatenate([path, jump[path]])  # path[k] = node k steps on: append k + 2^t
+        jump = jump[jump]
+    return path[: int(np.searchsorted(path == stop, True))] if (path == stop).any() else path
+
+
 def scan_tlog(buf: bytes) -> FrameIndex:
     """Find every record of a .tlog buffer.
 
@@ -98,6 +157,11 @@ def scan_tlog(buf: bytes) -> FrameIndex:
     one too (or the buffer ends there): a corrupted length byte or stray magic byte does not line up with
     the record after it.  Otherwise the scan resyncs at the next magic byte preceded by a plausible stamp;
     the bytes skipped are counted as bad.
+
+    The rule is applied record by record, but vectorised: for every magic byte of the buffer it is computed
+    at once (numpy) which record a walk arriving there takes next (the following record, or the resync
+    point after damage, or the end); the walk from the buffer's start is then read off that successor
+    graph by pointer doubling.
 
     Parameters
     ----------
@@ -110,57 +174,76 @@ def scan_tlog(buf: bytes) -> FrameIndex:
         Frames in file order; CRCs are not checked yet (see :func:`check_crc`).
     """
     n = len(buf)
-    starts: list[int] = []
-    stamps: list[int] = []
-    bad = 0
-    truncated = False
-    pos = 0
-    from_bytes = int.from_bytes
-    while pos + 8 + _MIN_FRAME <= n:
-        m = buf[pos + 8]
-        if m == MAGIC_V2:
-            flen = 12 + buf[pos + 9] + (13 if buf[pos + 10] & 0x01 else 0)
-        elif m == MAGIC_V1:
-            flen = 8 + buf[pos + 9]
-        else:
-            flen = 0
-        end = pos + 8 + flen
-        if flen and (end == n or (end + 10 <= n and (buf[end + 8] == MAGIC_V2 or buf[end + 8] == MAGIC_V1))):
-            ts = from_bytes(buf[pos:pos + 8], "big")
-            if not 10**14 <= ts <= 10**17:  # a damaged stamp: keep the previous one (0 = none yet)
-                ts = stamps[-1] if stamps else 0
-            starts.append(pos + 8)
-            stamps.append(ts)
-            pos = end
-            continue
-        if flen and end > n and pos == (starts[-1] + _frame_length(buf, starts[-1]) if starts else 0):
-            truncated = True  # the last record is cut
-            break
-        # resync at the next magic byte that has a plausible stamp before it and lines up with a next record
-        search = pos + 1
-        while True:
-            m = _next_magic(buf, max(search, 8))
-            if m < 0 or m + _MIN_FRAME > n:
-                m = -1
-                break
-            flen = _frame_length(buf, m) if m + 2 < n else 0
-            end = m + flen
-            if flen and _plausible_stamp(buf, m - 8) and (
-                    end == n or (end + 10 <= n and buf[end + 8] in (MAGIC_V1, MAGIC_V2))):
-                break
-            search = m + 1
-        if m < 0:
-            break
-        bad += m - 8 - pos
-        pos = m - 8
-    if pos < n:
-        bad += n - pos
-        truncated = truncated or pos + 8 < n
-    st = np.asarray(stamps, dtype=np.int64)
+    raw = np.frombuffer(buf, dtype=np.uint8)
+    cand = _record_candidates(raw)
+    three = np.uint8(3)
+
+    def frame_end(at: NDArray[np.int64], head: NDArray[np.uint8]) -> NDArray[np.int64]:
+        """End of the records at ``at`` whose first bytes are the rows of ``head``."""
+        plen = head[:, 9].astype(np.int64)
+        v2 = head[:, 8] == MAGIC_V2
+        return at + 8 + np.where(v2, 12 + plen + np.where(head[:, 10] & 0x01, 13, 0), 8 + plen)
+
+    head = window_rows(raw, cand, HEAD_BYTES)
+    end = frame_end(cand, head)
+    inside = end + 10 <= n
+    lines_up = np.zeros(cand.size, dtype=bool)
+    lines_up[inside] = (raw[end[inside] + 8] + three) < 2
+    accept = (end == n) | lines_up
+    stamp = np.minimum(np.ascontiguousarray(head[:, :8]).view(">u8")[:, 0], np.uint64(2**62)).astype(np.int64)
+    plausible = (stamp >= 10**14) & (stamp <= 10**17)
+    acc = np.flatnonzero(accept)  # node k = candidate acc[k]; node acc.size = the end
+    node_of = np.cumsum(accept) - 1  # candidate index -> node (where accepted)
+    stop = acc.size
+    resync = np.flatnonzero(accept & plausible)
+    resync_at = cand[resync]
+    resync_node = node_of[resync]
+
+    def step(pos: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+        """Where a walk standing at record offsets ``pos`` goes: (next node or stop, bad bytes, truncated)."""
+        nxt = np.full(pos.size, stop, dtype=np.int64)
+        bad = np.zeros(pos.size, dtype=np.int64)
+        cut = np.zeros(pos.size, dtype=bool)
+        live = pos + 8 + _MIN_FRAME <= n
+        j = np.searchsorted(cand, pos)
+        here = live & (j < cand.size)
+        here[here] = (cand[j[here]] == pos[here]) & accept[j[here]]
+        nxt[here] = node_of[j[here]]
+        rest = np.flatnonzero(live & ~here)
+        if rest.size:
+            p = pos[rest]
+            magic = (raw[p + 8] + three) < 2
+            cut[rest] = magic & (frame_end(p, window_rows(raw, p, HEAD_BYTES)) > n)  # the last record is cut
+            go = rest[~cut[rest]]
+            r = np.searchsorted(resync_at, np.maximum(pos[go] + 1, 8) - 8)
+            found = r < resync.size
+            nxt[go[found]] = resync_node[r[found]]
+            bad[go[found]] = resync_at[r[found]] - pos[go[found]]
+        return nxt, bad, cut
+
+    succ, edge_bad, edge_cut = step(end[acc])
+    first, bad0, cut0 = step(np.zeros(1, dtype=np.int64))
+    path = _path_from(np.append(succ, stop), int(first[0]), stop)
+    if path.size:
+        last = int(path[-1])
+        final_pos = int(end[acc[last]])
+        truncated = bool(edge_cut[last])
+        bad = int(bad0[0]) + int(edge_bad[path[:-1]].sum())
+    else:
+        final_pos, truncated, bad = 0, bool(cut0[0]), int(bad0[0])
+    if final_pos < n:
+        bad += n - final_pos
+        truncated = truncated or final_pos + 8 < n
+    rows = acc[path]
+    st = stamp[rows]
+    ok = plausible[rows]
+    # a damaged stamp keeps the previous good one (0 before any)
+    last_good = np.maximum.accumulate(np.where(ok, np.arange(rows.size), -1)) if rows.size else rows
+    st = np.where(last_good >= 0, st[np.maximum(last_good, 0)], 0).astype(np.int64)
     if st.size and st[0] == 0:
         good = np.flatnonzero(st)
         st[: good[0] if good.size else st.size] = st[good[0]] if good.size else 0
-    return _index(buf, np.asarray(starts, dtype=np.int64), st, bad, truncated)
+    return _index(buf, cand[rows] + 8, st, bad, truncated, head[rows, 8:])
 
 
 def scan_stream(buf: bytes) -> FrameIndex:
@@ -192,22 +275,22 @@ def scan_stream(buf: bytes) -> FrameIndex:
 
 
 def _index(buf: bytes, start: NDArray[np.int64], stamps: NDArray[np.int64], bad: int,
-           truncated: bool) -> FrameIndex:
+           truncated: bool, header: NDArray[np.uint8] | None = None) -> FrameIndex:
+    """The index of complete frames at ``start``; ``header``: their first 10 bytes as rows, if already read."""
     raw = np.frombuffer(buf, dtype=np.uint8)
     if start.size == 0:
         z = np.zeros(0, dtype=np.int64)
         return FrameIndex(buf, z, z, np.zeros(0, np.uint8), z, z, z, z, z, z, bad, truncated)
-    magic = raw[start]
-    v2 = magic == MAGIC_V2
+    hd = window_rows(raw, start, 10) if header is None else header
+    v2 = hd[:, 0] == MAGIC_V2
 
     def at(off_v2: int, off_v1: int) -> NDArray[np.int64]:
-        idx = np.where(v2, start + off_v2, start + off_v1)
-        return raw[np.minimum(idx, raw.size - 1)].astype(np.int64)
+        return np.where(v2, hd[:, off_v2], hd[:, off_v1]).astype(np.int64)
 
     msgid = np.where(v2, at(7, 5) | (at(8, 5) << 8) | (at(9, 5) << 16), at(7, 5))
     return FrameIndex(
         buffer=buf, start=start, log_time_us=stamps, version=np.where(v2, 2, 1).astype(np.uint8),
-        payload_len=raw[start + 1].astype(np.int64), seq=at(4, 2), sysid=at(5, 3), compid=at(6, 4),
+        payload_len=hd[:, 1].astype(np.int64), seq=at(4, 2), sysid=at(5, 3), compid=at(6, 4),
         msgid=msgid, header_len=np.where(v2, 10, 6).astype(np.int64), bad_bytes=bad, truncated=truncated,
     )
 
@@ -243,38 +326,49 @@ def _x25_table() -> NDArray[np.uint16]:
 _X25 = _x25_table()
 
 
+def _x25_pair_table() -> NDArray[np.uint16]:
+    """Two bytes at once: after bytes b0, b1 the CRC is T2[crc ^ (b0 | b1 << 8)] (65 536 entries)."""
+    v = np.arange(65536, dtype=np.uint32)
+    t = _X25.astype(np.uint32)
+    first = t[v & 0xFF]
+    return ((first >> 8) ^ t[((v >> 8) ^ first) & 0xFF]).astype(np.uint16)
+
+
+_X25_PAIR = _x25_pair_table()
+
+
 def _x25_step(crc: NDArray[np.uint16], byte: NDArray[np.uint8] | NDArray[np.uint16]) -> NDArray[np.uint16]:
     out: NDArray[np.uint16] = (crc >> 8) ^ _X25[(crc ^ byte) & 0xFF]
     return out
 
 
 def _crc_ok(index: FrameIndex, idx: NDArray[np.int64], table: NDArray[np.int64],
-            padded: NDArray[np.uint8]) -> NDArray[np.bool_]:
-    """CRC check of frames ``idx`` (all with known ids); ``padded`` is the buffer plus MAX_FRAME zeros."""
-    mid = index.msgid
+            raw: NDArray[np.uint8]) -> NDArray[np.bool_]:
+    """CRC check of frames ``idx`` (all with known ids), frames of one covered length at a time.
+
+    Each group's bytes are gathered as rows, turned into little-endian byte pairs, transposed so that pair
+    j of every frame is contiguous, and run through the two-byte table; an odd last byte and the CRC extra
+    byte take one single-byte step each.
+    """
     covered = index.header_len[idx] - 1 + index.payload_len[idx]  # bytes after the magic, before the CRC
-    order = np.argsort(covered, kind="stable")
-    cov_sorted = covered[order]
-    start_s = index.start[idx][order] + 1
-    extra_s = table[mid[idx][order]].astype(np.uint16)
-    longest = int(cov_sorted[-1])
-    width = longest + 2
-    # every frame's bytes (and its stored CRC) as rows, columns contiguous: column j = byte j of each frame
-    rows = np.lib.stride_tricks.sliding_window_view(padded, width)[start_s]
-    cols = np.ascontiguousarray(rows.T)
-    crc_s = np.full(idx.size, 0xFFFF, dtype=np.uint16)
-    # column j: frames whose covered length is j take their CRC extra, longer ones take byte j
-    for j in range(longest + 1):
-        lo = int(np.searchsorted(cov_sorted, j, "left"))
-        hi = int(np.searchsorted(cov_sorted, j, "right"))
-        if hi > lo:
-            crc_s[lo:hi] = _x25_step(crc_s[lo:hi], extra_s[lo:hi])
-        if hi < idx.size:
-            crc_s[hi:] = _x25_step(crc_s[hi:], cols[j, hi:])
-    r = np.arange(idx.size)
-    stored = rows[r, cov_sorted].astype(np.uint16) | (rows[r, cov_sorted + 1].astype(np.uint16) << 8)
     ok = np.empty(idx.size, dtype=bool)
-    ok[order] = stored == crc_s
+    extra_all = table[index.msgid[idx]].astype(np.uint16)
+    for length in np.unique(covered):
+        group = np.flatnonzero(covered == length)
+        cov = int(length)
+        pairs = cov // 2
+        for c0 in range(0, group.size, CRC_BLOCK):  # blocks that stay in cache
+            sel = group[c0:c0 + CRC_BLOCK]
+            rows = window_rows(raw, index.start[idx[sel]] + 1, cov + 2)  # covered bytes, then the stored CRC
+            words = np.ascontiguousarray(rows[:, :2 * pairs]).view("<u2").T.copy()  # (pairs, frames)
+            crc = np.full(sel.size, 0xFFFF, dtype=np.uint16)
+            for j in range(pairs):
+                crc = np.take(_X25_PAIR, crc ^ words[j])
+            if cov % 2:
+                crc = _x25_step(crc, rows[:, cov - 1])
+            crc = _x25_step(crc, extra_all[sel])
+            stored = rows[:, cov].astype(np.uint16) | (rows[:, cov + 1].astype(np.uint16) << 8)
+            ok[sel] = stored == crc
     return ok
 
 
@@ -298,9 +392,8 @@ def check_crc(index: FrameIndex, select: NDArray[np.bool_] | None = None) -> tup
     if not todo.any():
         return valid, known
     raw = np.frombuffer(index.buffer, dtype=np.uint8)
-    padded = np.concatenate([raw, np.zeros(MAX_FRAME, dtype=np.uint8)])
     rows_all = np.flatnonzero(todo)
     for c0 in range(0, rows_all.size, CRC_CHUNK):  # bounded memory for long logs
         idx = rows_all[c0:c0 + CRC_CHUNK]
-        valid[idx] = _crc_ok(index, idx, table, padded)
+        valid[idx] = _crc_ok(index, idx, table, raw)
     return valid, known

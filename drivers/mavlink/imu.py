@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from drivers.mavlink.errors import TelemetryConfigError
-from drivers.mavlink.framing import FrameIndex
+from drivers.mavlink.framing import FrameIndex, window_rows
 
 
 @dataclass(frozen=True)
@@ -107,10 +107,9 @@ def decode_payloads(index: FrameIndex, rows: NDArray[np.int64], layout: MessageL
         return np.zeros((0, layout.length), dtype=np.uint8).view(layout.dtype).reshape(0)
     plen = np.minimum(index.payload_len[rows], layout.length)
     first = index.start[rows] + index.header_len[rows]
-    padded = np.concatenate([raw, np.zeros(layout.length, dtype=np.uint8)])
-    out = np.lib.stride_tricks.sliding_window_view(padded, layout.length)[first]  # a copy, one row per frame
+    out = np.array(window_rows(raw, first, layout.length))  # a copy, one row per frame
     short = plen < layout.length
-    if short.any():  # MAVLink 2 truncated trailing zero bytes: restore them
+    if short.any():  # MAVLink 2 truncated trailing zero bytes (or the CRC follows): restore them
         cols = np.arange(layout.length)
         sub = out[short]
         sub[cols[None, :] >= plen[short][:, None]] = 0
