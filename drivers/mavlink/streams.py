@@ -108,24 +108,25 @@ def build_stream(name: str, component_id: int, imu_id: int, time_s: NDArray[np.f
     """
     n = time_s.size
     finite = np.isfinite(time_s) & np.isfinite(accel).all(axis=1) & np.isfinite(gyro).all(axis=1)
-    t, lt, a, g = time_s[finite], log_time_s[finite], accel[finite], gyro[finite]
-    if t.size:
+    if finite.all():
+        t, lt, a, g = time_s, log_time_s, accel, gyro
+    else:
+        t, lt, a, g = time_s[finite], log_time_s[finite], accel[finite], gyro[finite]
+    if t.size < 2 or bool((t[1:] > t[:-1]).all()):  # already in order, no duplicate (the usual case)
+        duplicates = out_of_order = 0
+    else:
         running = np.maximum.accumulate(t)
         late = np.zeros(t.size, dtype=bool)
         late[1:] = t[1:] < running[:-1]
-    else:
-        late = np.zeros(0, dtype=bool)
-    order = np.argsort(t, kind="stable")
-    ts = t[order]
-    keep = np.ones(ts.size, dtype=bool)
-    keep[1:] = ts[1:] != ts[:-1]
-    dup_sorted = ~keep
-    duplicates = int(dup_sorted.sum())
-    # a late frame that is a duplicate counts as a duplicate only
-    late_sorted = late[order]
-    out_of_order = int((late_sorted & keep).sum())
-    sel = order[keep]
-    t, lt, a, g = t[sel], lt[sel], a[sel], g[sel]
+        order = np.argsort(t, kind="stable")
+        ts = t[order]
+        keep = np.ones(ts.size, dtype=bool)
+        keep[1:] = ts[1:] != ts[:-1]
+        duplicates = int((~keep).sum())
+        # a late frame that is a duplicate counts as a duplicate only
+        out_of_order = int((late[order] & keep).sum())
+        sel = order[keep]
+        t, lt, a, g = t[sel], lt[sel], a[sel], g[sel]
     gaps: list[Gap] = []
     rate = float("nan")
     if t.size >= 2:

@@ -209,34 +209,133 @@ def stacked_regressors(u: FloatArray, y: FloatArray) -> FloatArray:
     return np.ascontiguousarray(np.hstack([y[:-1], u[:-1], u[1:]]).T)
 
 
-def fast_log_likelihoods(filt: SteadyFilter, u: FloatArray, y: FloatArray,
-                         regressors: FloatArray | None = None, dof: float | None = None) -> FloatArray:
-    """:func:`log_likelihoods` of :func:`innovations`, fused for speed (modal form, whitened once).
+@dataclass(frozen=True)
+class RealModalForm:
+    """The predictor of one steady filter in real modal form, for :func:`fast_log_likelihoods`.
 
-    The predictor x̂⁻[k+1] = F̃ x̂⁻[k] + [ΦK, B0, B1] [y[k]; u[k]; u[k+1]] is diagonalised
-    (F̃ = V Λ V⁻¹); only one mode of each complex-conjugate pair is filtered.
+    The predictor x̂⁻[k+1] = F̃ x̂⁻[k] + [ΦK, B0, B1] [y[k]; u[k]; u[k+1]] is diagonalised (F̃ = V Λ V⁻¹,
+    one mode of each complex-conjugate pair kept).  A complex mode η[k] = λ η[k−1] + d[k] is run as the
+    real second-order recursion v[k] = 2 Re λ v[k−1] − |λ|² v[k−2] + d[k] on the real and imaginary parts
+    of its drive, since η = (1 − λ̄ z⁻¹) v; that first-order numerator is applied in the output map.
+
+    Attributes
+    ----------
+    drive : (r, 18) array
+        Rows of the real drive (Re d, Im d of each complex mode, d of each real mode) from the regressors.
+    groups : tuple of (row, rows, denominator)
+        Each mode's first row, its number of rows (2 or 1) and its recursion's denominator coefficients.
+    out_now, out_prev : (6, r) arrays
+        Whitened output map on v[k] and on v[k−1]: innovation e[k] = L⁻¹ y[k] − out_now v[k] − out_prev v[k−1].
+    linv : (6, 6) array
+        Inverse of the innovation covariance's Cholesky factor.
     """
-    n = u.shape[0]
-    if n < 2:
-        return log_likelihoods(filt, y, dof)
+
+    drive: FloatArray
+    groups: tuple[tuple[int, int, FloatArray], ...]
+    out_now: FloatArray
+    out_prev: FloatArray
+    linv: FloatArray
+
+
+def real_modal_form(filt: SteadyFilter) -> RealModalForm:
+    """The real modal form of ``filt``'s predictor (see :class:`RealModalForm`)."""
     ftilde = filt.phi @ (np.eye(12) - filt.gain @ filt.h)
     mix = np.hstack([filt.phi @ filt.gain, filt.b0, filt.b1])
     lam, vec = np.linalg.eig(ftilde)
     keep = np.flatnonzero(lam.imag >= -1e-12 * np.abs(lam))
-    pair = lam[keep].imag > 1e-12 * np.abs(lam[keep])
-    proj = np.linalg.inv(vec)[keep] @ mix  # (m, 18) complex
-    m = keep.size
-    w = stacked_regressors(u, y) if regressors is None else regressors
-    dr = np.vstack([proj.real, proj.imag]) @ w  # (2m, n−1)
-    etas = np.empty((m, n), dtype=complex)
-    etas[:, 0] = 0.0
-    etas[:, 1:] = dr[:m] + 1j * dr[m:]
-    for row in range(m):
-        etas[row] = lfilter([1.0], [1.0, -lam[keep[row]]], etas[row])
     linv = np.linalg.inv(filt.s_chol)
-    out_map = linv @ filt.h @ (vec[:, keep] * np.where(pair, 2.0, 1.0)[None, :])  # (6, m) complex
-    white = linv @ y.T - (np.hstack([out_map.real, -out_map.imag]) @ np.vstack([etas.real, etas.imag]))
+    proj = np.linalg.inv(vec)[keep] @ mix  # (m, 18) complex
+    weights = linv @ filt.h @ vec[:, keep]  # (6, m) complex: output of one unit of each kept mode
+    drive: list[FloatArray] = []
+    now: list[FloatArray] = []
+    prev: list[FloatArray] = []
+    groups: list[tuple[int, int, FloatArray]] = []
+    for i, mode in enumerate(keep):
+        lm = lam[mode]
+        c = weights[:, i]
+        row = len(drive)
+        if lm.imag > 1e-12 * abs(lm):  # a pair: Re(2 c η) with η = v − λ̄ v[k−1]
+            c2, cl = 2.0 * c, 2.0 * c * np.conj(lm)
+            drive += [proj[i].real, proj[i].imag]
+            now += [c2.real, -c2.imag]
+            prev += [-cl.real, cl.imag]
+            groups.append((row, 2, np.array([1.0, -2.0 * lm.real, abs(lm) ** 2])))
+        else:  # a real mode: η = v, a first-order recursion
+            drive.append(proj[i].real)
+            now.append(c.real)
+            prev.append(np.zeros(6))
+            groups.append((row, 1, np.array([1.0, -lm.real])))
+    return RealModalForm(drive=np.array(drive), groups=tuple(groups), out_now=np.array(now).T,
+                         out_prev=np.array(prev).T, linv=linv)
+
+
+def fast_log_likelihoods(filt: SteadyFilter, u: FloatArray, y: FloatArray,
+                         regressors: FloatArray | None = None, dof: float | None = None,
+                         form: RealModalForm | None = None) -> FloatArray:
+    """:func:`log_likelihoods` of :func:`innovations`, fused for speed (real modal form, whitened once).
+
+    ``form``: :func:`real_modal_form` of ``filt``, if already built.  Each mode's recursion runs through
+    ``scipy.signal.lfilter`` on real data (see :class:`RealModalForm`).
+    """
+    n = u.shape[0]
+    if n < 2:
+        return log_likelihoods(filt, y, dof)
+    fm = real_modal_form(filt) if form is None else form
+    w = stacked_regressors(u, y) if regressors is None else regressors
+    v = fm.drive @ w  # (r, n−1): the drive of sample k+1 is in column k
+    for row, rows, den in fm.groups:
+        v[row:row + rows] = lfilter([1.0], den, v[row:row + rows], axis=-1)
+    white = fm.linv @ y.T
+    white[:, 1:] -= fm.out_now @ v
+    white[:, 2:] -= fm.out_prev @ v[:, :-1]
     return _loglik_from_squares(np.einsum("ij,ij->j", white, white), filt.log_det_s, dof)
+
+
+LOGLIK_BLOCK = 8192  # samples processed together by bank_log_likelihoods (the working set stays in cache)
+
+
+def bank_log_likelihoods(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: FloatArray, y: FloatArray,
+                         dof: float | None = None, block: int = LOGLIK_BLOCK) -> FloatArray:
+    """:func:`fast_log_likelihoods` of every filter at once, (n, h), in time blocks of ``block`` samples.
+
+    The same recursions as :func:`fast_log_likelihoods`, run block by block (each mode's state carried
+    across blocks by ``lfilter``'s ``zi``), every filter on one block before the next, so that the
+    regressors and each filter's intermediate arrays stay in the processor's cache.
+    """
+    n = u.shape[0]
+    out = np.empty((n, len(filters)))
+    if n < 2:
+        for j, f in enumerate(filters):
+            out[:, j] = log_likelihoods(f, y, dof)
+        return out
+    forms = [real_modal_form(f) for f in filters]
+    states = [[np.zeros((rows, den.size - 1)) for _, rows, den in fm.groups] for fm in forms]
+    last = [np.zeros(fm.drive.shape[0]) for fm in forms]
+    yt = np.ascontiguousarray(y.T)
+    r2 = np.empty(n)
+    for c0 in range(0, n, block):
+        c1 = min(c0 + block, n)  # samples c0 … c1−1; their drive is in regressor columns c0−1 … c1−2
+        k0 = max(c0 - 1, 0)
+        w = stacked_regressors(u[k0:c1], y[k0:c1])  # columns k0 … c1−2
+        for j, (f, fm) in enumerate(zip(filters, forms, strict=True)):
+            v = fm.drive @ w
+            for g, (row, rows, den) in enumerate(fm.groups):
+                v[row:row + rows], states[j][g] = lfilter([1.0], den, v[row:row + rows], axis=-1,
+                                                          zi=states[j][g])
+            white = fm.linv @ yt[:, c0:c1]
+            # v column i drives sample k0 + 1 + i (out_now) and sample k0 + 2 + i (out_prev)
+            s0 = 1 if c0 == 0 else 0  # sample 0 has no drive
+            white[:, s0:] -= fm.out_now @ v
+            if c0 == 0:
+                white[:, 2:] -= fm.out_prev @ v[:, :-1]
+            else:
+                white[:, 0] -= fm.out_prev @ last[j]
+                white[:, 1:] -= fm.out_prev @ v[:, :-1]
+            if v.shape[1]:
+                last[j] = v[:, -1].copy()
+            np.einsum("ij,ij->j", white, white, out=r2[c0:c1])
+            out[c0:c1, j] = _loglik_from_squares(r2[c0:c1], f.log_det_s, dof)
+    return out
 
 
 def reference_innovations(filt: SteadyFilter, u: FloatArray, y: FloatArray) -> FloatArray:

@@ -14,9 +14,8 @@ from ident.health.bank import (
     Hypothesis,
     NoiseModel,
     SteadyFilter,
-    fast_log_likelihoods,
+    bank_log_likelihoods,
     hypothesis_set,
-    stacked_regressors,
     steady_filter,
 )
 from ident.health.motion import MotionChannels
@@ -160,14 +159,10 @@ class HypothesisBank:
 
     def sample_loglik(self, motion: MotionChannels) -> FloatArray:
         """(n, h) log-likelihood of every sample under every hypothesis."""
-        out = np.empty((motion.time_s.size, len(self.filters)))
-        u, y = motion.base_input, motion.payload_output
         # small matrices times long sample arrays: BLAS threads cost more than they gain
         with threadpool_limits(limits=1, user_api="blas"):
-            reg = stacked_regressors(u, y) if u.shape[0] >= 2 else None
-            for j, f in enumerate(self.filters):
-                out[:, j] = fast_log_likelihoods(f, u, y, reg, self.config.robust_dof)
-        return out
+            return bank_log_likelihoods(self.filters, motion.base_input, motion.payload_output,
+                                        self.config.robust_dof)
 
 
 def evidence_mask(valid: NDArray[np.bool_], rate_hz: float, settle_s: float,

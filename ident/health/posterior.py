@@ -86,7 +86,7 @@ def forward(block_loglik: FloatArray, prior: SwitchingPrior, log_alpha0: FloatAr
             pred = la
             first = False
         else:
-            pred = np.logaddexp(stay + la, move + np.log(np.clip(-np.expm1(la), 1e-300, None)))
+            pred = np.logaddexp(stay + la, move + np.log(np.maximum(-np.expm1(la), 1e-300)))
         la = pred + ll[i]
         top = la.max()
         la = la - (top + np.log(np.exp(la - top).sum()))
