@@ -39,8 +39,11 @@ def register(subparsers: Any) -> None:
         p.add_argument("--json", action="store_true", help="print the result as JSON")
         p.add_argument("--report", metavar="DIR", help="write PNG plots and an HTML page per flight")
         p.add_argument("--workers", type=int, default=1, metavar="N", help="local worker processes")
-        p.add_argument("--dask", metavar="ADDRESS", help="run on a dask.distributed scheduler")
-        p.add_argument("--quiet", action="store_true", help="no progress bar")
+        p.add_argument("--dask", metavar="ADDRESS", help="run on a dask.distributed scheduler at ADDRESS (a "
+                       "trusted cluster only: it runs this code on the files named), or 'local' for a LocalCluster "
+                       "of --workers processes on this machine")
+        p.add_argument("--quiet", action="store_true", help="no progress bar (shown on a terminal, one step per "
+                       "flight)")
 
     replay = sub.add_parser("replay", help="diagnose .tlog, PX4 ULog and DataFlash files")
     fleet_options(replay)
@@ -48,6 +51,8 @@ def register(subparsers: Any) -> None:
     fleet = sub.add_parser("fleet", help="diagnose many flight logs (files or directories) and summarise by "
                            "final state")
     fleet_options(fleet)
+    fleet.add_argument("--plot", metavar="FILE", help="write the summary figure (every flight's final state and "
+                       "severity) as a PNG (with --report also written as DIR/fleet.png)")
     fleet.set_defaults(func=cmd_fleet)
 
     live = sub.add_parser("live", help="monitor live UDP telemetry; print state changes, send STATUSTEXT")
@@ -131,7 +136,7 @@ def progress_printer(quiet: bool) -> Callable[[int, int], None] | None:
         return None
     from tqdm import tqdm
 
-    bar = tqdm(total=0, file=sys.stderr, unit="log")
+    bar = tqdm(total=0, file=sys.stderr, unit="flight", desc="flights", dynamic_ncols=True)
 
     def update(done: int, total: int) -> None:
         bar.total = total
@@ -194,19 +199,26 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def cmd_fleet(args: argparse.Namespace) -> int:
-    """``isobench health fleet``: replay plus a summary by final state."""
+    """``isobench health fleet``: replay, then a table of every flight's final state and severity, the tally by
+    final state, and (``--plot`` / ``--report``) the summary figure."""
+    from procedures.fleet_summary import fleet_rows, table_text, tally
+
     summaries = _replay(args)
-    tally: dict[str, int] = {}
-    for s in summaries:
-        f = s["final"]
-        key = f["state"] if not f.get("leg") else f"{f['state']} {f['leg']}"
-        tally[key] = tally.get(key, 0) + 1
+    rows = fleet_rows(summaries)
+    counts = tally(rows)
+    plots = [Path(args.plot)] if args.plot else []
+    if args.report:
+        plots.append(Path(args.report) / "fleet.png")
+    if plots:
+        from procedures.fleet_plots import write_fleet_figure
+
+        for p in plots:
+            write_fleet_figure(rows, p)
     if args.json:
-        print(json.dumps({"flights": summaries, "summary": tally}))
+        print(json.dumps({"flights": summaries, "summary": counts}))
     else:
-        for s in summaries:
-            print(f"{s['file']}: {s['finding']}")
-        print("summary: " + ", ".join(f"{k}: {v}" for k, v in sorted(tally.items())))
+        print(table_text(rows))
+        print("summary: " + ", ".join(f"{k}: {v}" for k, v in counts.items()))
     return _code(summaries)
 
 

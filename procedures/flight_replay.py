@@ -192,10 +192,19 @@ def _flight_cached(flight_path: str | None) -> FlightConfig:
     return load_flight(flight_path)
 
 
+LOCAL_DASK = "local"  # --dask local: a dask.distributed LocalCluster of worker processes on this machine
+
+
 def replay_many(paths: Sequence[str | Path], flight_path: str | Path | None = None, workers: int = 1,
                 dask_address: str | None = None, report_dir: str | Path | None = None,
                 progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
-    """Replay many logs: in this process, on ``workers`` local processes, or on a dask.distributed cluster.
+    """Replay many logs: in this process, on ``workers`` local processes, or on dask.distributed.
+
+    ``dask_address`` is a scheduler address (a trusted cluster: it runs this code on the logs named), or
+    ``"local"`` for a :class:`dask.distributed.LocalCluster` of ``workers`` single-threaded worker processes
+    started for the call and closed after it.  Each job reads one log and returns only its JSON summary
+    (a few kB), so the memory of the caller does not grow with the flights' data; a worker holds one
+    flight at a time.  ``progress(done, total)`` is called as each flight finishes (in finishing order).
 
     Returns the JSON summaries in the order of ``paths``.
     """
@@ -203,35 +212,61 @@ def replay_many(paths: Sequence[str | Path], flight_path: str | Path | None = No
     rd = None if report_dir is None else str(report_dir)
     _flight_cached(fp)  # configuration errors surface here, before any job starts
     items = [str(p) for p in paths]
-    out: list[dict[str, Any]] = []
+    total = len(items)
+    out: list[dict[str, Any] | None] = [None] * total
     if dask_address:
-        from dask.distributed import Client
+        return _replay_dask(items, fp, rd, workers, dask_address, progress)
+    if workers > 1 and total > 1:
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
+        with ProcessPoolExecutor(max_workers=min(workers, total)) as pool:
+            futs = {pool.submit(_replay_job, p, fp, rd): i for i, p in enumerate(items)}
+            for done, f in enumerate(as_completed(futs), start=1):
+                out[futs.pop(f)] = f.result()
+                if progress:
+                    progress(done, total)
+        return [o for o in out if o is not None]
+    for i, p in enumerate(items):
+        out[i] = _replay_job(p, fp, rd)
+        if progress:
+            progress(i + 1, total)
+    return [o for o in out if o is not None]
+
+
+def _replay_dask(items: list[str], fp: str | None, rd: str | None, workers: int, address: str,
+                 progress: Callable[[int, int], None] | None) -> list[dict[str, Any]]:
+    """:func:`replay_many` on a dask.distributed scheduler (or a LocalCluster started here)."""
+    try:
+        from dask.distributed import Client, LocalCluster, as_completed
+    except ImportError:  # pragma: no cover - dask[distributed] is a dependency
+        raise InputError("--dask: dask.distributed is not installed (pip install 'dask[distributed]')") from None
+    cluster = None
+    if address == LOCAL_DASK:
+        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        target: Any = cluster
+    else:
+        target = address
+    try:
         try:
-            client = Client(dask_address, timeout="5s")
+            client = Client(target, timeout="5s")
         except OSError as exc:
-            raise InputError(f"--dask {dask_address}: cannot connect ({exc})") from None
+            raise InputError(f"--dask {address}: cannot connect ({exc})") from None
         try:
             futures = client.map(_replay_job, items, [fp] * len(items), [rd] * len(items), pure=False)
-            out = client.gather(futures)
+            index = {f.key: i for i, f in enumerate(futures)}
+            out: list[dict[str, Any] | None] = [None] * len(items)
+            for done, f in enumerate(as_completed(futures), start=1):
+                out[index[f.key]] = f.result()
+                f.release()  # the summary is here now; the worker may forget it
+                if progress:
+                    progress(done, len(items))
+            del futures
         finally:
             client.close()
-        return out
-    if workers > 1 and len(items) > 1:
-        from concurrent.futures import ProcessPoolExecutor
-
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            futs = [pool.submit(_replay_job, p, fp, rd) for p in items]
-            for i, f in enumerate(futs):
-                out.append(f.result())
-                if progress:
-                    progress(i + 1, len(items))
-        return out
-    for i, p in enumerate(items):
-        out.append(_replay_job(p, fp, rd))
-        if progress:
-            progress(i + 1, len(items))
-    return out
+    finally:
+        if cluster is not None:
+            cluster.close()
+    return [o for o in out if o is not None]
 
 
 def diagnose_arrays(flight_sim: Any, flight: FlightConfig | None = None, with_tracks: bool = False,
