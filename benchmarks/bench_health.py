@@ -1,39 +1,55 @@
-"""Health replay: speed against flight time, MAVLink reading against pymavlink, ten intact hours.
+"""Health replay: throughput against flight time and against pymavlink, ten intact hours.
 
-* replay speed: a simulated 5-minute flight written as a real tlog, replayed in full (reading, alignment,
-  hypothesis bank, frequency tracks; no plots) — flight time / replay time, target ≥ 300.
-* MAVLink reading: :func:`drivers.mavlink.read_tlog` against a plain pymavlink ``recv_msg`` loop over the
-  same file (both decode every HIGHRES_IMU sample) — target ≥ 1.
-* false alarms: ten hours of simulated intact flights (60 × 10 min, two worker processes, array path) —
-  the figure is the number of alarms, which must be 0.
+* replay throughput: a simulated flight (``ISOBENCH_REPLAY_FLIGHT_S``, default one hour; two 200 Hz
+  HIGHRES_IMU streams, ≈ 119 MB) written as a real tlog and replayed by the whole ``isobench health replay
+  --json`` process, start-up included — flight time / wall time, target ≥ 300.
+* the same replay against a plain pymavlink ``recv_match(type="HIGHRES_IMU")`` loop over the same tlog, also
+  a whole process (start-up included) that only decodes the samples, measured in the same run — target ≥ 3.
+* false alarms: ten hours of simulated intact flights (60 × 10 min, ``ISOBENCH_INTACT_FLIGHTS``; two worker
+  processes, array path) — the figure is the number of alarms, which must be 0.
 """
 
 from __future__ import annotations
 
+import json
 import os
+import subprocess
+import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from benchmarks.framework import BenchmarkResult, best_time, rate_ratio, time_ratio
+from benchmarks.framework import BenchmarkResult, rate_ratio, time_ratio
 
-FLIGHT_S = 300.0
-INTACT_FLIGHTS = 60
+REPO = Path(__file__).resolve().parent.parent
+INTACT_FLIGHTS = int(os.environ.get("ISOBENCH_INTACT_FLIGHTS", "60"))  # 10-minute flights (default ten hours)
 INTACT_FLIGHT_S = 600.0
 
 
-def _pymavlink_loop(path: Path) -> int:
-    from pymavlink import mavutil
+PYMAVLINK_LOOP = """
+import sys
+from pymavlink import mavutil
+conn = mavutil.mavlink_connection(sys.argv[1], robust_parsing=True)
+n = 0
+while conn.recv_match(type="HIGHRES_IMU") is not None:
+    n += 1
+print(n)
+"""
 
-    conn = mavutil.mavlink_connection(str(path), robust_parsing=True)
-    n = 0
-    while True:
-        msg = conn.recv_msg()
-        if msg is None:
-            return n
-        if msg.get_type() == "HIGHRES_IMU":
-            n += 1
+
+def replay_flight_s() -> float:
+    """Length of the replayed flight (``ISOBENCH_REPLAY_FLIGHT_S``, default 3600 s)."""
+    return float(os.environ.get("ISOBENCH_REPLAY_FLIGHT_S", "3600"))
+
+
+def _whole_process(cmd: list[str]) -> tuple[float, str]:
+    """(wall s, stdout) of a whole Python process run from the repository."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    t0 = time.perf_counter()
+    done = subprocess.run(cmd, env=env, cwd=REPO, check=True, capture_output=True, text=True)
+    return time.perf_counter() - t0, done.stdout
 
 
 def _intact_alarms(seed: int) -> tuple[int, float]:
@@ -49,28 +65,29 @@ def _intact_alarms(seed: int) -> tuple[int, float]:
 
 def run() -> list[BenchmarkResult]:
     from bench.sim.flight import FlightSimConfig, simulate_flight, write_flight_tlog
-    from drivers.mavlink import read_tlog
     from procedures.flight_file import load_flight
-    from procedures.flight_replay import replay_file
 
     flight = load_flight()
     results: list[BenchmarkResult] = []
+    flight_s = replay_flight_s()
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "flight.tlog"
-        write_flight_tlog(simulate_flight(flight.spec, FlightSimConfig(duration_s=FLIGHT_S, seed=42)), path)
-        replay_file(path, flight)  # warm-up: imports and the hypothesis bank
-        t_replay = best_time(lambda: replay_file(path, flight), repeat=3)
-        results.append(rate_ratio("health replay speed (5-min flight, full diagnosis + tracks)",
-                                  FLIGHT_S / t_replay, 1.0, "× flight time", 300.0,
-                                  note=f"replay {t_replay:.3f} s for {FLIGHT_S:.0f} s of flight"))
-        n_ours = sum(len(s) for s in read_tlog(path, flight.selection).streams.values())
-        t_ours = best_time(lambda: read_tlog(path, flight.selection), repeat=3)
-        t0 = time.perf_counter()
-        n_py = _pymavlink_loop(path)
-        t_py = time.perf_counter() - t0
-        results.append(time_ratio("MAVLink reading vs pymavlink recv_msg loop (same tlog)", t_ours, t_py, 1.0,
-                                  note=f"{n_ours} IMU samples decoded (pymavlink: {n_py} HIGHRES_IMU), "
-                                       f"{path.stat().st_size / 1e6:.1f} MB"))
+        write_flight_tlog(simulate_flight(flight.spec, FlightSimConfig(duration_s=flight_s, seed=42)), path)
+        mb = path.stat().st_size / 1e6
+        replay = [sys.executable, "-m", "procedures.cli", "health", "replay", "--json", "--quiet", str(path)]
+        _whole_process(replay)  # warm the page cache and the bytecode
+        t_replay, out = _whole_process(replay)
+        samples = sum(s["samples"] for s in json.loads(out)["flights"][0]["streams"].values())
+        t_py, n_py = _whole_process([sys.executable, "-c", PYMAVLINK_LOOP, str(path)])
+        results.append(rate_ratio(f"health replay throughput ({flight_s / 3600:g} h flight, whole process)",
+                                  flight_s / t_replay, 1.0, "× flight time", 300.0,
+                                  note=f"isobench health replay --json: {t_replay:.1f} s wall for {flight_s:.0f} s "
+                                       f"of flight ({mb:.0f} MB tlog, {samples} IMU samples), start-up included"))
+        results.append(time_ratio("health replay vs a pymavlink recv_match loop (same tlog, whole processes)",
+                                  t_replay, t_py, 3.0,
+                                  note=f"pymavlink recv_match(type='HIGHRES_IMU') loop {t_py:.1f} s for "
+                                       f"{n_py.strip()} messages (decoding only); the replay reads, checks, "
+                                       "aligns and diagnoses"))
     workers = max(1, min(2, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 2))
     t0 = time.perf_counter()
     with ProcessPoolExecutor(max_workers=workers) as pool:

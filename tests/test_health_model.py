@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.signal import StateSpace, lsim
@@ -145,3 +147,28 @@ def test_long_flights_in_pieces_equal_one_piece(paper_spec: IsolatorSpec, monkey
     pieces, _ = diagnose_arrays(sim, flight)
     np.testing.assert_allclose(pieces.block_loglik, whole.block_loglik, rtol=1e-9)
     assert pieces.events == whole.events and whole.final.leg == 4
+
+
+def test_every_steady_filter_is_a_filterpy_fixed_point(paper_spec: IsolatorSpec) -> None:
+    """filterpy's own update and predict leave each hypothesis's steady-state covariance unchanged."""
+    iso = paper_spec.isolator
+    for h in hypothesis_set(iso.n_legs):
+        f = steady_filter(iso, h, "rigid-body", 1 / 200, default_noise())
+        kf = f.kalman_filter()
+        kf.update(np.zeros(6))
+        np.testing.assert_allclose(kf.K, f.gain, rtol=1e-6, atol=1e-12)
+        kf.predict(u=np.zeros(12))
+        np.testing.assert_allclose(kf.P, f.p_prior, rtol=1e-6, atol=1e-12 * np.abs(f.p_prior).max())
+
+
+def test_replay_modules_do_not_import_filterpy() -> None:
+    """The replay path builds its banks without filterpy (whose import costs seconds of start-up)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, procedures.flight_replay, procedures.cli_health; "
+            "from procedures.flight_file import load_flight; from procedures.flight_replay import bank_for; "
+            "bank_for(load_flight(), 200.0); print('filterpy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parent.parent).stdout.split()
+    assert out == ["False"]

@@ -4,7 +4,9 @@ Each hypothesis (intact, leg i broken, leg i degraded to a fraction) is the rela
 of :mod:`ident.health.model` at the IMU rate, x[k+1] = Φ x[k] + B0 u[k] + B1 u[k+1] + w, with
 measurements y[k] = H x[k] + v (the payload's translational acceleration and the relative angular rate).
 The filter of each hypothesis is a :class:`filterpy.kalman.KalmanFilter` whose covariance is at its
-steady state (the discrete Riccati solution, checked with one filterpy predict/update).  Applying that
+steady state (the discrete Riccati solution, checked to be a fixed point of one predict/update with
+filterpy's equations; :meth:`SteadyFilter.kalman_filter` builds the filterpy object itself on demand, so a
+replay does not import filterpy and, through it, scipy.stats).  Applying that
 steady-state filter to a whole record is a linear time-invariant recursion, which
 :func:`innovations` runs for all samples at once; :func:`reference_innovations` runs filterpy's own
 predict/update loop sample by sample (slow; used to check the fast path).
@@ -13,10 +15,9 @@ predict/update loop sample by sample (slow; used to check the fast path).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from scipy.linalg import solve_discrete_are, solve_triangular
 from scipy.signal import lfilter
 
@@ -27,6 +28,9 @@ from ident.health.model import relative_model
 from ident.linalg import FloatArray
 from ident.model.formulation import system_matrices
 from ident.model.isolator import Isolator
+
+if TYPE_CHECKING:
+    from filterpy.kalman import KalmanFilter
 
 State = Literal["intact", "leg_broken", "leg_degraded"]
 
@@ -92,10 +96,12 @@ class SteadyFilter:
     Attributes
     ----------
     hypothesis : Hypothesis
-    kf : filterpy.kalman.KalmanFilter
-        The filter (F = Φ, B = I on the drive B0 u[k] + B1 u[k+1], H, Q, R; P at steady state).
     phi, b0, b1, h : arrays
         Model matrices (12×12, 12×6, 12×6, 6×12).
+    q, r : arrays
+        Process noise covariance on the drive B0 u[k] + B1 u[k+1] (12×12) and measurement noise (6×6).
+    p_prior : (12, 12) array
+        Steady-state prior covariance (discrete Riccati solution).
     gain : (12, 6) array
         Steady-state Kalman gain.
     s_chol : (6, 6) array
@@ -104,14 +110,27 @@ class SteadyFilter:
     """
 
     hypothesis: Hypothesis
-    kf: KalmanFilter
     phi: FloatArray
     b0: FloatArray
     b1: FloatArray
     h: FloatArray
+    q: FloatArray
+    r: FloatArray
+    p_prior: FloatArray
     gain: FloatArray
     s_chol: FloatArray
     log_det_s: float
+
+    def kalman_filter(self) -> KalmanFilter:
+        """The filter as a :class:`filterpy.kalman.KalmanFilter` (F = Φ, B = I on the drive B0 u[k] + B1 u[k+1],
+        H, Q, R; P at the steady state, x = 0)."""
+        from filterpy.kalman import KalmanFilter
+
+        kf = KalmanFilter(dim_x=12, dim_z=6, dim_u=12)
+        kf.F, kf.B, kf.H, kf.Q, kf.R = self.phi, np.eye(12), self.h, self.q, self.r
+        kf.P = self.p_prior.copy()
+        kf.x = np.zeros(12)
+        return kf
 
 
 def measurement_matrix(accel_output: FloatArray) -> FloatArray:
@@ -142,22 +161,16 @@ def steady_filter(isolator: Isolator, hyp: Hypothesis, formulation: str, dt: flo
     q = 0.5 * (q + q.T) + 1e-18 * np.eye(12)
     r = np.diag(np.asarray(noise.output_sigma, float) ** 2)
     p_prior = solve_discrete_are(dm.phi.T, h.T, q, r)
-    kf = KalmanFilter(dim_x=12, dim_z=6, dim_u=12)
-    kf.F = dm.phi
-    kf.B = np.eye(12)
-    kf.H = h
-    kf.Q = q
-    kf.R = r
-    kf.P = p_prior.copy()
-    kf.update(np.zeros(6))  # posterior covariance and the steady-state gain
-    kf.predict(u=np.zeros(12))  # back to the prior: unchanged at the steady state
-    if not np.allclose(kf.P, p_prior, rtol=1e-6, atol=1e-12 * float(np.abs(p_prior).max())):
-        raise RuntimeError(f"hypothesis {hyp.label}: Riccati solution is not a filterpy fixed point")
     s = h @ p_prior @ h.T + r
     gain = p_prior @ h.T @ np.linalg.inv(s)
+    # one update (filterpy's Joseph form) and one predict must leave the prior unchanged at the steady state
+    ikh = np.eye(12) - gain @ h
+    p_next = dm.phi @ (ikh @ p_prior @ ikh.T + gain @ r @ gain.T) @ dm.phi.T + q
+    if not np.allclose(p_next, p_prior, rtol=1e-6, atol=1e-12 * float(np.abs(p_prior).max())):
+        raise RuntimeError(f"hypothesis {hyp.label}: Riccati solution is not a predict/update fixed point")
     chol = np.linalg.cholesky(0.5 * (s + s.T))
-    return SteadyFilter(hypothesis=hyp, kf=kf, phi=dm.phi, b0=dm.b0, b1=dm.b1, h=h, gain=gain, s_chol=chol,
-                        log_det_s=float(2 * np.log(np.diag(chol)).sum()))
+    return SteadyFilter(hypothesis=hyp, phi=dm.phi, b0=dm.b0, b1=dm.b1, h=h, q=q, r=r, p_prior=p_prior, gain=gain,
+                        s_chol=chol, log_det_s=float(2 * np.log(np.diag(chol)).sum()))
 
 
 def innovations(filt: SteadyFilter, u: FloatArray, y: FloatArray) -> FloatArray:
@@ -340,10 +353,7 @@ def bank_log_likelihoods(filters: tuple[SteadyFilter, ...] | list[SteadyFilter],
 
 def reference_innovations(filt: SteadyFilter, u: FloatArray, y: FloatArray) -> FloatArray:
     """The same innovations from filterpy's predict/update loop, sample by sample (slow)."""
-    kf = KalmanFilter(dim_x=12, dim_z=6, dim_u=12)
-    kf.F, kf.B, kf.H, kf.Q, kf.R = filt.phi, np.eye(12), filt.h, filt.kf.Q, filt.kf.R
-    kf.P = filt.kf.P.copy()
-    kf.x = np.zeros(12)
+    kf = filt.kalman_filter()
     out = np.zeros_like(y)
     for k in range(u.shape[0]):
         kf.update(y[k])

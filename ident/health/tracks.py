@@ -13,7 +13,6 @@ import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from numpy.typing import NDArray
 from threadpoolctl import threadpool_limits
 
@@ -110,6 +109,8 @@ def identify_window(sm: SystemMatrices, u: FloatArray, qa: FloatArray, rate_hz: 
 
 def _smooth(values: FloatArray, drift: float) -> tuple[FloatArray, FloatArray]:
     """Random-walk Kalman filter + RTS smoother per column (NaN = no measurement)."""
+    from filterpy.kalman import KalmanFilter  # imported here: filterpy imports scipy.stats (slow start-up)
+
     w, m = values.shape
     out = np.full((w, m), np.nan)
     sig = np.full((w, m), np.nan)

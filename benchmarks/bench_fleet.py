@@ -1,0 +1,128 @@
+"""Fleet scale: ``isobench health fleet`` over a directory of 100 one-hour 200 Hz flights in ≤ 10 minutes,
+with ``--workers 2`` and through a dask ``LocalCluster`` (``--dask local --workers 2``).
+
+The flights are real tlogs written by ``isobench health simulate`` (two 200 Hz HIGHRES_IMU streams, ≈ 119 MB
+an hour): ``ISOBENCH_FLEET_DISTINCT`` distinct flights (default 3: intact, a leg broken, a leg degraded,
+different seeds) are simulated, then hard-linked to ``ISOBENCH_FLEET_FLIGHTS`` files (default 100) in one
+directory, so the disk holds only the distinct ones and every replay reads a whole file (from the page cache
+after the first).  ``ISOBENCH_FLEET_FLIGHT_S`` sets the flight length (default 3600 s); the budget scales
+with the total flight time (600 s for 100 flight hours).  Each figure is the whole command's wall time,
+start-up included, as a subprocess; the peak memory is that of the whole process tree (the command and its
+workers), sampled every 0.2 s.  The directory is removed afterwards.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+from benchmarks.framework import BenchmarkResult
+
+REPO = Path(__file__).resolve().parent.parent
+BUDGET_S = 600.0  # for 100 flight hours
+KINDS = ([], ["--fault", "broken-leg:3@1200"], ["--fault", "degraded-leg:5:0.5@600"])
+
+
+def fleet_size() -> tuple[int, float, int]:
+    """(flights, flight length in s, distinct flights) from the ISOBENCH_FLEET_* variables."""
+    n = int(os.environ.get("ISOBENCH_FLEET_FLIGHTS", "100"))
+    dur = float(os.environ.get("ISOBENCH_FLEET_FLIGHT_S", "3600"))
+    distinct = int(os.environ.get("ISOBENCH_FLEET_DISTINCT", "3"))
+    return n, dur, max(1, min(distinct, n))
+
+
+def _cli(*args: str) -> list[str]:
+    return [sys.executable, "-m", "procedures.cli", *args]
+
+
+def _env() -> dict[str, str]:
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(REPO) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+def _simulate(path: Path, duration_s: float, k: int) -> float:
+    kind = list(KINDS[k % len(KINDS)])
+    if kind:  # fault times within the flight
+        t = float(kind[1].rsplit("@", 1)[1])
+        kind[1] = kind[1].rsplit("@", 1)[0] + f"@{min(t, duration_s / 3):g}"
+    t0 = time.perf_counter()
+    subprocess.run(_cli("health", "simulate", "--duration", f"{duration_s:g}", "--seed", str(500 + k), "-o",
+                        str(path), *kind), check=True, env=_env(), stdout=subprocess.DEVNULL, cwd=REPO)
+    return time.perf_counter() - t0
+
+
+def make_fleet(folder: Path, n: int, duration_s: float, distinct: int) -> list[Path]:
+    """``distinct`` simulated flights in ``folder``, hard-linked (or copied, where links fail) to ``n`` files."""
+    folder.mkdir(parents=True, exist_ok=True)
+    sources = [folder / f"flight_{k:03d}.tlog" for k in range(distinct)]
+    with ProcessPoolExecutor(max_workers=min(2, distinct)) as pool:
+        list(pool.map(_simulate, sources, [duration_s] * distinct, range(distinct)))
+    files = list(sources)
+    for i in range(distinct, n):
+        target = folder / f"flight_{i:03d}.tlog"
+        try:
+            os.link(sources[i % distinct], target)
+        except OSError:
+            shutil.copyfile(sources[i % distinct], target)
+        files.append(target)
+    return files
+
+
+def timed_tree(cmd: list[str]) -> tuple[float, float, str]:
+    """(wall s, peak RSS of the process tree in MB, stdout) of running ``cmd``."""
+    import psutil
+
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=REPO,
+                            text=True)
+    root = psutil.Process(proc.pid)
+    peak = 0
+    chunks: list[str] = []
+    import threading
+
+    reader = threading.Thread(target=lambda: chunks.append(proc.stdout.read() if proc.stdout else ""))
+    reader.start()
+    while proc.poll() is None:
+        try:
+            procs = [root, *root.children(recursive=True)]
+            peak = max(peak, sum(p.memory_info().rss for p in procs if p.is_running()))
+        except psutil.Error:
+            pass
+        time.sleep(0.2)
+    reader.join()
+    wall = time.perf_counter() - t0
+    return wall, peak / 1e6, "".join(chunks)
+
+
+def run() -> list[BenchmarkResult]:
+    n, dur, distinct = fleet_size()
+    hours = n * dur / 3600.0
+    budget = BUDGET_S * hours / 100.0
+    results: list[BenchmarkResult] = []
+    with tempfile.TemporaryDirectory(dir=os.environ.get("ISOBENCH_FLEET_DIR")) as tmp:
+        folder = Path(tmp) / "fleet"
+        t0 = time.perf_counter()
+        make_fleet(folder, n, dur, distinct)
+        t_make = time.perf_counter() - t0
+        size_gb = sum(p.stat().st_size for p in folder.iterdir()) / 1e9
+        for label, extra in (("--workers 2", ["--workers", "2"]),
+                             ("dask LocalCluster (--dask local --workers 2)", ["--dask", "local", "--workers", "2"])):
+            wall, peak_mb, out = timed_tree(_cli("health", "fleet", str(folder), "--json", "--quiet", *extra))
+            doc = json.loads(out)
+            flights = len(doc["flights"])
+            results.append(BenchmarkResult(
+                name=f"health fleet of {n} × {dur / 3600:g} h flights, {label}", figure=wall, baseline=budget,
+                unit="s", ratio=budget / wall, target_ratio=1.0, higher_is_better=False,
+                note=f"{flights} flights replayed ({hours:g} flight hours, {size_gb:.1f} GB of tlogs as named files, "
+                     f"{distinct} distinct flights hard-linked), {hours * 3600 / wall:.0f}× flight time, peak RSS of "
+                     f"the process tree {peak_mb:.0f} MB, summary {doc['summary']}; baseline = the issue's budget "
+                     f"(600 s per 100 flight hours); flights simulated in {t_make:.0f} s beforehand"))
+    return results
