@@ -105,8 +105,17 @@ def analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool = Tru
     """Diagnose a read log (see :func:`replay_file`).
 
     The data-quality verdict (:mod:`procedures.flight_quality`) comes first: when it says the data are
-    insufficient the diagnosis is not run and the finding says why.
+    insufficient the diagnosis is not run and the finding says why.  BLAS runs on one thread: every product
+    here is a long sample array times a small matrix, where BLAS threads cost up to ten times the work
+    (and a fleet already runs one process per core).
     """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _analyse_log(log, flight, with_tracks)
+
+
+def _analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool) -> FlightAnalysis:
     quality = log_quality(log, ROLES, flight.expected_rate_hz)
 
     def undecided(finding: str, **kw: Any) -> FlightAnalysis:

@@ -172,3 +172,20 @@ def test_replay_modules_do_not_import_filterpy() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=Path(__file__).resolve().parent.parent).stdout.split()
     assert out == ["False"]
+
+
+def test_blocked_bank_equals_filterpy_across_block_boundaries(paper_spec: IsolatorSpec) -> None:
+    """Every filter run block by block (state carried across blocks) gives filterpy's own innovations."""
+    from ident.health.bank import bank_log_likelihoods
+
+    iso = paper_spec.isolator
+    rng = np.random.default_rng(5)
+    u = rng.standard_normal((500, 6))
+    y = rng.standard_normal((500, 6)) * 0.1
+    filters = [steady_filter(iso, h, "rigid-body", 1 / 200, default_noise())
+               for h in hypothesis_set(iso.n_legs)[::5]]
+    for block in (1, 2, 97, 500, 4096):
+        got = bank_log_likelihoods(filters, u, y, dof=4.0, block=block)
+        for j, f in enumerate(filters):
+            np.testing.assert_allclose(got[:, j], log_likelihoods(f, reference_innovations(f, u, y), 4.0),
+                                       rtol=1e-9, atol=1e-9)

@@ -304,7 +304,7 @@ def fast_log_likelihoods(filt: SteadyFilter, u: FloatArray, y: FloatArray,
     return _loglik_from_squares(np.einsum("ij,ij->j", white, white), filt.log_det_s, dof)
 
 
-LOGLIK_BLOCK = 8192  # samples processed together by bank_log_likelihoods (the working set stays in cache)
+LOGLIK_BLOCK = 32768  # samples per block of bank_log_likelihoods (bounded memory, few lfilter calls)
 
 
 def bank_log_likelihoods(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: FloatArray, y: FloatArray,
@@ -313,7 +313,7 @@ def bank_log_likelihoods(filters: tuple[SteadyFilter, ...] | list[SteadyFilter],
 
     The same recursions as :func:`fast_log_likelihoods`, run block by block (each mode's state carried
     across blocks by ``lfilter``'s ``zi``), every filter on one block before the next, so that the
-    regressors and each filter's intermediate arrays stay in the processor's cache.
+    memory stays bounded (a block's regressors and intermediate arrays, not the whole record's).
     """
     n = u.shape[0]
     out = np.empty((n, len(filters)))
