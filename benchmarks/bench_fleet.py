@@ -5,7 +5,8 @@ The flights are real tlogs written by ``isobench health simulate`` (two 200 Hz H
 an hour): ``ISOBENCH_FLEET_DISTINCT`` distinct flights (default 3: intact, a leg broken, a leg degraded,
 different seeds) are simulated, then hard-linked to ``ISOBENCH_FLEET_FLIGHTS`` files (default 100) in one
 directory, so the disk holds only the distinct ones and every replay reads a whole file (from the page cache
-after the first).  ``ISOBENCH_FLEET_FLIGHT_S`` sets the flight length (default 3600 s); the budget scales
+after the first).  ``ISOBENCH_FLEET_FLIGHT_S`` sets the flight length (default 3600 s), and
+``ISOBENCH_FLEET_DASK_FLIGHTS`` how many of the files the dask run replays (default all); the budget scales
 with the total flight time (600 s for 100 flight hours).  Each figure is the whole command's wall time,
 start-up included, as a subprocess; the peak memory is that of the whole process tree (the command and its
 workers), sampled every 0.2 s.  The directory is removed afterwards.
@@ -104,22 +105,26 @@ def timed_tree(cmd: list[str]) -> tuple[float, float, str]:
 
 def run() -> list[BenchmarkResult]:
     n, dur, distinct = fleet_size()
-    hours = n * dur / 3600.0
-    budget = BUDGET_S * hours / 100.0
     results: list[BenchmarkResult] = []
     with tempfile.TemporaryDirectory(dir=os.environ.get("ISOBENCH_FLEET_DIR")) as tmp:
         folder = Path(tmp) / "fleet"
         t0 = time.perf_counter()
         make_fleet(folder, n, dur, distinct)
         t_make = time.perf_counter() - t0
-        size_gb = sum(p.stat().st_size for p in folder.iterdir()) / 1e9
-        for label, extra in (("--workers 2", ["--workers", "2"]),
-                             ("dask LocalCluster (--dask local --workers 2)", ["--dask", "local", "--workers", "2"])):
-            wall, peak_mb, out = timed_tree(_cli("health", "fleet", str(folder), "--json", "--quiet", *extra))
+        files = sorted(folder.iterdir())
+        n_dask = min(int(os.environ.get("ISOBENCH_FLEET_DASK_FLIGHTS", str(n))), n)
+        for label, extra, m in (("--workers 2", ["--workers", "2"], n),
+                                ("dask LocalCluster (--dask local --workers 2)", ["--dask", "local", "--workers", "2"],
+                                 n_dask)):
+            what = [str(folder)] if m == n else [str(p) for p in files[:m]]
+            wall, peak_mb, out = timed_tree(_cli("health", "fleet", *what, "--json", "--quiet", *extra))
             doc = json.loads(out)
             flights = len(doc["flights"])
+            hours = m * dur / 3600.0
+            budget = BUDGET_S * hours / 100.0
+            size_gb = sum(p.stat().st_size for p in files[:m]) / 1e9
             results.append(BenchmarkResult(
-                name=f"health fleet of {n} × {dur / 3600:g} h flights, {label}", figure=wall, baseline=budget,
+                name=f"health fleet of {m} × {dur / 3600:g} h flights, {label}", figure=wall, baseline=budget,
                 unit="s", ratio=budget / wall, target_ratio=1.0, higher_is_better=False,
                 note=f"{flights} flights replayed ({hours:g} flight hours, {size_gb:.1f} GB of tlogs as named files, "
                      f"{distinct} distinct flights hard-linked), {hours * 3600 / wall:.0f}× flight time, peak RSS of "
