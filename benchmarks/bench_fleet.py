@@ -28,7 +28,7 @@ from benchmarks.framework import BenchmarkResult
 
 REPO = Path(__file__).resolve().parent.parent
 BUDGET_S = 600.0  # for 100 flight hours
-KINDS = ([], ["--fault", "broken-leg:3@1200"], ["--fault", "degraded-leg:5:0.5@600"])
+KINDS: tuple[list[str], ...] = ([], ["--fault", "broken-leg:3@1200"], ["--fault", "degraded-leg:5:0.5@600"])
 
 
 def fleet_size() -> tuple[int, float, int]:

@@ -76,8 +76,8 @@ def run() -> list[BenchmarkResult]:
         mb = path.stat().st_size / 1e6
         replay = [sys.executable, "-m", "procedures.cli", "health", "replay", "--json", "--quiet", str(path)]
         _whole_process(replay)  # warm the page cache and the bytecode
-        t_replay, out = _whole_process(replay)
-        samples = sum(s["samples"] for s in json.loads(out)["flights"][0]["streams"].values())
+        t_replay, printed = _whole_process(replay)
+        samples = sum(s["samples"] for s in json.loads(printed)["flights"][0]["streams"].values())
         t_py, n_py = _whole_process([sys.executable, "-c", PYMAVLINK_LOOP, str(path)])
         results.append(rate_ratio(f"health replay throughput ({flight_s / 3600:g} h flight, whole process)",
                                   flight_s / t_replay, 1.0, "× flight time", 300.0,

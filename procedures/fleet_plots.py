@@ -32,10 +32,9 @@ def fleet_figure(rows: Sequence[FleetRow], max_labels: int = 40) -> Figure:
         if not idx:
             continue
         y = np.array([UNSTATED_Y if rows[i].fraction is None else rows[i].fraction for i in idx])
-        lo = np.array([0.0 if rows[i].interval is None else max(y[k] - rows[i].interval[0], 0.0)
-                       for k, i in enumerate(idx)])
-        hi = np.array([0.0 if rows[i].interval is None else max(rows[i].interval[1] - y[k], 0.0)
-                       for k, i in enumerate(idx)])
+        ivs = [rows[i].interval for i in idx]
+        lo = np.array([0.0 if iv is None else max(y[k] - iv[0], 0.0) for k, iv in enumerate(ivs)])
+        hi = np.array([0.0 if iv is None else max(iv[1] - y[k], 0.0) for k, iv in enumerate(ivs)])
         top.errorbar(x[idx], y, yerr=np.vstack([lo, hi]), fmt="o" if state != "unknown" else "x",
                      color=COLOURS[state], ecolor=COLOURS[state], capsize=2, ms=5, lw=0,
                      elinewidth=1, label=state.replace("_", " "))
