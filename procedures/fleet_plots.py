@@ -1,16 +1,18 @@
-"""The fleet page's summary figure: every flight's final state and severity.
+"""The fleet summary figure (fleet page and ``health fleet --plot``): every flight's final state and severity.
 
 Built without pyplot (a :class:`matplotlib.figure.Figure`), so no backend is chosen; the caller saves it.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
 
-from procedures.health_finding import Finding, state_rank, state_word
+from procedures.health_finding import Finding, finding_of, state_rank, state_word
 
 STATE_COLOURS = {"leg_broken": "tab:red", "leg_degraded": "tab:orange", "leg_degrading": "gold",
                  "intact": "tab:green", "unknown": "0.55"}
@@ -71,3 +73,29 @@ def fleet_summary_figure(names: Sequence[str], findings: Sequence[Finding]) -> F
     if findings:
         ax1.legend(fontsize=8, loc="lower right")
     return fig
+
+
+def write_fleet_figure(summaries: Sequence[Mapping[str, Any]], path: str | Path, dpi: int = 90) -> Path:
+    """Save :func:`fleet_summary_figure` of a fleet's replay summaries as a PNG at ``path``, worst first.
+
+    Parameters
+    ----------
+    summaries
+        The replays' JSON summaries (``final``, ``events``, ``file``), as ``health fleet --json`` prints them.
+    path
+        PNG to write (folders made as needed).
+    dpi
+        Resolution (dots per inch).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    findings = [finding_of(s) for s in summaries]
+    order = sorted(range(len(summaries)), key=lambda i: (*findings[i].rank, str(summaries[i].get("file", ""))))
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fleet_summary_figure([Path(str(summaries[i].get("file", ""))).name for i in order],
+                         [findings[i] for i in order]).savefig(out, dpi=dpi)
+    return out

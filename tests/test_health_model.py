@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 from scipy.signal import StateSpace, lsim
@@ -145,3 +147,66 @@ def test_long_flights_in_pieces_equal_one_piece(paper_spec: IsolatorSpec, monkey
     pieces, _ = diagnose_arrays(sim, flight)
     np.testing.assert_allclose(pieces.block_loglik, whole.block_loglik, rtol=1e-9)
     assert pieces.events == whole.events and whole.final.leg == 4
+
+
+def test_every_steady_filter_is_a_filterpy_fixed_point(paper_spec: IsolatorSpec) -> None:
+    """filterpy's own update and predict leave each hypothesis's steady-state covariance unchanged."""
+    iso = paper_spec.isolator
+    for h in hypothesis_set(iso.n_legs):
+        f = steady_filter(iso, h, "rigid-body", 1 / 200, default_noise())
+        kf = f.kalman_filter()
+        kf.update(np.zeros(6))
+        np.testing.assert_allclose(kf.K, f.gain, rtol=1e-6, atol=1e-12)
+        kf.predict(u=np.zeros(12))
+        np.testing.assert_allclose(kf.P, f.p_prior, rtol=1e-6, atol=1e-12 * np.abs(f.p_prior).max())
+
+
+def test_replay_modules_do_not_import_filterpy() -> None:
+    """The replay path builds its banks without filterpy (whose import costs seconds of start-up)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, procedures.flight_replay, procedures.cli_health; "
+            "from procedures.flight_file import load_flight; from procedures.flight_replay import bank_for; "
+            "bank_for(load_flight(), 200.0); print('filterpy' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         cwd=Path(__file__).resolve().parent.parent).stdout.split()
+    assert out == ["False"]
+
+
+def test_blocked_bank_equals_filterpy_across_block_boundaries(paper_spec: IsolatorSpec) -> None:
+    """Every filter run block by block (state carried across blocks) gives filterpy's own innovations."""
+    from ident.health.bank import bank_log_likelihoods
+
+    iso = paper_spec.isolator
+    rng = np.random.default_rng(5)
+    u = rng.standard_normal((500, 6))
+    y = rng.standard_normal((500, 6)) * 0.1
+    filters = [steady_filter(iso, h, "rigid-body", 1 / 200, default_noise())
+               for h in hypothesis_set(iso.n_legs)[::5]]
+    for block in (1, 2, 97, 500, 4096):
+        got = bank_log_likelihoods(filters, u, y, dof=4.0, block=block)
+        for j, f in enumerate(filters):
+            np.testing.assert_allclose(got[:, j], log_likelihoods(f, reference_innovations(f, u, y), 4.0),
+                                       rtol=1e-9, atol=1e-9)
+
+
+def test_blocked_prediction_separation_equals_filterpy_innovations(paper_spec: IsolatorSpec) -> None:
+    """The gate's separation ‖L₀⁻¹ (e₀ − e_j)‖², block by block, from filterpy's own innovations."""
+    from ident.health.bank import bank_evidence
+
+    iso = paper_spec.isolator
+    rng = np.random.default_rng(8)
+    u = rng.standard_normal((400, 6))
+    y = rng.standard_normal((400, 6)) * 0.1
+    filters = [steady_filter(iso, h, "rigid-body", 1 / 200, default_noise())
+               for h in hypothesis_set(iso.n_legs, 0.5, 0.85)[::4]]
+    e0 = reference_innovations(filters[0], u, y)
+    l0 = np.linalg.inv(filters[0].s_chol)
+    for block in (1, 3, 128, 4096):
+        ll, sep = bank_evidence(filters, u, y, dof=4.0, block=block)
+        for j, f in enumerate(filters):
+            e = reference_innovations(f, u, y)
+            d = l0 @ (e0 - e).T
+            np.testing.assert_allclose(ll[:, j], log_likelihoods(f, e, 4.0), rtol=1e-9, atol=1e-9)
+            np.testing.assert_allclose(sep[:, j], np.einsum("ij,ij->j", d, d), rtol=1e-8, atol=1e-9)

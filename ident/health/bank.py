@@ -4,7 +4,9 @@ Each hypothesis (intact, leg i broken, leg i degraded to a fraction) is the rela
 of :mod:`ident.health.model` at the IMU rate, x[k+1] = Φ x[k] + B0 u[k] + B1 u[k+1] + w, with
 measurements y[k] = H x[k] + v (the payload's translational acceleration and the relative angular rate).
 The filter of each hypothesis is a :class:`filterpy.kalman.KalmanFilter` whose covariance is at its
-steady state (the discrete Riccati solution, checked with one filterpy predict/update).  Applying that
+steady state (the discrete Riccati solution, checked to be a fixed point of one predict/update with
+filterpy's equations; :meth:`SteadyFilter.kalman_filter` builds the filterpy object itself on demand, so a
+replay does not import filterpy and, through it, scipy.stats).  Applying that
 steady-state filter to a whole record is a linear time-invariant recursion, which
 :func:`innovations` runs for all samples at once; :func:`reference_innovations` runs filterpy's own
 predict/update loop sample by sample (slow; used to check the fast path).
@@ -13,10 +15,9 @@ predict/update loop sample by sample (slow; used to check the fast path).
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 from scipy.linalg import solve_discrete_are, solve_triangular
 from scipy.signal import lfilter
 
@@ -27,6 +28,9 @@ from ident.health.model import relative_model
 from ident.linalg import FloatArray
 from ident.model.formulation import system_matrices
 from ident.model.isolator import Isolator
+
+if TYPE_CHECKING:
+    from filterpy.kalman import KalmanFilter
 
 State = Literal["intact", "leg_broken", "leg_degraded", "leg_degrading"]
 
@@ -102,10 +106,12 @@ class SteadyFilter:
     Attributes
     ----------
     hypothesis : Hypothesis
-    kf : filterpy.kalman.KalmanFilter
-        The filter (F = Φ, B = I on the drive B0 u[k] + B1 u[k+1], H, Q, R; P at steady state).
     phi, b0, b1, h : arrays
         Model matrices (12×12, 12×6, 12×6, 6×12).
+    q, r : arrays
+        Process noise covariance on the drive B0 u[k] + B1 u[k+1] (12×12) and measurement noise (6×6).
+    p_prior : (12, 12) array
+        Steady-state prior covariance (discrete Riccati solution).
     gain : (12, 6) array
         Steady-state Kalman gain.
     s_chol : (6, 6) array
@@ -114,14 +120,27 @@ class SteadyFilter:
     """
 
     hypothesis: Hypothesis
-    kf: KalmanFilter
     phi: FloatArray
     b0: FloatArray
     b1: FloatArray
     h: FloatArray
+    q: FloatArray
+    r: FloatArray
+    p_prior: FloatArray
     gain: FloatArray
     s_chol: FloatArray
     log_det_s: float
+
+    def kalman_filter(self) -> KalmanFilter:
+        """The filter as a :class:`filterpy.kalman.KalmanFilter` (F = Φ, B = I on the drive B0 u[k] + B1 u[k+1],
+        H, Q, R; P at the steady state, x = 0)."""
+        from filterpy.kalman import KalmanFilter
+
+        kf = KalmanFilter(dim_x=12, dim_z=6, dim_u=12)
+        kf.F, kf.B, kf.H, kf.Q, kf.R = self.phi, np.eye(12), self.h, self.q, self.r
+        kf.P = self.p_prior.copy()
+        kf.x = np.zeros(12)
+        return kf
 
 
 def measurement_matrix(accel_output: FloatArray) -> FloatArray:
@@ -152,22 +171,16 @@ def steady_filter(isolator: Isolator, hyp: Hypothesis, formulation: str, dt: flo
     q = 0.5 * (q + q.T) + 1e-18 * np.eye(12)
     r = np.diag(np.asarray(noise.output_sigma, float) ** 2)
     p_prior = solve_discrete_are(dm.phi.T, h.T, q, r)
-    kf = KalmanFilter(dim_x=12, dim_z=6, dim_u=12)
-    kf.F = dm.phi
-    kf.B = np.eye(12)
-    kf.H = h
-    kf.Q = q
-    kf.R = r
-    kf.P = p_prior.copy()
-    kf.update(np.zeros(6))  # posterior covariance and the steady-state gain
-    kf.predict(u=np.zeros(12))  # back to the prior: unchanged at the steady state
-    if not np.allclose(kf.P, p_prior, rtol=1e-6, atol=1e-12 * float(np.abs(p_prior).max())):
-        raise RuntimeError(f"hypothesis {hyp.label}: Riccati solution is not a filterpy fixed point")
     s = h @ p_prior @ h.T + r
     gain = p_prior @ h.T @ np.linalg.inv(s)
+    # one update (filterpy's Joseph form) and one predict must leave the prior unchanged at the steady state
+    ikh = np.eye(12) - gain @ h
+    p_next = dm.phi @ (ikh @ p_prior @ ikh.T + gain @ r @ gain.T) @ dm.phi.T + q
+    if not np.allclose(p_next, p_prior, rtol=1e-6, atol=1e-12 * float(np.abs(p_prior).max())):
+        raise RuntimeError(f"hypothesis {hyp.label}: Riccati solution is not a predict/update fixed point")
     chol = np.linalg.cholesky(0.5 * (s + s.T))
-    return SteadyFilter(hypothesis=hyp, kf=kf, phi=dm.phi, b0=dm.b0, b1=dm.b1, h=h, gain=gain, s_chol=chol,
-                        log_det_s=float(2 * np.log(np.diag(chol)).sum()))
+    return SteadyFilter(hypothesis=hyp, phi=dm.phi, b0=dm.b0, b1=dm.b1, h=h, q=q, r=r, p_prior=p_prior, gain=gain,
+                        s_chol=chol, log_det_s=float(2 * np.log(np.diag(chol)).sum()))
 
 
 def innovations(filt: SteadyFilter, u: FloatArray, y: FloatArray) -> FloatArray:
@@ -219,47 +232,205 @@ def stacked_regressors(u: FloatArray, y: FloatArray) -> FloatArray:
     return np.ascontiguousarray(np.hstack([y[:-1], u[:-1], u[1:]]).T)
 
 
-def fast_log_likelihoods(filt: SteadyFilter, u: FloatArray, y: FloatArray,
-                         regressors: FloatArray | None = None, dof: float | None = None) -> FloatArray:
-    """:func:`log_likelihoods` of :func:`innovations`, fused for speed (:func:`fast_innovations`)."""
-    return log_likelihoods(filt, fast_innovations(filt, u, y, regressors), dof)
+@dataclass(frozen=True)
+class RealModalForm:
+    """The predictor of one steady filter in real modal form, for :func:`fast_log_likelihoods`.
 
+    The predictor x̂⁻[k+1] = F̃ x̂⁻[k] + [ΦK, B0, B1] [y[k]; u[k]; u[k+1]] is diagonalised (F̃ = V Λ V⁻¹,
+    one mode of each complex-conjugate pair kept).  A complex mode η[k] = λ η[k−1] + d[k] is run as the
+    real second-order recursion v[k] = 2 Re λ v[k−1] − |λ|² v[k−2] + d[k] on the real and imaginary parts
+    of its drive, since η = (1 − λ̄ z⁻¹) v; that first-order numerator is applied in the output map.
 
-def fast_innovations(filt: SteadyFilter, u: FloatArray, y: FloatArray,
-                     regressors: FloatArray | None = None) -> FloatArray:
-    """:func:`innovations` in modal form (n, 6): the same values, faster.
-
-    The predictor x̂⁻[k+1] = F̃ x̂⁻[k] + [ΦK, B0, B1] [y[k]; u[k]; u[k+1]] is diagonalised
-    (F̃ = V Λ V⁻¹); only one mode of each complex-conjugate pair is filtered.
+    Attributes
+    ----------
+    drive : (r, 18) array
+        Rows of the real drive (Re d, Im d of each complex mode, d of each real mode) from the regressors.
+    groups : tuple of (row, rows, denominator)
+        Each mode's first row, its number of rows (2 or 1) and its recursion's denominator coefficients.
+    out_now, out_prev : (6, r) arrays
+        Whitened output map on v[k] and on v[k−1]: innovation e[k] = L⁻¹ y[k] − out_now v[k] − out_prev v[k−1].
+    linv : (6, 6) array
+        Inverse of the innovation covariance's Cholesky factor.
     """
-    n = u.shape[0]
-    if n < 2:
-        return y.copy()
+
+    drive: FloatArray
+    groups: tuple[tuple[int, int, FloatArray], ...]
+    out_now: FloatArray
+    out_prev: FloatArray
+    linv: FloatArray
+
+
+def real_modal_form(filt: SteadyFilter) -> RealModalForm:
+    """The real modal form of ``filt``'s predictor (see :class:`RealModalForm`)."""
     ftilde = filt.phi @ (np.eye(12) - filt.gain @ filt.h)
     mix = np.hstack([filt.phi @ filt.gain, filt.b0, filt.b1])
     lam, vec = np.linalg.eig(ftilde)
     keep = np.flatnonzero(lam.imag >= -1e-12 * np.abs(lam))
-    pair = lam[keep].imag > 1e-12 * np.abs(lam[keep])
+    linv = np.linalg.inv(filt.s_chol)
     proj = np.linalg.inv(vec)[keep] @ mix  # (m, 18) complex
-    m = keep.size
+    weights = linv @ filt.h @ vec[:, keep]  # (6, m) complex: output of one unit of each kept mode
+    drive: list[FloatArray] = []
+    now: list[FloatArray] = []
+    prev: list[FloatArray] = []
+    groups: list[tuple[int, int, FloatArray]] = []
+    for i, mode in enumerate(keep):
+        lm = lam[mode]
+        c = weights[:, i]
+        row = len(drive)
+        if lm.imag > 1e-12 * abs(lm):  # a pair: Re(2 c η) with η = v − λ̄ v[k−1]
+            c2, cl = 2.0 * c, 2.0 * c * np.conj(lm)
+            drive += [proj[i].real, proj[i].imag]
+            now += [c2.real, -c2.imag]
+            prev += [-cl.real, cl.imag]
+            groups.append((row, 2, np.array([1.0, -2.0 * lm.real, abs(lm) ** 2])))
+        else:  # a real mode: η = v, a first-order recursion
+            drive.append(proj[i].real)
+            now.append(c.real)
+            prev.append(np.zeros(6))
+            groups.append((row, 1, np.array([1.0, -lm.real])))
+    return RealModalForm(drive=np.array(drive), groups=tuple(groups), out_now=np.array(now).T,
+                         out_prev=np.array(prev).T, linv=linv)
+
+
+def fast_log_likelihoods(filt: SteadyFilter, u: FloatArray, y: FloatArray,
+                         regressors: FloatArray | None = None, dof: float | None = None,
+                         form: RealModalForm | None = None) -> FloatArray:
+    """:func:`log_likelihoods` of :func:`innovations`, fused for speed (real modal form, whitened once).
+
+    ``form``: :func:`real_modal_form` of ``filt``, if already built.  Each mode's recursion runs through
+    ``scipy.signal.lfilter`` on real data (see :class:`RealModalForm`).
+    """
+    n = u.shape[0]
+    if n < 2:
+        return log_likelihoods(filt, y, dof)
+    fm = real_modal_form(filt) if form is None else form
     w = stacked_regressors(u, y) if regressors is None else regressors
-    dr = np.vstack([proj.real, proj.imag]) @ w  # (2m, n−1)
-    etas = np.empty((m, n), dtype=complex)
-    etas[:, 0] = 0.0
-    etas[:, 1:] = dr[:m] + 1j * dr[m:]
-    for row in range(m):
-        etas[row] = lfilter([1.0], [1.0, -lam[keep[row]]], etas[row])
-    out_map = filt.h @ (vec[:, keep] * np.where(pair, 2.0, 1.0)[None, :])  # (6, m) complex
-    pred = np.hstack([out_map.real, -out_map.imag]) @ np.vstack([etas.real, etas.imag])
-    return y - pred.T
+    v = fm.drive @ w  # (r, n−1): the drive of sample k+1 is in column k
+    for row, rows, den in fm.groups:
+        v[row:row + rows] = lfilter([1.0], den, v[row:row + rows], axis=-1)
+    white = fm.linv @ y.T
+    white[:, 1:] -= fm.out_now @ v
+    white[:, 2:] -= fm.out_prev @ v[:, :-1]
+    return _loglik_from_squares(np.einsum("ij,ij->j", white, white), filt.log_det_s, dof)
+
+
+LOGLIK_BLOCK = 32768  # samples per block of bank_log_likelihoods (bounded memory, few lfilter calls)
+
+
+def bank_log_likelihoods(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: FloatArray, y: FloatArray,
+                         dof: float | None = None, block: int = LOGLIK_BLOCK) -> FloatArray:
+    """:func:`fast_log_likelihoods` of every filter at once, (n, h), in time blocks of ``block`` samples."""
+    return bank_evidence(filters, u, y, dof, block, separation=False)[0]
+
+
+def bank_evidence(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: FloatArray, y: FloatArray,
+                  dof: float | None = None, block: int = LOGLIK_BLOCK,
+                  separation: bool = True) -> tuple[FloatArray, FloatArray]:
+    """Log-likelihoods of every filter and each one's prediction separation from the first (intact) one.
+
+    The same recursions as :func:`fast_log_likelihoods`, run block by block (each mode's state carried
+    across blocks by ``lfilter``'s ``zi``), every filter on one block before the next, so that the
+    memory stays bounded (a block's regressors and intermediate arrays, not the whole record's).
+
+    Parameters
+    ----------
+    filters
+        The bank's steady filters; ``filters[0]`` is the reference (intact) one.
+    u, y : (n, 6) arrays
+        Base input and payload output.
+    dof
+        Student-t degrees of freedom (None: Gaussian).
+    block
+        Samples per block.
+    separation
+        Also compute the separation (else it is returned as zeros).
+
+    Returns
+    -------
+    loglik : (n, h) array
+        Log-likelihood of every sample under every filter.
+    separation : (n, h) array
+        ‖L₀⁻¹ (ŷ_j − ŷ₀)‖², the squared difference between filter j's one-step prediction and the
+        reference filter's, whitened by the reference's innovation covariance (column 0 is zero).
+        With e_j = L_j w_j (w_j filter j's whitened innovation), L₀⁻¹ (e₀ − e_j) = w₀ − L₀⁻¹ L_j w_j.
+    """
+    n = u.shape[0]
+    out = np.empty((n, len(filters)))
+    sep = np.zeros((n, len(filters)))
+    if n < 2:  # no prediction yet: every innovation is y itself, every separation 0
+        for j, f in enumerate(filters):
+            out[:, j] = log_likelihoods(f, y, dof)
+        return out, sep
+    forms = [real_modal_form(f) for f in filters]
+    to_ref = [forms[0].linv @ f.s_chol for f in filters]  # L₀⁻¹ L_j
+    states = [[np.zeros((rows, den.size - 1)) for _, rows, den in fm.groups] for fm in forms]
+    last = [np.zeros(fm.drive.shape[0]) for fm in forms]
+    yt = np.ascontiguousarray(y.T)
+    r2 = np.empty(n)
+    for c0 in range(0, n, block):
+        c1 = min(c0 + block, n)  # samples c0 … c1−1; their drive is in regressor columns c0−1 … c1−2
+        k0 = max(c0 - 1, 0)
+        w = stacked_regressors(u[k0:c1], y[k0:c1])  # columns k0 … c1−2
+        white_ref: FloatArray | None = None
+        for j, (f, fm) in enumerate(zip(filters, forms, strict=True)):
+            v = fm.drive @ w
+            for g, (row, rows, den) in enumerate(fm.groups):
+                v[row:row + rows], states[j][g] = lfilter([1.0], den, v[row:row + rows], axis=-1,
+                                                          zi=states[j][g])
+            white = fm.linv @ yt[:, c0:c1]
+            # v column i drives sample k0 + 1 + i (out_now) and sample k0 + 2 + i (out_prev)
+            s0 = 1 if c0 == 0 else 0  # sample 0 has no drive
+            white[:, s0:] -= fm.out_now @ v
+            if c0 == 0:
+                white[:, 2:] -= fm.out_prev @ v[:, :-1]
+            else:
+                white[:, 0] -= fm.out_prev @ last[j]
+                white[:, 1:] -= fm.out_prev @ v[:, :-1]
+            if v.shape[1]:
+                last[j] = v[:, -1].copy()
+            np.einsum("ij,ij->j", white, white, out=r2[c0:c1])
+            out[c0:c1, j] = _loglik_from_squares(r2[c0:c1], f.log_det_s, dof)
+            if separation:
+                if j == 0:
+                    white_ref = white
+                else:
+                    assert white_ref is not None
+                    d = white_ref - to_ref[j] @ white
+                    np.einsum("ij,ij->j", d, d, out=sep[c0:c1, j])
+    return out, sep
+    forms = [real_modal_form(f) for f in filters]
+    states = [[np.zeros((rows, den.size - 1)) for _, rows, den in fm.groups] for fm in forms]
+    last = [np.zeros(fm.drive.shape[0]) for fm in forms]
+    yt = np.ascontiguousarray(y.T)
+    r2 = np.empty(n)
+    for c0 in range(0, n, block):
+        c1 = min(c0 + block, n)  # samples c0 … c1−1; their drive is in regressor columns c0−1 … c1−2
+        k0 = max(c0 - 1, 0)
+        w = stacked_regressors(u[k0:c1], y[k0:c1])  # columns k0 … c1−2
+        for j, (f, fm) in enumerate(zip(filters, forms, strict=True)):
+            v = fm.drive @ w
+            for g, (row, rows, den) in enumerate(fm.groups):
+                v[row:row + rows], states[j][g] = lfilter([1.0], den, v[row:row + rows], axis=-1,
+                                                          zi=states[j][g])
+            white = fm.linv @ yt[:, c0:c1]
+            # v column i drives sample k0 + 1 + i (out_now) and sample k0 + 2 + i (out_prev)
+            s0 = 1 if c0 == 0 else 0  # sample 0 has no drive
+            white[:, s0:] -= fm.out_now @ v
+            if c0 == 0:
+                white[:, 2:] -= fm.out_prev @ v[:, :-1]
+            else:
+                white[:, 0] -= fm.out_prev @ last[j]
+                white[:, 1:] -= fm.out_prev @ v[:, :-1]
+            if v.shape[1]:
+                last[j] = v[:, -1].copy()
+            np.einsum("ij,ij->j", white, white, out=r2[c0:c1])
+            out[c0:c1, j] = _loglik_from_squares(r2[c0:c1], f.log_det_s, dof)
+    return out
 
 
 def reference_innovations(filt: SteadyFilter, u: FloatArray, y: FloatArray) -> FloatArray:
     """The same innovations from filterpy's predict/update loop, sample by sample (slow)."""
-    kf = KalmanFilter(dim_x=12, dim_z=6, dim_u=12)
-    kf.F, kf.B, kf.H, kf.Q, kf.R = filt.phi, np.eye(12), filt.h, filt.kf.Q, filt.kf.R
-    kf.P = filt.kf.P.copy()
-    kf.x = np.zeros(12)
+    kf = filt.kalman_filter()
     out = np.zeros_like(y)
     for k in range(u.shape[0]):
         kf.update(y[k])

@@ -14,10 +14,8 @@ from ident.health.bank import (
     Hypothesis,
     NoiseModel,
     SteadyFilter,
-    fast_innovations,
+    bank_evidence,
     hypothesis_set,
-    log_likelihoods,
-    stacked_regressors,
     steady_filter,
 )
 from ident.health.motion import MotionChannels
@@ -199,22 +197,9 @@ class HypothesisBank:
     def sample_evidence(self, motion: MotionChannels) -> tuple[FloatArray, FloatArray]:
         """(n, h) log-likelihood of every sample under every hypothesis, and (n, h) the squared whitened
         difference ‖L₀⁻¹ (ŷ_j − ŷ₀)‖² between each filter's one-step prediction and the intact filter's."""
-        n = motion.time_s.size
-        ll = np.empty((n, len(self.filters)))
-        sep = np.zeros((n, len(self.filters)))
-        u, y = motion.base_input, motion.payload_output
         # small matrices times long sample arrays: BLAS threads cost more than they gain
         with threadpool_limits(limits=1, user_api="blas"):
-            reg = stacked_regressors(u, y) if u.shape[0] >= 2 else None
-            e0 = fast_innovations(self.filters[0], u, y, reg)
-            l0 = np.linalg.inv(self.filters[0].s_chol)
-            for j, f in enumerate(self.filters):
-                e = e0 if j == 0 else fast_innovations(f, u, y, reg)
-                ll[:, j] = log_likelihoods(f, e, self.config.robust_dof)
-                if j:
-                    d = l0 @ (e0 - e).T
-                    sep[:, j] = np.einsum("ij,ij->j", d, d)
-        return ll, sep
+            return bank_evidence(self.filters, motion.base_input, motion.payload_output, self.config.robust_dof)
 
 
 def evidence_mask(valid: NDArray[np.bool_], rate_hz: float, settle_s: float,
