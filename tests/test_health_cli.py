@@ -22,6 +22,12 @@ from procedures.flight_replay import NO_STREAM, replay_many
 REPO = Path(__file__).resolve().parent.parent
 
 
+
+def _state_leg(final: object) -> tuple[object, object]:
+    """State and leg of a live summary's ``final`` (its severity keys checked for presence)."""
+    assert isinstance(final, dict) and {"stiffness_fraction", "stiffness_interval"} <= set(final)
+    return final["state"], final["leg"]
+
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
     code = main(list(argv))
     out, err = capsys.readouterr()
@@ -250,5 +256,5 @@ def test_live_udp_prints_changes_and_sends_statustext(logs: dict[str, Path]) -> 
     events = [x for x in lines if "state" in x and "t_s" in x]
     assert events and events[0]["state"] == "leg_broken" and events[0]["leg"] == 3
     summary = lines[-1]
-    assert summary["final"] == {"state": "leg_broken", "leg": 3}
+    assert _state_leg(summary["final"]) == ("leg_broken", 3)
     assert summary["frames"] >= 0.95 * len(frames)

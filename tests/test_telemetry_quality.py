@@ -28,6 +28,14 @@ from procedures.flight_quality import (
 REPO = Path(__file__).resolve().parent.parent
 
 
+
+UNKNOWN_FINAL = {"state": "unknown", "leg": None, "stiffness_fraction": None, "stiffness_interval": None}
+
+def _state_leg(final: object) -> tuple[object, object]:
+    """State and leg of a live summary's ``final`` (its severity keys checked for presence)."""
+    assert isinstance(final, dict) and {"stiffness_fraction", "stiffness_interval"} <= set(final)
+    return final["state"], final["leg"]
+
 def run(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str, str]:
     code = main(list(argv))
     out, err = capsys.readouterr()
@@ -59,7 +67,7 @@ def test_a_log_with_20000_bit_flips_is_unknown_not_intact(capsys: pytest.Capture
     code, out, err = run(capsys, "health", "replay", str(bad), "--json")
     assert code == 3 and err == ""
     f = json.loads(out)["flights"][0]
-    assert f["final"] == {"state": "unknown", "leg": None, "stiffness_fraction": None, "stiffness_interval": None}
+    assert f["final"] == UNKNOWN_FINAL
     assert f["events"] == []
     assert f["finding"].startswith(INSUFFICIENT)
     q = f["data_quality"]
@@ -172,7 +180,7 @@ def test_live_stopped_by_a_signal_prints_its_summary(broken: Path, tmp_path: Pat
     lines = [json.loads(x) for x in out.splitlines() if x.strip()]
     summary = lines[-1]
     assert proc.returncode == 1, err
-    assert summary["final"] == {"state": "leg_broken", "leg": 3} and summary["interrupted"] is True
+    assert _state_leg(summary["final"]) == ("leg_broken", 3) and summary["interrupted"] is True
     assert summary["data_quality"]["verdict"] == "sufficient"
     assert "Traceback" not in err
 
@@ -189,7 +197,7 @@ def test_live_interrupted_before_any_data_is_unknown(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
     summary = json.loads(out.splitlines()[-1])
-    assert proc.returncode == 3 and summary["final"] == {"state": "unknown", "leg": None}
+    assert proc.returncode == 3 and summary["final"] == UNKNOWN_FINAL
     assert summary["data_quality"]["verdict"] == "insufficient" and summary["interrupted"] is True
     assert "Traceback" not in err
 
@@ -209,5 +217,5 @@ def test_live_on_damaged_telemetry_ends_unknown(broken: Path) -> None:
             proc.kill()
     summary = json.loads(out.splitlines()[-1])
     assert proc.returncode == 3, err
-    assert summary["final"] == {"state": "unknown", "leg": None}
+    assert summary["final"] == UNKNOWN_FINAL
     assert summary["data_quality"]["verdict"] == "insufficient"
