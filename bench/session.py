@@ -403,7 +403,10 @@ class BenchSession:
         supervisor = SafetySupervisor(cfg, network, drives, watched, on_event=event)
         supervisor.install()
         host_hb = HostHeartbeat(network, tm.heartbeat_period_s)
-        network.add_poll_hook(host_hb.tick)
+        if isinstance(network.clock, VirtualClock):
+            network.add_poll_hook(host_hb.tick)
+        else:  # real time: its own thread, so neither recording nor progress nor the GIL's turns delay it
+            host_hb.start()
         network.add_poll_hook(guard.check)  # SIGINT / SIGTERM surface here, between frames
         drive = drives[request.device]
         try:
@@ -413,6 +416,8 @@ class BenchSession:
             guard.hold()
             self._stop_interrupted(exc, network, recorder, event, drives, drive, stream, supervisor)
             raise
+        finally:
+            host_hb.stop()
 
     def _stop_interrupted(self, exc: SessionInterrupted, network: CanNetwork, recorder: SessionRecorder,
                           event: EventSink, drives: dict[str, DeviceClient], drive: DeviceClient,

@@ -36,7 +36,7 @@ from bench.errors import BenchError, InsufficientData, SessionAborted, SessionIn
 from bench.faults import BENCH, parse_faults
 from bench.recording.analysis import frf_from_recordings, inner_band
 from bench.session import BenchSession, ExcitationRequest
-from ident.errors import InputError
+from ident.errors import InputError, NoModeFound
 from ident.model.isolator_file import IsolatorSpec, load_isolator
 from procedures.acceptance import analyse, judge_analysis
 from procedures.acceptance_report import write_report
@@ -321,7 +321,10 @@ def _finish(out: Path, state: dict[str, Any], settings: CampaignSettings, proc: 
         frf, _ = frf_from_recordings(paths, height=float(spec.isolator.layout.height))
     except InsufficientData as exc:  # a recording too damaged to judge: unknown, never PASS
         return _stop(out, state, settings, proc, "aborted", str(exc))
-    analysis = analyse(frf, spec, proc.formulation, band_hz=_band(proc))
+    try:
+        analysis = analyse(frf, spec, proc.formulation, band_hz=_band(proc))
+    except NoModeFound as exc:  # complete recordings in which no mode can be identified: unknown, never PASS
+        return _stop(out, state, settings, proc, "aborted", f"unknown: no modes identified ({exc})")
     measurements, failed_legs = judge_analysis(analysis, proc.limits)
     verdict: Verdict = "FAIL" if any(m.outcome == "FAIL" for m in measurements) else "PASS"
     record = _base_record(state, settings, proc, verdict, "", tuple(measurements), tuple(failed_legs))

@@ -10,11 +10,14 @@ closed, and :meth:`BenchServer.serve` returns a :class:`ServeSummary` with the d
 
 from __future__ import annotations
 
+import math
 import threading
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
+
+import can
 
 from bench.config import BenchConfig
 from bench.faults import BENCH, Fault, apply_leg_faults, check_faults
@@ -102,6 +105,30 @@ def _fmt(t: float | None) -> str:
     return "-" if t is None else f"{t:.3f} s"
 
 
+class ReceiptClock:
+    """When a received frame reached the devices, in their bench time, from the interface's timestamp.
+
+    The devices read their bus between steps; while the process is busy (a long plant step, other jobs
+    on the computer) frames wait in its socket, and a firmware's receive interrupt would have seen them
+    long before.  The interface stamps each frame on its own clock (the bridge: the server's wall clock
+    when it relayed the frame); the offset to bench time is the smallest (read time − stamp) seen — the
+    least-delayed frame — so a mapped time is never later than the frame could have arrived.
+    """
+
+    def __init__(self) -> None:
+        self.offset_s = float("inf")
+
+    def __call__(self, msg: can.Message, now: float) -> float:
+        """Bench time (s) ``msg`` arrived, read at bench time ``now`` (never later than ``now``)."""
+        ts = float(msg.timestamp)
+        if not math.isfinite(ts) or ts <= 0.0:
+            return now
+        lag = now - ts
+        if lag < self.offset_s:
+            self.offset_s = lag
+        return min(now, ts + self.offset_s)
+
+
 class BenchServer:
     """Simulated devices of a bench on its configured bus, in real time.
 
@@ -139,6 +166,8 @@ class BenchServer:
         assert isinstance(self.sim.bus, BusSender)
         self.sender: BusSender = self.sim.bus
         self.clock = MonotonicClock()
+        self.receipt = ReceiptClock()
+        self.sim.receipt_time = self.receipt
 
     @property
     def where(self) -> str:

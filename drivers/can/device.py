@@ -8,6 +8,7 @@ sequence number, which the device recognises and answers again without executing
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -295,7 +296,12 @@ class DeviceClient:
 
 
 class HostHeartbeat:
-    """Sends ``HOST_HEARTBEAT`` every ``period_s`` of bench time when :meth:`tick` is called."""
+    """Sends ``HOST_HEARTBEAT`` every ``period_s`` of bench time.
+
+    Either when :meth:`tick` is called (a poll hook: the only way on a virtual clock), or from its own
+    thread (:meth:`start`), so that nothing the polling thread does — recording, drawing progress,
+    a long batch of frames — delays the heartbeat the devices' watchdog waits for.
+    """
 
     def __init__(self, network: CanNetwork, period_s: float = 0.05) -> None:
         self.network = network
@@ -304,12 +310,43 @@ class HostHeartbeat:
         self._counter = 0
         self._t0 = network.clock.now()
 
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+
+    def _message(self, now: float) -> can.Message:
+        self._counter = (self._counter + 1) % 256
+        return self.network.codec.encode("HOST_HEARTBEAT", {"State": "ONLINE", "Counter": self._counter,
+                                                            "Uptime": int((now - self._t0) * 1e3) & 0xFFFFFFFF})
+
     def tick(self, now: float) -> None:
-        """Send a heartbeat when one is due (call from a poll hook or the session loop)."""
-        if now + 1e-12 < self._next or self.network.closed:
+        """Send a heartbeat when one is due (call from a poll hook or the session loop; no-op while threaded)."""
+        if self._thread is not None or now + 1e-12 < self._next or self.network.closed:
             return
         self._next = now + self.period_s
-        self._counter = (self._counter + 1) % 256
-        msg = self.network.codec.encode("HOST_HEARTBEAT", {"State": "ONLINE", "Counter": self._counter,
-                                                           "Uptime": int((now - self._t0) * 1e3) & 0xFFFFFFFF})
-        self.network.send(msg, guarded=False)
+        self.network.send(self._message(now), guarded=False)
+
+    def start(self) -> None:
+        """Send from a daemon thread every ``period_s`` of real time until :meth:`stop` (real clocks only)."""
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._loop, name="host-heartbeat", daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        net = self.network
+        next_t = net.clock.now()
+        while not self._stop.is_set() and not net.closed:
+            now = net.clock.now()
+            if now >= next_t:
+                net.send_from_thread(self._message(now))
+                # on schedule; after a stall (the process was not scheduled) restart from now, no burst
+                next_t = next_t + self.period_s if now - next_t < self.period_s else now + self.period_s
+            self._stop.wait(max(0.0, next_t - net.clock.now()))
+
+    def stop(self) -> None:
+        """Stop the thread (idempotent); waits for it."""
+        t, self._thread = self._thread, None
+        if t is not None:
+            self._stop.set()
+            t.join(5.0)

@@ -16,6 +16,8 @@ dispatched are then not delivered.
 
 from __future__ import annotations
 
+import threading
+from collections import deque
 from collections.abc import Callable, Iterable, Sequence
 from itertools import count
 
@@ -81,6 +83,12 @@ class CanNetwork:
         self.frames_sent = 0
         #: Smallest (receipt bench time − frame timestamp) seen: maps frame timestamps to bench time.
         self._ts_offset = float("inf")
+        #: Serialises sends (the poll thread's and :meth:`send_from_thread`'s) on the interface.
+        self._send_lock = threading.Lock()
+        #: Frames sent by another thread, shown to the taps on the next :meth:`poll` (taps are not thread-safe).
+        self._sent_elsewhere: deque[can.Message] = deque()
+        #: The last send failure of :meth:`send_from_thread` (one line), if any.
+        self.thread_send_error: str | None = None
 
     # ------------------------------------------------------------------ registration
     def subscribe(self, frame_ids: Iterable[int], handler: Handler) -> int:
@@ -129,15 +137,37 @@ class CanNetwork:
         if guarded:
             for guard in self._guards:
                 guard(message)
-        message.timestamp = self.clock.now()
-        try:
-            self.bus.send(message)
-        except BUS_ERRORS as exc:
-            why = describe_bus_error(exc, self.bus)
-            raise BusError(f"frame 0x{message.arbitration_id:03X}: send failed ({why})") from None
-        self.frames_sent += 1
+        with self._send_lock:
+            message.timestamp = self.clock.now()
+            try:
+                self.bus.send(message)
+            except BUS_ERRORS as exc:
+                why = describe_bus_error(exc, self.bus)
+                raise BusError(f"frame 0x{message.arbitration_id:03X}: send failed ({why})") from None
+            self.frames_sent += 1
         for tap in self._taps:
             tap((message,))
+
+    def send_from_thread(self, message: can.Message) -> bool:
+        """Send one unguarded frame from a thread other than the one polling (e.g. the host heartbeat's).
+
+        The frame goes out now, stamped with bench time; the taps see it on the next :meth:`poll` of the
+        polling thread.  Never raises: returns whether it was sent (the failure is kept in
+        :attr:`thread_send_error`; the polling thread meets a dead bus on its own).
+        """
+        with self._send_lock:
+            if self.closed:
+                return False
+            message.timestamp = self.clock.now()
+            try:
+                self.bus.send(message)
+            except BUS_ERRORS as exc:
+                self.thread_send_error = f"frame 0x{message.arbitration_id:03X}: send failed " \
+                                         f"({describe_bus_error(exc, self.bus)})"
+                return False
+            self.frames_sent += 1
+            self._sent_elsewhere.append(message)
+        return True
 
     def poll(self, timeout_s: float = 0.0) -> int:
         """Receive what the bus has (waiting up to ``timeout_s`` for the first frame) and dispatch it.
@@ -161,6 +191,12 @@ class CanNetwork:
         except BUS_ERRORS as exc:
             raise BusError(f"bus receive failed ({describe_bus_error(exc, self.bus)})") from None
         now = self.clock.now()
+        if self._sent_elsewhere:
+            sent = []
+            while self._sent_elsewhere:
+                sent.append(self._sent_elsewhere.popleft())
+            for tap in self._taps:
+                tap(sent)
         if batch:
             self._dispatch(batch, now)
         if self._hooks and not self._in_hooks:
@@ -237,9 +273,10 @@ class CanNetwork:
     # ------------------------------------------------------------------ lifetime
     def close(self) -> None:
         """Stop using the bus (idempotent); shuts it down when ``owns_bus``."""
-        if self.closed:
-            return
-        self.closed = True
+        with self._send_lock:  # no thread is sending while the bus closes
+            if self.closed:
+                return
+            self.closed = True
         self._handlers.clear()
         if self.owns_bus:
             close_bus(self.bus)

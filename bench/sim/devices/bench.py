@@ -10,7 +10,7 @@ frame due in time order.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -113,6 +113,8 @@ class SimulatedBench:
         for d in self.devices.values():
             self._routes.setdefault(self.codec.frame_id(d.command_frame), []).append(d)
         self._host_hb_id = self.codec.frame_id("HOST_HEARTBEAT")
+        #: ``(frame, now) -> bench time`` at which a received frame reached the devices (None: when read).
+        self.receipt_time: Callable[[can.Message, float], float] | None = None
         # connect last: a bench refused above (a fault naming no device) leaves no bus open
         self.bus: FrameSender = BusSender(bus) if bus is not None else \
             SenderBus(channel=self.channel, preserve_timestamps=True, protocol=can.CanProtocol.CAN_FD)
@@ -168,14 +170,26 @@ class SimulatedBench:
         self.bus.send_many(out)
 
     # ------------------------------------------------------------------ stepping
-    def _receive(self, t: float) -> None:
+    def _receive(self, t: float, t_next: float | None = None) -> None:
+        """Take the frames received; commands act at ``t``.
+
+        A host heartbeat counts from when it reached the device: with :attr:`receipt_time` (a served
+        bench, whose frames wait in its socket while the process is busy) the bench time it came in,
+        within (``t``, ``t_next``]; the drives' watchdog is checked up to each heartbeat in turn, so a
+        step that covers a stall neither invents nor hides a silence of the host.
+        """
         while True:
             m = self.bus.recv(0.0)
             if m is None:
                 return
             if m.arbitration_id == self._host_hb_id:
+                th = t
+                if self.receipt_time is not None and t_next is not None:
+                    th = min(t_next, max(t, self.receipt_time(m, t_next)))
+                    for drive in self.drives:
+                        drive.watch_host(t, th)
                 for d in self.devices.values():
-                    d.on_host_heartbeat(t)
+                    d.on_host_heartbeat(th)
                 continue
             for d in self._routes.get(m.arbitration_id, ()):
                 d.on_command(m, t)
@@ -185,7 +199,7 @@ class SimulatedBench:
         if self.closed or t <= self.t:
             return
         t0 = self.t
-        self._receive(t0)
+        self._receive(t0, t)
         for ot in self._over_travel:
             if t0 <= ot < t:
                 drive = next((d for d in self.drives if d.running(ot)), self.shaker or self.stage)

@@ -12,7 +12,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from ident.dof import DOF_NAMES
-from ident.errors import InputError
+from ident.errors import NoModeFound
 from ident.identification.frf.types import MeasuredFRF
 from ident.identification.json_values import nan_to_none
 from ident.identification.modal.lsfd import LsfdFit, lsfd, refine_poles
@@ -257,7 +257,7 @@ def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = No
     else:
         diagram, clusters, search = fixed_order_diagram(data, max_order, min_order, min_fraction, tol)
     if not clusters:
-        raise InputError(no_mode_reason(data, search))
+        raise NoModeFound(no_mode_reason(data, search))
     lams = np.concatenate([c.eigenvalues for c in clusters])
     parts = [p for c in clusters for p in c.participation]
     full = data.matrix.shape[1:] == (6, 6) and data.outputs == DOF_NAMES and data.inputs == DOF_NAMES
@@ -284,7 +284,7 @@ def estimate_modes(frf: MeasuredFRF, *, band_hz: tuple[float, float] | None = No
             break
         groups = [g for gi, g in enumerate(groups) if gi not in bad]
         if not groups:
-            raise InputError("modal: no physical pole left after refinement")
+            raise NoModeFound("modal: no physical pole left after refinement")
     std_re = refined.std_real if refined is not None else np.full(len(groups), np.nan)
     std_im = refined.std_imag if refined is not None else np.full(len(groups), np.nan)
     fit = lsfd(data, new)
