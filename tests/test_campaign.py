@@ -132,3 +132,31 @@ def test_bad_campaign_inputs(tmp_path: Path, procedure: Path) -> None:
                            timeout=120, env=env)
         assert p.returncode == 2, (args, p.stderr)
         assert needle in p.stderr and "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+def test_campaign_with_no_identifiable_mode_ends_recorded_as_unknown(tmp_path: Path) -> None:
+    """Six complete runs swept above every mode of the unit (24-30 Hz): the identification finds no stable
+    pole; the campaign ends ABORTED with the reason in campaign.json, record.json and the report, exit 3."""
+    text = (ROOT / "procedures" / "rehearsal.toml").read_text(encoding="utf-8")
+    for old, new in (('isolator = "isolators/paper.toml"', f'isolator = "{ROOT / "procedures/isolators/paper.toml"}"'),
+                     ('bench = "benches/sim.toml"', f'bench = "{ROOT / "procedures/benches/sim.toml"}"'),
+                     ("from_hz = 3.0", "from_hz = 24.0"), ("to_hz = 25.0", "to_hz = 30.0"),
+                     ("rate_oct_per_min = 20.0", "rate_oct_per_min = 3.0"),
+                     ('"2mm"', '"0.1mm"'), ('"0.5deg"', '"0.05deg"')):
+        assert old in text, old
+        text = text.replace(old, new)
+    proc = tmp_path / "above-the-modes.toml"
+    proc.write_text(text, encoding="utf-8")
+    out = tmp_path / "campaign"
+    p = subprocess.run([sys.executable, "-m", "procedures.cli", "campaign", "run", str(proc), "--sim", "-o", str(out)],
+                       capture_output=True, text=True, timeout=600, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert p.returncode == 3, p.stdout + p.stderr
+    assert "Traceback" not in p.stderr
+    state = json.loads((out / "campaign.json").read_text(encoding="utf-8"))
+    assert state["status"] == "aborted" and "no stable pole" in state["reason"], state
+    assert state["reason"].startswith("unknown: ")
+    record = read_record(out / "record.json")
+    assert record.verdict == "ABORTED" and record.abort_reason == state["reason"]
+    assert [r.run for r in record.recordings] == ["Tx", "Ty", "Tz", "Rx", "Ry", "Rz"]
+    assert "no stable pole" in (out / "report.html").read_text(encoding="utf-8")
+    assert "ABORTED" in p.stdout and "no stable pole" in p.stdout
