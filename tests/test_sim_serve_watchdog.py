@@ -87,7 +87,8 @@ def test_a_stalled_step_with_heartbeats_queued_raises_no_alarm(rig: Rig) -> None
     assert rig.alarms() == []
     assert rig.sim.shaker is not None and rig.sim.shaker.running(rig.sim.t)
     # counted from its stamp plus the least delay seen (at most one 10 ms step of the virtual clock)
-    assert t0 + 0.75 - 1e-9 <= rig.sim.shaker.host_heartbeat_s <= t0 + 0.76 + 1e-9
+    hb = rig.sim.shaker.host_heartbeat_s
+    assert hb is not None and t0 + 0.75 - 1e-9 <= hb <= t0 + 0.76 + 1e-9
 
 
 def test_a_silent_host_within_a_long_step_raises_the_alarm_at_its_deadline(rig: Rig) -> None:
