@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.optimize import linprog
+from scipy.stats import theilslopes
 
 from bench.errors import InsufficientData, RecordingError
 from bench.recording.quality import DataQuality
@@ -118,6 +119,7 @@ def node_clock_maps(rec: Recording) -> dict[str, tuple[float, float]]:
             stamps[fid].append(float(msg.timestamp))
             payloads[fid].append(bytes(msg.data))
     out: dict[str, tuple[float, float]] = {}
+    frames: dict[str, tuple[FloatArray, FloatArray]] = {}
     for fid, (name, codec) in codecs.items():
         if len(stamps[fid]) < 2:
             continue
@@ -135,6 +137,68 @@ def node_clock_maps(rec: Recording) -> dict[str, tuple[float, float]]:
             a += float(np.min(t_bench - design @ np.array([a, b])))
             line = (float(a), float(b))
         out[name] = line
+        frames[name] = (t_node, t_bench)
+    return relative_clock_maps(out, frames)
+
+
+#: Window over which the transport's least delay is taken as constant, for :func:`relative_clock_maps` (s).
+FLOOR_WINDOW_S = 0.5
+
+
+def relative_clock_maps(lines: dict[str, tuple[float, float]], frames: dict[str, tuple[FloatArray, FloatArray]],
+                        window_s: float = FLOOR_WINDOW_S) -> dict[str, tuple[float, float]]:
+    """Clock maps of nodes sharing one transport, each relative to a reference node's.
+
+    A lower envelope (:func:`lower_envelope_line`) assumes the transport's least delay is the same all
+    run long.  Through a relay between processes on a busy computer it is not: it wanders by tens of ms
+    for seconds at a time, and each node's envelope then rests on different frames and tilts by hundreds
+    of ppm — milliseconds between nodes, degrees of phase at the modes.  The wander is the same for every
+    node on the same path, so it cancels in a difference: the reference (the node with most frames) keeps
+    its envelope line; every other node's map is the reference's plus a straight line fitted
+    (Theil–Sen, :func:`scipy.stats.theilslopes`) to the difference, window by window of bench time, of the
+    two nodes' least ``arrival − reference map(node clock)``.  Nodes sharing fewer than 4 windows with the
+    reference keep their own envelope.
+
+    Parameters
+    ----------
+    lines : dict
+        Node name → (a, b) of its own envelope (s, -).
+    frames : dict
+        Node name → (node clock of each frame's last sample, arrival bench time) arrays, (F,) each (s).
+    window_s : float
+        Window length (s).
+    """
+    if len(frames) < 2:
+        return dict(lines)
+    ref = max(frames, key=lambda n: frames[n][0].size)
+    a_r, b_r = lines[ref]
+    t_ref, y_ref = frames[ref]
+    origin = float(y_ref.min())
+
+    def floors(name: str) -> dict[int, tuple[float, float]]:
+        """Window → (least excess, node clock of that frame)."""
+        tau, y = frames[name]
+        excess = y - (a_r + b_r * tau)      # for the reference: its delay above its own envelope
+        w = np.floor((y - origin) / window_s).astype(np.int64)
+        order = np.lexsort((excess, w))
+        first = np.ones(order.size, bool)
+        first[1:] = w[order][1:] != w[order][:-1]
+        sel = order[first]
+        return {int(k): (float(e), float(t)) for k, e, t in zip(w[sel], excess[sel], tau[sel], strict=True)}
+
+    base = floors(ref)
+    out = dict(lines)
+    for name in frames:
+        if name == ref:
+            continue
+        mine = floors(name)
+        common = sorted(set(mine) & set(base))
+        if len(common) < 4:
+            continue
+        diff = np.array([mine[k][0] - base[k][0] for k in common])
+        clock = np.array([mine[k][1] for k in common])        # the correction is linear in the node's clock
+        slope, intercept, _lo, _hi = theilslopes(diff, clock)
+        out[name] = (a_r + float(intercept), b_r + float(slope))
     return out
 
 
