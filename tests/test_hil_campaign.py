@@ -135,9 +135,9 @@ def _check_recordings(directory: Path, simulated: bool) -> None:
 
 @pytest.mark.xfail(strict=False, reason=(
     "unfinished (issue 11): the served campaign completes its six runs without a watchdog abort, but the "
-    "identification on its recordings disagrees with the in-process one (modes off by 4-20 %, or no stable pole: "
-    "exit 3): the relay's delay floor wanders by tens of ms under load and tilts the per-node clock maps "
-    "(node_clock_maps) by hundreds of ppm; see the hil3 report"))
+    "identification on its recordings disagrees with the in-process one (modes off by 3-13 %, Rz 30 vs 20 Hz, "
+    "or no stable pole: exit 3); the nodes' clock maps now agree within a few ms, the remaining cause is not "
+    "yet found; see the hil3 report"))
 def test_served_campaign_is_complete_and_agrees_with_the_in_process_one(served: Served, bench_file: Path,
                                                                       tmp_path: Path) -> None:
     ref_dir, hil_dir = tmp_path / "in-process", tmp_path / "served"
