@@ -317,14 +317,20 @@ def _finish(out: Path, state: dict[str, Any], settings: CampaignSettings, proc: 
     for c, p in zip(state["completed"], paths, strict=True):
         if sha256_file(p) != c["sha256"]:
             raise CampaignError(f"{p}: recording changed since it was recorded (hash mismatch)")
+    # The recordings are the campaign's own: whatever stops their analysis is a verdict on the data
+    # (unknown, exit 3, recorded), never a user's bad input.
     try:
         frf, _ = frf_from_recordings(paths, height=float(spec.isolator.layout.height))
     except InsufficientData as exc:  # a recording too damaged to judge: unknown, never PASS
         return _stop(out, state, settings, proc, "aborted", str(exc))
+    except InputError as exc:  # e.g. runs whose swept ranges do not overlap, too few lines left
+        return _stop(out, state, settings, proc, "aborted", f"unknown: insufficient data ({exc})")
     try:
         analysis = analyse(frf, spec, proc.formulation, band_hz=_band(proc))
     except NoModeFound as exc:  # complete recordings in which no mode can be identified: unknown, never PASS
         return _stop(out, state, settings, proc, "aborted", f"unknown: no modes identified ({exc})")
+    except InputError as exc:  # e.g. fewer than 4 lines in the procedure's band once masked
+        return _stop(out, state, settings, proc, "aborted", f"unknown: insufficient data ({exc})")
     measurements, failed_legs = judge_analysis(analysis, proc.limits)
     verdict: Verdict = "FAIL" if any(m.outcome == "FAIL" for m in measurements) else "PASS"
     record = _base_record(state, settings, proc, verdict, "", tuple(measurements), tuple(failed_legs))
