@@ -398,34 +398,6 @@ def bank_evidence(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: Flo
                     d = white_ref - to_ref[j] @ white
                     np.einsum("ij,ij->j", d, d, out=sep[c0:c1, j])
     return out, sep
-    forms = [real_modal_form(f) for f in filters]
-    states = [[np.zeros((rows, den.size - 1)) for _, rows, den in fm.groups] for fm in forms]
-    last = [np.zeros(fm.drive.shape[0]) for fm in forms]
-    yt = np.ascontiguousarray(y.T)
-    r2 = np.empty(n)
-    for c0 in range(0, n, block):
-        c1 = min(c0 + block, n)  # samples c0 … c1−1; their drive is in regressor columns c0−1 … c1−2
-        k0 = max(c0 - 1, 0)
-        w = stacked_regressors(u[k0:c1], y[k0:c1])  # columns k0 … c1−2
-        for j, (f, fm) in enumerate(zip(filters, forms, strict=True)):
-            v = fm.drive @ w
-            for g, (row, rows, den) in enumerate(fm.groups):
-                v[row:row + rows], states[j][g] = lfilter([1.0], den, v[row:row + rows], axis=-1,
-                                                          zi=states[j][g])
-            white = fm.linv @ yt[:, c0:c1]
-            # v column i drives sample k0 + 1 + i (out_now) and sample k0 + 2 + i (out_prev)
-            s0 = 1 if c0 == 0 else 0  # sample 0 has no drive
-            white[:, s0:] -= fm.out_now @ v
-            if c0 == 0:
-                white[:, 2:] -= fm.out_prev @ v[:, :-1]
-            else:
-                white[:, 0] -= fm.out_prev @ last[j]
-                white[:, 1:] -= fm.out_prev @ v[:, :-1]
-            if v.shape[1]:
-                last[j] = v[:, -1].copy()
-            np.einsum("ij,ij->j", white, white, out=r2[c0:c1])
-            out[c0:c1, j] = _loglik_from_squares(r2[c0:c1], f.log_det_s, dof)
-    return out
 
 
 def reference_innovations(filt: SteadyFilter, u: FloatArray, y: FloatArray) -> FloatArray:
