@@ -14,6 +14,7 @@ import pytest
 
 from ident.errors import InputError
 from ident.model.isolator_file import default_isolator_path, load_isolator
+from procedures.cli import main
 from procedures.procedure_file import load_procedure
 
 PAPER = default_isolator_path().read_text()
@@ -89,3 +90,29 @@ def test_cli_gives_exit_2_and_one_line_for_an_absurd_mass(tmp_path: Path) -> Non
     assert proc.returncode == 2
     assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
     assert "mass.mass_kg" in proc.stderr
+
+
+def test_a_flight_log_over_the_size_limit_is_refused_before_reading(tmp_path: Path,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """A sparse file one byte over the limit: refused from its size, in one line, exit 2 (nothing read)."""
+    from drivers.onboard.read import MAX_LOG_BYTES
+
+    big = tmp_path / "huge.tlog"
+    with open(big, "wb") as fh:
+        fh.truncate(MAX_LOG_BYTES + 1)
+    assert main(["health", "replay", str(big)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "huge.tlog" in err and "split the log" in err
+
+
+def test_a_recording_over_the_size_limit_is_refused_before_reading(tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    from bench.recording.reader import MAX_RECORDING_BYTES
+
+    big = tmp_path / "huge.mcap"
+    with open(big, "wb") as fh:
+        fh.write(b"\x89MCAP0\r\n")  # the MCAP magic, then a sparse hole: refused from its size, not its content
+        fh.truncate(MAX_RECORDING_BYTES + 1)
+    assert main(["ident", "frf", str(big), "--json"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "huge.mcap" in err and "GiB" in err

@@ -9,6 +9,7 @@ are then decoded, and :attr:`Recording.quality` says what was lost.
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -40,6 +41,10 @@ from drivers.samples import SampleBlock
 
 if TYPE_CHECKING:
     import can  # only in annotations: python-can costs ~0.1 s to import (isobench record info)
+
+#: Largest recording an analysis reads (bytes): it holds every frame and sample block in memory at once
+#: (about 3× the file); ≈ 4 hours of streaming at the bench's 800 frames/s.
+MAX_RECORDING_BYTES = 2 * 2**30
 
 
 @dataclass(frozen=True)
@@ -291,8 +296,15 @@ def read_recording(source: McapSource) -> Recording:
     Raises
     ------
     RecordingError
-        Not MCAP, unreadable, or an MCAP file from another writer ("not an isobench recording").
+        Not MCAP, unreadable, an MCAP file from another writer ("not an isobench recording"), or larger
+        than :data:`MAX_RECORDING_BYTES`.
     """
+    if isinstance(source, str | os.PathLike) and os.path.isfile(source):
+        size = os.path.getsize(source)
+        if size > MAX_RECORDING_BYTES:
+            raise RecordingError(f"{os.fspath(source)}: {size / 2**30:.2f} GiB, more than the "
+                                 f"{MAX_RECORDING_BYTES / 2**30:g} GiB an analysis reads into memory "
+                                 "(≈ 4 h of streaming at the bench's rate)")
     col = read_mcap(source, keep_payloads=True)
     name, extent = col.source, col.extent
     meta = col.metadata.get(METADATA_NAME, {})

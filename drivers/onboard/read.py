@@ -5,11 +5,16 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from drivers.mavlink.errors import TelemetryError
 from drivers.mavlink.tlog import TelemetryLog, TelemetrySelection, read_tlog
 from drivers.onboard.dataflash import default_ardupilot_streams, read_dataflash
 from drivers.onboard.detect import LogFormat, detect_format
 from drivers.onboard.mapping import OnboardImu, check_streams
 from drivers.onboard.ulog import default_px4_streams, read_ulog
+
+#: Largest flight log a replay reads (bytes): ≈ 9 flight hours of two 200 Hz HIGHRES_IMU streams in a tlog
+#: (119 MB an hour), about 7 GB of memory while it is analysed.  Longer logs are split first.
+MAX_LOG_BYTES = 2**30
 
 
 @dataclass(frozen=True)
@@ -51,8 +56,16 @@ def read_flight_log(source: str | Path | bytes, selection: TelemetrySelection | 
     drivers.onboard.detect.NotAFlightLog
         Not one of the three formats (one line naming the file).
     TelemetryError
-        The file cannot be read.
+        The file cannot be read, or is larger than :data:`MAX_LOG_BYTES`.
     """
+    if not isinstance(source, bytes | bytearray):
+        try:
+            size = Path(source).stat().st_size
+        except OSError:
+            size = 0  # detect_format names the file and says why it cannot be read
+        if size > MAX_LOG_BYTES:
+            raise TelemetryError(f"{source}: {size / 2**30:.2f} GiB, more than the {MAX_LOG_BYTES / 2**30:g} GiB "
+                                 "a replay reads (≈ 9 h of 2 × 200 Hz telemetry); split the log")
     fmt = detect_format(source)
     sel = onboard or OnboardSelection()
     if fmt == "ulog":
