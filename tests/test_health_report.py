@@ -198,7 +198,9 @@ def test_flight_page_leads_with_the_finding_and_tabulates_the_replay(fleet: dict
         reported = fleet["summaries"][name]["final"].get("stiffness_fraction") is not None
         assert ("diagnosis" if reported else "from the stiffness track") in page.by_id["finding-detail"]
         legs = page.tables["legs"]
-        assert legs[1][0] == str(leg) and _num(legs[1][1]) == pytest.approx(frac, abs=0.005)
+        # the legs table is the stiffness track's: the headline's own figure when it came from the track,
+        # an independent estimate of the same fraction when the diagnosis gave one
+        assert legs[1][0] == str(leg) and _num(legs[1][1]) == pytest.approx(frac, abs=0.1 if reported else 0.005)
         others = [_num(r[1]) for r in legs[2:]]
         assert len(others) == 7 and min(others) > 0.85  # the other legs are intact on the track
     elif state == "intact":
