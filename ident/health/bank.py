@@ -375,8 +375,9 @@ def bank_evidence(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: Flo
         for j, (f, fm) in enumerate(zip(filters, forms, strict=True)):
             v = fm.drive @ w
             for g, (row, rows, den) in enumerate(fm.groups):
-                v[row:row + rows], states[j][g] = lfilter([1.0], den, v[row:row + rows], axis=-1,
-                                                          zi=states[j][g])
+                if v.shape[1]:  # (scipy's lfilter returns an uninitialised final state for an empty input)
+                    v[row:row + rows], states[j][g] = lfilter([1.0], den, v[row:row + rows], axis=-1,
+                                                              zi=states[j][g])
             white = fm.linv @ yt[:, c0:c1]
             # v column i drives sample k0 + 1 + i (out_now) and sample k0 + 2 + i (out_prev)
             s0 = 1 if c0 == 0 else 0  # sample 0 has no drive
