@@ -11,13 +11,13 @@ import contextlib
 import io
 import json
 import re
-import shutil
 from dataclasses import dataclass, field
 from html.parser import HTMLParser
 from pathlib import Path
 from typing import Any
 
 import pytest
+from headless_browser import headless_chromium, needs_chromium
 from pymavlink import mavutil
 
 from bench.faults import FLIGHT, leg_faults, parse_faults
@@ -27,8 +27,6 @@ from procedures.flight_file import load_flight
 from procedures.health_finding import finding_of
 from procedures.health_report import write_fleet_index
 
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-CHROMEDRIVER = shutil.which("chromedriver")
 DURATION_S = 30.0
 FAULT_S = 8.0
 FLIGHTS: dict[str, tuple[str, ...]] = {"intact": (), "broken3": ("broken-leg:3@8",),
@@ -304,22 +302,11 @@ def test_severity_keys_of_the_replay_are_shown_when_present(fleet: dict[str, Any
 
 
 @pytest.mark.browser
-@pytest.mark.skipif(CHROMIUM is None or CHROMEDRIVER is None,
-                    reason="headless Chromium not installed (Debian packages chromium, chromium-driver)")
+@needs_chromium
 def test_fleet_and_flight_pages_render_in_chromium(fleet: dict[str, Any], tmp_path: Path) -> None:
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
     from selenium.webdriver.common.by import By
 
-    options = webdriver.ChromeOptions()
-    assert CHROMIUM is not None and CHROMEDRIVER is not None
-    options.binary_location = CHROMIUM
-    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 f"--user-data-dir={tmp_path / 'profile'}", "--window-size=1400,1000"):
-        options.add_argument(flag)
-    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})
-    driver = webdriver.Chrome(service=Service(executable_path=CHROMEDRIVER), options=options)
+    driver = headless_chromium(tmp_path / "profile", browser_log=True)
     report: Path = fleet["report"]
 
     def images_loaded(count: int) -> None:

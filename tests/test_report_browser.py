@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+from headless_browser import headless_chromium, needs_chromium
 
 from ident.identification.comparison import model_transmissibility_at_payload_centre
 from ident.identification.frf.types import MeasuredFRF
@@ -17,8 +17,6 @@ from procedures.procedure_file import load_procedure
 from procedures.test_record import TestRecord, Verdict
 
 ROOT = Path(__file__).resolve().parent.parent
-CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
-CHROMEDRIVER = shutil.which("chromedriver")
 
 pytestmark = pytest.mark.browser
 
@@ -42,23 +40,13 @@ def _report(tmp: Path, spec: IsolatorSpec, broken: int | None) -> tuple[Path, Te
     return path, record
 
 
-@pytest.mark.skipif(CHROMIUM is None or CHROMEDRIVER is None,
-                    reason="headless Chromium not installed (Debian packages chromium, chromium-driver)")
+@needs_chromium
 @pytest.mark.parametrize("broken", [None, 6])
 def test_report_renders_in_chromium(tmp_path: Path, paper_spec: IsolatorSpec, broken: int | None) -> None:
-    from selenium import webdriver
-    from selenium.webdriver.chrome.service import Service
     from selenium.webdriver.common.by import By
 
     path, record = _report(tmp_path, paper_spec, broken)
-    options = webdriver.ChromeOptions()
-    assert CHROMIUM is not None and CHROMEDRIVER is not None
-    options.binary_location = CHROMIUM
-    for flag in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 f"--user-data-dir={tmp_path / 'profile'}", "--window-size=1400,1000"):
-        options.add_argument(flag)
-    driver = webdriver.Chrome(service=Service(executable_path=CHROMEDRIVER), options=options)
+    driver = headless_chromium(tmp_path / "profile")
     try:
         driver.get(path.as_uri())
         verdict = driver.find_element(By.ID, "verdict")
