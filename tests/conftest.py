@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from bench.sim.bridge import LocalBridge
 from ident.model.isolator_file import IsolatorSpec, load_isolator
 
 REPO_ROOT = Path(__file__).resolve().parent.parent
@@ -47,3 +49,14 @@ def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip(f"external data folder {SHARED_DATA} is absent")
     return SHARED_DATA
+
+
+@pytest.fixture
+def bridge(tmp_path: Path) -> Iterator[LocalBridge]:
+    """The python-can-remote server on a free loopback port (the HIL tests' bus), at raised priority."""
+    from hil_processes import prioritise
+
+    with LocalBridge(log=tmp_path / "bridge.log") as b:
+        assert b.process is not None
+        prioritise(b.process.pid)
+        yield b

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hil_processes import Served, env, isobench, prioritise, prioritised
+from hil_processes import Served, env, isobench, prioritised
 from test_bench_progress import check_sweep_progress, sweep_progress
 
 from bench.config import load_bench_config
@@ -36,14 +36,6 @@ STEPPED = ["--axis", "Tx", "--from", "6.4", "--to", "7.0", "--stepped", "--steps
 LONG_SWEEP = ["--axis", "Tx", "--from", "4", "--to", "10", "--rate", "6", "--amplitude", "0.2g", "--ramp", "0.2"]
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture
-def bridge(tmp_path: Path) -> Iterator[LocalBridge]:
-    with LocalBridge(log=tmp_path / "bridge.log") as b:
-        assert b.process is not None
-        prioritise(b.process.pid)
-        yield b
 
 
 @pytest.fixture

@@ -18,32 +18,24 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hil_processes import Served, isobench, prioritise, run_on_terminal
+from hil_processes import Served, isobench, run_on_terminal
 
 from bench.recording import read_recording
 from bench.sim.bridge import LocalBridge
 from drivers.can.protocol import Codec
+from ident.kinematics.frames import G0
 from procedures.campaign_results import read_analysis
 from procedures.test_record import read_record, sha256_file
 
 ROOT = Path(__file__).resolve().parent.parent
 SIM_BENCH = ROOT / "procedures" / "benches" / "sim.toml"
 REHEARSAL = ROOT / "procedures" / "rehearsal.toml"
-G0 = 9.80665
 #: Modes of the served campaign against the in-process one (relative).
 MODE_TOLERANCE = 0.005
 #: ``sweep Tx: …| 3.5/10.2 s [00:01<00:02, 6.01 Hz, 0.291 g]`` → run, frequency, level, unit
 POSTFIX = re.compile(r"sweep (\w\w):[^\r\n\[]*\[[^\]]*?, (\d+\.\d+) Hz, ([-\d.e+]+) (g|deg)\]")
 
 pytestmark = pytest.mark.slow
-
-
-@pytest.fixture
-def bridge(tmp_path: Path) -> Iterator[LocalBridge]:
-    with LocalBridge(log=tmp_path / "bridge.log") as b:
-        assert b.process is not None
-        prioritise(b.process.pid)
-        yield b
 
 
 #: Heartbeat periods the host's supervisor waits before it ramps the drives down, over the bridge.  Between
