@@ -320,7 +320,8 @@ def _finish(out: Path, state: dict[str, Any], settings: CampaignSettings, proc: 
     # The recordings are the campaign's own: whatever stops their analysis is a verdict on the data
     # (unknown, exit 3, recorded), never a user's bad input.
     try:
-        frf, _ = frf_from_recordings(paths, height=float(spec.isolator.layout.height))
+        frf, _ = frf_from_recordings(paths, height=float(spec.isolator.layout.height),
+                                     sweep_method=proc.sweep_method)
     except InsufficientData as exc:  # a recording too damaged to judge: unknown, never PASS
         return _stop(out, state, settings, proc, "aborted", str(exc))
     except InputError as exc:  # e.g. runs whose swept ranges do not overlap, too few lines left

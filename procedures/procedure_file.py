@@ -108,6 +108,10 @@ class AcceptanceLimits:
     envelopes: tuple[EnvelopeLimit, ...] = field(default=())
 
 
+#: ``[analysis] sweep_method`` values.
+SWEEP_METHODS = ("tracking", "fft")
+
+
 @dataclass(frozen=True)
 class Procedure:
     """A parsed procedure file.
@@ -130,6 +134,10 @@ class Procedure:
         For the selected variant.
     variants : tuple of str
         Variant names the file defines.
+    sweep_method : str
+        How swept runs become FRFs (``[analysis] sweep_method``): ``"tracking"`` (the tracking filter,
+        the paper's way; biased by fast sweeps) or ``"fft"`` (each run transformed whole: exact at any
+        sweep rate).
     """
 
     path: Path
@@ -143,6 +151,7 @@ class Procedure:
     limits: AcceptanceLimits
     variant: str
     variants: tuple[str, ...]
+    sweep_method: str = "tracking"
 
 
 def _path(root: Fields, key: str, base: Path, default: Any = None) -> Path | None:
@@ -249,7 +258,10 @@ def load_procedure(path: str | Path, variant: str | None = None) -> Procedure:
     data = load_toml(p)
     root = Fields(data, str(p))
     root.reject_unknown(("name", "description", "isolator", "bench", "formulation", "defaults", "runs",
-                         "acceptance"))
+                         "acceptance", "analysis"))
+    analysis = root.table("analysis", {})
+    analysis.reject_unknown(("sweep_method",))
+    sweep_method = analysis.string("sweep_method", "tracking", choices=SWEEP_METHODS)
     base = p.resolve().parent
     isolator = _path(root, "isolator", base, "isolators/paper.toml")
     assert isolator is not None
@@ -270,5 +282,5 @@ def load_procedure(path: str | Path, variant: str | None = None) -> Procedure:
         path=p, sha256=hashlib.sha256(p.read_bytes()).hexdigest(), name=root.string("name", p.stem),
         description=root.string("description", ""), isolator=isolator, bench=_path(root, "bench", base),
         formulation=root.string("formulation", "rigid-body", choices=FORMULATIONS), runs=_runs(root),
-        limits=limits, variant=chosen, variants=variants,
+        limits=limits, variant=chosen, variants=variants, sweep_method=sweep_method,
     )

@@ -30,8 +30,11 @@ from procedures.test_record import read_record, sha256_file
 ROOT = Path(__file__).resolve().parent.parent
 SIM_BENCH = ROOT / "procedures" / "benches" / "sim.toml"
 REHEARSAL = ROOT / "procedures" / "rehearsal.toml"
-#: Modes of the served campaign against the in-process one (relative).
+#: Natural frequencies of the served campaign against the in-process one (relative).  Natural, not damped:
+#: Rz's ζ ≈ 0.85 makes f_d = f_n √(1 − ζ²) move by ζ²/(1 − ζ²) ≈ 2.6 times any relative change of ζ.
 MODE_TOLERANCE = 0.005
+#: Damping ratios, served against in process (relative).
+DAMPING_TOLERANCE = 0.02
 #: ``sweep Tx: …| 3.5/10.2 s [00:01<00:02, 6.01 Hz, 0.291 g]`` → run, frequency, level, unit
 POSTFIX = re.compile(r"sweep (\w\w):[^\r\n\[]*\[[^\]]*?, (\d+\.\d+) Hz, ([-\d.e+]+) (g|deg)\]")
 
@@ -125,11 +128,6 @@ def _check_recordings(directory: Path, simulated: bool) -> None:
             assert 0.0 <= float(s.time_s[0]) and float(s.time_s[-1]) <= duration + 0.1
 
 
-@pytest.mark.xfail(strict=False, reason=(
-    "unfinished (issue 11): the served campaign completes its six runs without a watchdog abort, but the "
-    "identification on its recordings disagrees with the in-process one (modes off by 3-13 %, Rz 30 vs 20 Hz, "
-    "or no stable pole: exit 3); the nodes' clock maps now agree within a few ms, the remaining cause is not "
-    "yet found; see the hil3 report"))
 def test_served_campaign_is_complete_and_agrees_with_the_in_process_one(served: Served, bench_file: Path,
                                                                       tmp_path: Path) -> None:
     ref_dir, hil_dir = tmp_path / "in-process", tmp_path / "served"
@@ -148,13 +146,19 @@ def test_served_campaign_is_complete_and_agrees_with_the_in_process_one(served: 
     assert [m.name for m in hil.failed()] == [m.name for m in ref.failed()]
     a_ref, a_hil = read_analysis(ref_dir / "analysis.json"), read_analysis(hil_dir / "analysis.json")
     rows = []
+    natural = {}
     for m_ref, m_hil in zip(a_ref.modes, a_hil.modes, strict=True):
         assert m_ref.dof == m_hil.dof
-        rows.append(f"{m_ref.dof} {m_hil.measured_hz:.4f}/{m_ref.measured_hz:.4f} Hz "
-                    f"({100 * (m_hil.measured_hz / m_ref.measured_hz - 1):+.3f} %)")
+        fn_ref, fn_hil = (m.measured_hz / math.sqrt(1 - m.measured_damping**2) for m in (m_ref, m_hil))
+        natural[m_ref.dof] = (fn_ref, fn_hil)
+        rows.append(f"{m_ref.dof} f_d {m_hil.measured_hz:.4f}/{m_ref.measured_hz:.4f} Hz, f_n {fn_hil:.4f}/"
+                    f"{fn_ref:.4f} Hz ({100 * (fn_hil / fn_ref - 1):+.3f} %), ζ {m_hil.measured_damping:.4f}/"
+                    f"{m_ref.measured_damping:.4f}")
     print("[hil] campaign", hil.verdict, "served/in-process:", "; ".join(rows))
     for m_ref, m_hil in zip(a_ref.modes, a_hil.modes, strict=True):
-        assert m_hil.measured_hz == pytest.approx(m_ref.measured_hz, rel=MODE_TOLERANCE), rows
+        fn_ref, fn_hil = natural[m_ref.dof]
+        assert fn_hil == pytest.approx(fn_ref, rel=MODE_TOLERANCE), rows
+        assert m_hil.measured_damping == pytest.approx(m_ref.measured_damping, rel=DAMPING_TOLERANCE), rows
     # the devices saw one host session per run, and nothing of the host's went missing for the watchdog
     summary = served.summary()
     assert not any("HOST_HEARTBEAT_LOST" in a for d in summary["drives"].values() for a in d["alarms"])

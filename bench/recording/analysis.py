@@ -14,13 +14,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import can
 import numpy as np
 from scipy.optimize import linprog
 from scipy.stats import theilslopes
 
 from bench.errors import InsufficientData, RecordingError
+from bench.recording.clock_sync import DRIVE_SYNC_FRAMES, SENSOR_SYNC_PREFIX, clock_relation, sync_replies
 from bench.recording.quality import DataQuality
 from bench.recording.reader import Recording, read_recording
+from drivers.can.protocol import Codec
 from drivers.can.stream_codec import StreamCodec
 from drivers.errors import DriverError
 from ident.dof import DOF_NAMES
@@ -91,33 +94,73 @@ def _spec_from_text(text: str, source: str) -> IsolatorSpec:
     return parse_isolator(data, f"{source} [isolator]")
 
 
+@dataclass(frozen=True)
+class ClockMaps:
+    """Bench time = a + b · device clock, per sensor node and per drive, from a recording's raw frames.
+
+    Attributes
+    ----------
+    sensors : dict
+        Sensor name → (a, b) (s, -) for its node clock (the stamps of its samples).
+    drives : dict
+        Drive device name (``shaker``, ``stage``) → (a, b) for the clock of its status frames, where its
+        host-heartbeat answers tie it to the reference node (otherwise absent).
+    synchronised : tuple of str
+        Sensors and drives mapped through the host-heartbeat broadcast (:mod:`bench.recording.clock_sync`).
+    """
+
+    sensors: dict[str, tuple[float, float]]
+    drives: dict[str, tuple[float, float]]
+    synchronised: tuple[str, ...] = ()
+
+
 def node_clock_maps(rec: Recording) -> dict[str, tuple[float, float]]:
-    """Per sensor, bench time = a + b · node time, from the raw streaming frames.
+    """Per sensor, bench time = a + b · node time (:func:`clock_maps` ``.sensors``)."""
+    return clock_maps(rec).sensors
+
+
+def clock_maps(rec: Recording) -> ClockMaps:
+    """Per sensor node (and drive), bench time = a + b · device clock, from the raw frames.
 
     Each streaming frame carries its node's clock at its first sample and arrives at a bench time
     (the recorded frame timestamp) just after its last sample.  The straight line of bench time against
     the node time of the last sample that lies under every frame (the transport latency only ever delays
-    a frame) and closest to them all (:func:`lower_envelope_line`) gives the node clock's rate error and
-    offset; where that line cannot be found, a least-squares line lowered onto the earliest frame.
-    Sensors whose frames cannot be found are left out (their node clock is then used as it is).
+    a frame) and closest to them all (:func:`lower_envelope_line`) gives the reference node's (the one
+    with most frames) rate error and offset; where that line cannot be found, a least-squares line
+    lowered onto the earliest frame.
+
+    Every other node, and each drive, is tied to the reference node by the answers both gave to the same
+    host heartbeats (:func:`bench.recording.clock_sync.clock_relation`: one broadcast reaches every
+    device at once), which no transport delay touches.  A node without such answers (a recording made
+    before devices answered, a device that does not) is tied by :func:`relative_clock_maps`, which a
+    wandering transport delay leaves milliseconds wrong.  Sensors whose frames cannot be found are left
+    out (their node clock is then used as it is).
     """
     described = rec._json("sensors", [])
     codecs: dict[int, tuple[str, StreamCodec]] = {}
+    sync_names: dict[int, str] = {}
+    db = Codec()
     for d in described if isinstance(described, list) else []:
         try:
             codec = StreamCodec.for_node(int(d["node"]), bool(d.get("gyro", False)))
+            sync_names[db.frame_id(f"{SENSOR_SYNC_PREFIX}{int(d['node'])}")] = str(d["name"])
         except (KeyError, TypeError, ValueError, DriverError):
             continue
         codecs[codec.frame_id] = (str(d["name"]), codec)
     if not codecs:
-        return {}
+        return ClockMaps({}, {})
+    for frame, device in DRIVE_SYNC_FRAMES.items():
+        sync_names[db.frame_id(frame)] = device
     stamps: dict[int, list[float]] = {k: [] for k in codecs}
     payloads: dict[int, list[bytes]] = {k: [] for k in codecs}
+    sync_frames: list[can.Message] = []
     for msg in rec.raw_frames():
         fid = int(msg.arbitration_id)
         if fid in stamps:
             stamps[fid].append(float(msg.timestamp))
             payloads[fid].append(bytes(msg.data))
+        elif fid in sync_names:
+            sync_frames.append(msg)
     out: dict[str, tuple[float, float]] = {}
     frames: dict[str, tuple[FloatArray, FloatArray]] = {}
     for fid, (name, codec) in codecs.items():
@@ -138,7 +181,32 @@ def node_clock_maps(rec: Recording) -> dict[str, tuple[float, float]]:
             line = (float(a), float(b))
         out[name] = line
         frames[name] = (t_node, t_bench)
-    return relative_clock_maps(out, frames)
+    sensors = relative_clock_maps(out, frames)
+    replies = sync_replies(sync_frames, sync_names)
+    answering = [n for n in frames if n in replies]
+    if not answering:
+        return ClockMaps(sensors, {})
+    ref = max(answering, key=lambda n: frames[n][0].size)
+    a_r, b_r = out[ref]
+    sensors[ref] = out[ref]
+    synced = [ref]
+    drives: dict[str, tuple[float, float]] = {}
+    for name, rep in replies.items():
+        if name == ref:
+            continue
+        rel = clock_relation(rep, replies[ref])
+        if rel is None:
+            continue
+        c, e = rel
+        line = (a_r + b_r * c, b_r * e)
+        if name in out:
+            sensors[name] = line
+        elif name in DRIVE_SYNC_FRAMES.values():
+            drives[name] = line
+        else:
+            continue
+        synced.append(name)
+    return ClockMaps(sensors, drives, tuple(synced))
 
 
 #: Window over which the transport's least delay is taken as constant, for :func:`relative_clock_maps` (s).
@@ -216,7 +284,8 @@ def run_inputs(path: str | Path, align_clocks: bool = True) -> RunInputs:
     """
     rec = _recording(path)
     src = str(path)
-    clocks = node_clock_maps(rec) if align_clocks else {}
+    maps = clock_maps(rec) if align_clocks else ClockMaps({}, {})
+    clocks = maps.sensors
     samples: list[SensorSamples] = []
     for name, s in rec.sensors.items():
         if s.platform not in ("base", "payload"):
@@ -244,7 +313,7 @@ def run_inputs(path: str | Path, align_clocks: bool = True) -> RunInputs:
         band = (float(exc["from_hz"]), float(exc["to_hz"]))
     drive = None
     if kind in ("sweep", "stepped"):
-        drive = _drive_phase(rec, axis, samples, src)
+        drive = _drive_phase(rec, axis, samples, src, maps.drives)
     spec = _spec_from_text(rec.metadata["isolator"], src) if rec.metadata.get("isolator") else None
     truth = rec._json("sim", {})
     return RunInputs(src, samples, axis, kind, drive, spec, band, truth if isinstance(truth, dict) else {},
@@ -279,7 +348,8 @@ def lower_envelope_line(clock_s: FloatArray, arrival_s: FloatArray) -> tuple[flo
 DEVICE_CLOCK_WRAP_S = 2.0**32 * 1e-6
 
 
-def device_clock_times(time_s: FloatArray, device_time_s: FloatArray) -> FloatArray:
+def device_clock_times(time_s: FloatArray, device_time_s: FloatArray,
+                       line: tuple[float, float] | None = None) -> FloatArray:
     """Bench times of a drive's status frames, from the clock the drive stamped them with.
 
     The recorded time of a frame is when it reached the host: a bus delays it little, a bridge between
@@ -294,6 +364,9 @@ def device_clock_times(time_s: FloatArray, device_time_s: FloatArray) -> FloatAr
     ----------
     time_s, device_time_s : (n,) arrays
         Recorded (bench) time and device clock of each status frame (s).
+    line : (a, b), optional
+        Bench time = a + b · device clock, known from elsewhere (the drive's host-heartbeat answers,
+        :func:`clock_maps`); used instead of the envelope of these frames.
     """
     t = np.asarray(time_s, float)
     dev = np.asarray(device_time_s, float)
@@ -303,7 +376,8 @@ def device_clock_times(time_s: FloatArray, device_time_s: FloatArray) -> FloatAr
     d = np.unwrap(dev[ok], period=DEVICE_CLOCK_WRAP_S)
     if not np.all(np.diff(d) > 0):
         return t
-    line = lower_envelope_line(d, t[ok])
+    if line is None:
+        line = lower_envelope_line(d, t[ok])
     if line is None:
         return t
     a, b = line
@@ -312,7 +386,8 @@ def device_clock_times(time_s: FloatArray, device_time_s: FloatArray) -> FloatAr
     return out
 
 
-def _drive_phase(rec: Recording, axis: str, samples: Sequence[SensorSamples], src: str) -> DrivePhase:
+def _drive_phase(rec: Recording, axis: str, samples: Sequence[SensorSamples], src: str,
+                 drive_clocks: dict[str, tuple[float, float]] | None = None) -> DrivePhase:
     preferred = ["shaker", "stage"] if axis.startswith("T") else ["stage", "shaker"]
     for dev in preferred + [d for d in rec.devices if d not in DRIVE_DEVICES]:
         if dev not in rec.devices:
@@ -326,7 +401,8 @@ def _drive_phase(rec: Recording, axis: str, samples: Sequence[SensorSamples], sr
             sel = np.ones(st["time_s"].size, dtype=bool)
         times = st["time_s"]
         if "device_time_s" in st and st["device_time_s"].dtype != object:
-            times = device_clock_times(times, st["device_time_s"])
+            line = (drive_clocks or {}).get(dev)
+            times = device_clock_times(times, st["device_time_s"], line)
         t, f = times[sel], st["frequency_hz"][sel]
         good = np.isfinite(t) & np.isfinite(f)
         if np.count_nonzero(good) >= 2:

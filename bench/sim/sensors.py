@@ -257,6 +257,10 @@ class SimulatedSensor:
         k = np.asarray(counter, dtype=float)
         return (self.spec.start_offset_s + k / self.spec.sample_rate_hz) / self._scale
 
+    def node_clock_at(self, t: float) -> float:
+        """The node clock's reading (s) at bench time ``t``: ``offset + t · (1 + ppm·10⁻⁶)``."""
+        return self.spec.start_offset_s + float(t) * self._scale
+
     def node_time_of(self, counter: ArrayLike) -> FloatArray:
         """Node-clock stamp (s) of samples ``counter``."""
         return self.spec.start_offset_s + np.asarray(counter, dtype=float) / self.spec.sample_rate_hz

@@ -26,6 +26,7 @@ from bench.sim.devices.sender import BusSender, FrameSender, SenderBus
 from bench.sim.devices.sensor_node import NodeFrames, SimSensorNode, encode_stream_frames
 from bench.sim.plant import IsolatorPlant
 from bench.sim.sensors import base_platform_motion
+from drivers.can.errors import ProtocolError
 from drivers.can.protocol import Codec
 from ident.errors import InputError
 from ident.model.formulation import system_matrices
@@ -188,11 +189,19 @@ class SimulatedBench:
                     th = min(t_next, max(t, self.receipt_time(m, t_next)))
                     for drive in self.drives:
                         drive.watch_host(t, th)
+                counter = self._host_heartbeat_counter(m)
                 for d in self.devices.values():
-                    d.on_host_heartbeat(th)
+                    d.on_host_heartbeat(th, counter)
                 continue
             for d in self._routes.get(m.arbitration_id, ()):
                 d.on_command(m, t)
+
+    def _host_heartbeat_counter(self, m: can.Message) -> int | None:
+        """The ``Counter`` of a ``HOST_HEARTBEAT`` frame (None when it cannot be read)."""
+        try:
+            return int(self.codec.decode(m).signals["Counter"])
+        except (ProtocolError, KeyError, TypeError, ValueError):
+            return None
 
     def advance_to(self, t: float) -> None:
         """Simulate up to bench time ``t`` (s): answer commands, move the plant, send every frame due."""

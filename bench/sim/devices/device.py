@@ -23,6 +23,8 @@ if TYPE_CHECKING:
 
 #: Reaction time of a simulated device to a command (s).
 COMMAND_LATENCY_S = 2e-4
+#: A device answers every host heartbeat whose ``Counter`` is a multiple of this with its ``*_SYNC`` frame.
+SYNC_EVERY = 5
 
 
 class Reply(NamedTuple):
@@ -51,6 +53,8 @@ class SimDevice:
     heartbeat_frame = ""
     status_frame = ""
     alarm_frame = ""
+    #: Frame answering host heartbeats with the device clock at their receipt ("" = none).
+    sync_frame = ""
     #: Command name → handler (an unbound method of the class).
     handlers: ClassVar[Mapping[str, CommandHandler]] = {}
 
@@ -115,8 +119,21 @@ class SimDevice:
         """``PING``: nothing to do but answer, with the protocol version as ``Detail``."""
         return Reply("NONE", self.codec.protocol_version)
 
-    def on_host_heartbeat(self, t: float) -> None:
+    def on_host_heartbeat(self, t: float, counter: int | None = None) -> None:
+        """A ``HOST_HEARTBEAT`` (its ``Counter``) reached the device at bench time ``t``.
+
+        For every :data:`SYNC_EVERY`-th counter the device answers with its :attr:`sync_frame`: its own
+        clock when the heartbeat came in.  One broadcast reaches every device on a bus at the same
+        instant (within microseconds), so these answers tie the devices' clocks to each other whatever
+        delays the frames meet on their way to the host (a bridge between processes, a busy host).
+        """
         self.host_heartbeat_s = t
+        if counter is not None and self.sync_frame and counter % SYNC_EVERY == 0:
+            self.send(t + COMMAND_LATENCY_S, self.sync_frame, {"HostCounter": counter, "Timestamp": self.clock_us(t)})
+
+    def clock_us(self, t: float) -> int:
+        """The device's own clock at bench time ``t`` (µs, 32 bits): the clock that stamps its status frames."""
+        return int(round(t * 1e6)) & 0xFFFFFFFF
 
     # ------------------------------------------------------------------ periodic
     def heartbeat_state(self, t: float) -> str:

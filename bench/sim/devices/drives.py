@@ -357,6 +357,7 @@ class SimShaker(SimDrive):
 
     command_frame, ack_frame = "SHAKER_CMD", "SHAKER_ACK"
     heartbeat_frame, status_frame, alarm_frame = "SHAKER_HEARTBEAT", "SHAKER_STATUS", "SHAKER_ALARM"
+    sync_frame = "SHAKER_SYNC"
     units = ("G", "MM")
     freq_range_hz = (0.1, 3000.0)
     max_amplitude: ClassVar[dict[str, float]] = {"G": 50.0, "MM": 50.0}
@@ -427,6 +428,7 @@ class SimStage(SimDrive):
 
     command_frame, ack_frame = "STAGE_CMD", "STAGE_ACK"
     heartbeat_frame, status_frame, alarm_frame = "STAGE_HEARTBEAT", "STAGE_STATUS", "STAGE_ALARM"
+    sync_frame = "STAGE_SYNC"
     units = ("DEG",)
     freq_range_hz = (0.01, 50.0)
     max_amplitude: ClassVar[dict[str, float]] = {"DEG": 15.0}

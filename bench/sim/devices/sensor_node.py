@@ -81,6 +81,7 @@ class SimSensorNode(SimDevice):
         n = cfg.node
         self.ack_frame, self.heartbeat_frame = f"SENSOR_ACK_{n}", f"SENSOR_HEARTBEAT_{n}"
         self.status_frame, self.alarm_frame = f"SENSOR_STATUS_{n}", f"SENSOR_ALARM_{n}"
+        self.sync_frame = f"SENSOR_SYNC_{n}"
         self.stream = StreamCodec.for_node(n, cfg.gyro, bench.codec.db)
         self.spf = self.stream.samples_per_frame
         self.fs = cfg.sample_rate_hz
@@ -112,6 +113,10 @@ class SimSensorNode(SimDevice):
         self._next_status = 0.0
         self._last_sat_alarm = -math.inf
         self.status_period_s = 1.0
+
+    def clock_us(self, t: float) -> int:
+        """The node's clock at bench time ``t`` (µs, 32 bits): the clock that stamps its samples."""
+        return int(round(self.sensor.node_clock_at(t) * 1e6)) & 0xFFFFFFFF
 
     def wants_heartbeat(self, t: float) -> bool:
         return not self.streaming  # a streaming node's frames are its heartbeat
@@ -226,8 +231,7 @@ class SimSensorNode(SimDevice):
         while self._next_status <= t1 + 1e-12:
             tk = self._next_status
             self._next_status += self.status_period_s
-            self.send(tk, self.status_frame, {"Timestamp": int(round(float(self.sensor.node_time_of(0) + tk)
-                                                                     * 1e6)) & 0xFFFFFFFF,
+            self.send(tk, self.status_frame, {"Timestamp": self.clock_us(tk),
                                               "State": "STREAMING" if self.streaming else "IDLE",
                                               "Flags": self.flags_latched, "Temperature": 25,
                                               "SampleRate": self.fs, "FramesSent": self.frames_sent & 0xFFFFFFFF})

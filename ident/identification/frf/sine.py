@@ -23,6 +23,30 @@ from ident.kinematics import PlatformKinematics
 from ident.linalg import ComplexArray, FloatArray
 
 
+def sweep_departure(drive: DrivePhase, rtol: float = 1e-6) -> float | None:
+    """Bench time (s) at which a sweep leaves the start frequency its drive held (ramp-up, settling).
+
+    The first running status gives the held frequency f₀; the sweep leaves it between the last status
+    at f₀ and the next one, at the time the next two statuses' straight line reaches f₀.  None when the
+    trace holds no such stretch (it sweeps from its first running status, or never leaves f₀).
+    """
+    t, f = drive.time_s, drive.frequency_hz
+    running = np.flatnonzero(f > 1e-3)
+    if running.size < 4:
+        return None
+    i0 = int(running[0])
+    f0 = float(f[i0])
+    moved = np.flatnonzero(np.abs(f[i0:] - f0) > rtol * f0)
+    if moved.size == 0 or moved[0] < 2:     # no held stretch of at least two statuses at f₀
+        return None
+    j = i0 + int(moved[0])
+    if j + 1 >= f.size or not f[j + 1] != f[j] or not t[j + 1] > t[j]:
+        return None
+    slope = (f[j + 1] - f[j]) / (t[j + 1] - t[j])
+    t_dep = float(t[j] - (f[j] - f0) / slope)
+    return min(max(t_dep, float(t[j - 1])), float(t[j]))
+
+
 def sweep_blocks(drive: DrivePhase, bandwidth_hz: float = 1.0, min_cycles: float = 4.0,
                  min_hz: float = 0.0, t_range: tuple[float, float] | None = None,
                  overlap: float = 0.5) -> list[tuple[float, float]]:
@@ -30,13 +54,19 @@ def sweep_blocks(drive: DrivePhase, bandwidth_hz: float = 1.0, min_cycles: float
 
     Each block lasts max(1/bandwidth_hz, min_cycles/f) seconds at the frequency f where it starts,
     and consecutive blocks overlap by the fraction ``overlap``; blocks where the drive is below
-    ``min_hz`` (ramps, idle) are skipped.
+    ``min_hz`` (ramps, idle) are skipped.  Without ``t_range`` the blocks start where the sweep leaves
+    the start frequency its drive held (:func:`sweep_departure`), so that runs of one sweep law have
+    their blocks at the same frequencies wherever their status frames fell; a trace without such a
+    hold starts at its first status.
     """
     if not 0 <= overlap < 1:
         raise InputError("tracking filter: overlap must lie in [0, 1)")
     if bandwidth_hz <= 0 or min_cycles <= 0:
         raise InputError("tracking filter: bandwidth_hz and min_cycles must be positive")
-    t_lo, t_hi = t_range or (float(drive.time_s[0]), float(drive.time_s[-1]))
+    if t_range is None:
+        departure = sweep_departure(drive)
+        t_range = (float(drive.time_s[0]) if departure is None else departure, float(drive.time_s[-1]))
+    t_lo, t_hi = t_range
     blocks = []
     t = t_lo
     threshold = max(min_hz, 1e-3)
@@ -339,6 +369,12 @@ def transmissibility_from_runs(runs: Sequence[SineRunEstimate], frequencies_hz: 
     else:
         grid = np.asarray(frequencies_hz, float)
         grid = grid[(grid >= lo) & (grid <= hi)]
+    edge_rtol = (0.0, 0.0)
+    if (frequencies_hz is None and not same and schedule is not None and grid.size >= 2
+            and all(r.method in ("swept-sine", "stepped-sine") for r in runs)):
+        # one block schedule: each run's edge block is the schedule's edge line (its drive trace puts it a
+        # little off, within half a spacing); FFT lines of records of different lengths are not blocks
+        edge_rtol = (0.5 * (1 - grid[0] / grid[1]), 0.5 * (grid[-1] / grid[-2] - 1))
     runs_sorted = sorted(runs, key=lambda r: DOF_NAMES.index(r.axis))
     q = np.empty((grid.size, 6, len(runs)), complex)
     p = np.empty((grid.size, 6, len(runs)), complex)
@@ -350,7 +386,7 @@ def transmissibility_from_runs(runs: Sequence[SineRunEstimate], frequencies_hz: 
         f_ok = r.frequencies_hz[ok]
         q[:, :, j] = _interp_complex(grid, f_ok, r.payload[ok] / ref)
         p[:, :, j] = _interp_complex(grid, f_ok, r.base[ok] / ref)
-        known[:, j] = _bridged(grid, r.frequencies_hz, r.lost_mask)
+        known[:, j] = _bridged(grid, r.frequencies_hz, r.lost_mask, edge_rtol)
     method = runs_sorted[0].method
     if len(runs) == 6:
         line_ok = np.asarray(np.all(known, axis=1), bool)  # H = Q P⁻¹ mixes every run at each line
@@ -391,14 +427,19 @@ def _shared_schedule(runs: Sequence[SineRunEstimate]) -> FloatArray | None:
     return best.frequencies_hz
 
 
-def _bridged(grid: FloatArray, freqs: FloatArray, lost: np.ndarray) -> np.ndarray:
-    """(n_grid,) bool: grid lines that a run's estimated lines bracket with no lost block between them."""
+def _bridged(grid: FloatArray, freqs: FloatArray, lost: np.ndarray,
+             edge_rtol: tuple[float, float] = (0.0, 0.0)) -> np.ndarray:
+    """(n_grid,) bool: grid lines that a run's estimated lines bracket with no lost block between them.
+
+    ``edge_rtol`` (below, above): a grid line this far (relative) outside the run's first or last line
+    still counts — on one block schedule, the run's own edge line (its value is taken as it is).
+    """
     ok_f = np.sort(freqs[~lost])
     lost_f = np.sort(freqs[lost])
     if ok_f.size == 0:
         return np.zeros(grid.size, bool)
     tol = 1e-9 * grid  # the runs' lines agree to rounding
-    inside = (grid >= ok_f[0] - tol) & (grid <= ok_f[-1] + tol)
+    inside = (grid >= ok_f[0] * (1 - edge_rtol[0]) - tol) & (grid <= ok_f[-1] * (1 + edge_rtol[1]) + tol)
     hi = np.clip(np.searchsorted(ok_f, grid - tol, side="left"), 0, ok_f.size - 1)
     lo = np.clip(hi - 1, 0, ok_f.size - 1)
     exact = np.abs(ok_f[hi] - grid) <= tol
