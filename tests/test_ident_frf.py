@@ -14,7 +14,7 @@ from simulated_signals import (
 )
 
 from ident.errors import InputError
-from ident.identification.frf.sine import sine_run, transmissibility_from_runs
+from ident.identification.frf.sine import sine_run, sweep_blocks, sweep_departure, transmissibility_from_runs
 from ident.identification.frf.types import DrivePhase
 from ident.identification.frf.welch import CrossSpectra, random_frf
 from ident.identification.signals import uniform_chunks
@@ -161,3 +161,36 @@ def test_tracking_block_with_a_hole_is_reestimated_at_its_samples_frequency(plan
     reference = error(intact.column().matrix[moved, 2, 0], intact.frequencies_hz[moved])
     assert at_samples.max() < reference.max() + 0.01, (at_samples, reference)
     assert at_nominal.max() > 2 * at_samples.max(), (at_nominal, at_samples)
+
+
+def _held_log_sweep(status_phase_s: float, hold_s: float, start_s: float) -> tuple[DrivePhase, float]:
+    """A drive trace at 50 Hz status: idle, held at 3 Hz for ``hold_s`` (ramp-up, settling), then a log sweep
+    at 20 oct/min to 25 Hz; status frames fall ``status_phase_s`` after whole 20 ms.  Returns the trace and
+    the true departure time."""
+    rate = 20.0 / 60.0                                    # octaves per second
+    t_dep = start_s + hold_s
+    t_end = t_dep + np.log2(25.0 / 3.0) / rate
+    t = np.arange(0.0, t_end + 1.0, 0.02) + status_phase_s
+    f = np.where(t < start_s, 0.0, np.where(t < t_dep, 3.0, np.minimum(3.0 * 2.0 ** (rate * (t - t_dep)), 25.0)))
+    return DrivePhase(t, f), t_dep
+
+
+def test_sweep_blocks_of_one_sweep_law_fall_on_the_same_lines_wherever_the_status_frames_fall() -> None:
+    """Two runs of one sweep: statuses 13 ms out of phase, the drive held 0.46 s in one and 0.38 s in the
+    other (as measured across the bridge), starting 1 s apart: same number of blocks, same frequencies."""
+    a, dep_a = _held_log_sweep(0.0, 0.38, 0.2)
+    b, dep_b = _held_log_sweep(0.013, 0.46, 1.2)
+    assert sweep_departure(a) == pytest.approx(dep_a, abs=1e-9)
+    assert sweep_departure(b) == pytest.approx(dep_b, abs=1e-9)
+    blocks = []
+    for drive in (a, b):
+        bl = sweep_blocks(drive)
+        blocks.append(np.array([np.mean(drive.frequency(np.linspace(t0, t1, 201))) for t0, t1 in bl]))
+    inside = [f[(f > 3.3) & (f < 22.5)] for f in blocks]
+    assert inside[0].size == inside[1].size >= 14
+    # the same lines: to 1e-5 (the first block's mean reads the trace's straight line across the corner
+    # where the hold ends, which differs with the statuses' phase), where one schedule needs half a spacing
+    np.testing.assert_allclose(inside[1], inside[0], rtol=2e-5)
+    # a trace that sweeps from its first status holds nothing: the blocks start at that status
+    t = np.arange(0, 10, 0.02)
+    assert sweep_departure(DrivePhase(t, 3.0 * 2.0 ** (t / 3.0))) is None

@@ -59,6 +59,17 @@ def test_bad_procedure_names_the_field(tmp_path: Path, old: str, new: str, field
     assert field.split(".")[-1] in str(info.value) and str(path) in str(info.value)
 
 
+def test_analysis_table_chooses_the_sweep_method(tmp_path: Path) -> None:
+    assert load_procedure(PROCEDURES / "paper_acceptance.toml").sweep_method == "tracking"
+    assert load_procedure(PROCEDURES / "rehearsal.toml").sweep_method == "fft"
+    for table, field in (('[analysis]\nsweep_method = "wavelet"\n', "sweep_method"),
+                         ('[analysis]\nmethod = "fft"\n', "method")):
+        path = _variant(tmp_path, "[acceptance]", table + "\n[acceptance]")
+        with pytest.raises(InputError) as info:
+            load_procedure(path)
+        assert field in str(info.value) and str(path) in str(info.value), info.value
+
+
 def test_repeats_expand_runs(tmp_path: Path) -> None:
     if not (PROCEDURES / "benches" / "sim.toml").exists():
         pytest.skip("bench file not yet present")

@@ -27,7 +27,8 @@ def sweep_departure(drive: DrivePhase, rtol: float = 1e-6) -> float | None:
     """Bench time (s) at which a sweep leaves the start frequency its drive held (ramp-up, settling).
 
     The first running status gives the held frequency f₀; the sweep leaves it between the last status
-    at f₀ and the next one, at the time the next two statuses' straight line reaches f₀.  None when the
+    at f₀ and the next one, at the time the line through the next two statuses reaches f₀ (in log f
+    for a log sweep, in f for a linear one: whichever the next three statuses follow more closely).  None when the
     trace holds no such stretch (it sweeps from its first running status, or never leaves f₀).
     """
     t, f = drive.time_s, drive.frequency_hz
@@ -40,10 +41,18 @@ def sweep_departure(drive: DrivePhase, rtol: float = 1e-6) -> float | None:
     if moved.size == 0 or moved[0] < 2:     # no held stretch of at least two statuses at f₀
         return None
     j = i0 + int(moved[0])
-    if j + 1 >= f.size or not f[j + 1] != f[j] or not t[j + 1] > t[j]:
+    if j + 2 >= f.size or not np.all(np.diff(t[j:j + 3]) > 0) or np.any(f[j:j + 3] <= 0):
         return None
-    slope = (f[j + 1] - f[j]) / (t[j + 1] - t[j])
-    t_dep = float(t[j] - (f[j] - f0) / slope)
+    # log sweeps move by a constant ratio per unit time, linear ones by a constant step: extend the
+    # next statuses' line in whichever of f and log f they lie straighter
+    tt = t[j:j + 3]
+    candidates = []
+    for y, y0 in ((f[j:j + 3], f0), (np.log(f[j:j + 3]), np.log(f0))):
+        s1, s2 = (y[1] - y[0]) / (tt[1] - tt[0]), (y[2] - y[1]) / (tt[2] - tt[1])
+        if s1 == 0 or s2 == 0:
+            return None
+        candidates.append((abs(s2 / s1 - 1), float(tt[0] - (y[0] - y0) / s1)))
+    t_dep = min(candidates)[1]
     return min(max(t_dep, float(t[j - 1])), float(t[j]))
 
 
@@ -63,15 +72,18 @@ def sweep_blocks(drive: DrivePhase, bandwidth_hz: float = 1.0, min_cycles: float
         raise InputError("tracking filter: overlap must lie in [0, 1)")
     if bandwidth_hz <= 0 or min_cycles <= 0:
         raise InputError("tracking filter: bandwidth_hz and min_cycles must be positive")
-    if t_range is None:
+    held_hz = None   # the first block's frequency where it starts: the held one (the trace's straight
+    if t_range is None:  # line from the last held status to the first swept one cuts the corner)
         departure = sweep_departure(drive)
+        if departure is not None:
+            held_hz = float(drive.frequency_hz[np.flatnonzero(drive.frequency_hz > 1e-3)[0]])
         t_range = (float(drive.time_s[0]) if departure is None else departure, float(drive.time_s[-1]))
     t_lo, t_hi = t_range
     blocks = []
     t = t_lo
     threshold = max(min_hz, 1e-3)
     while t < t_hi:
-        f = float(drive.frequency(np.array([t]))[0])
+        f = float(drive.frequency(np.array([t]))[0]) if held_hz is None or t > t_lo else held_hz
         if f < threshold:  # idle or ramping from rest: skip to where the drive runs
             ahead = np.flatnonzero((drive.time_s > t) & (drive.frequency_hz >= threshold))
             if ahead.size == 0:
