@@ -101,8 +101,9 @@ def _log_time(stream: ImuStream, offset: float) -> np.ndarray:
     return stream.time_s + offset
 
 
-def analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool = True) -> FlightAnalysis:
-    """Diagnose a read log (see :func:`replay_file`).
+def analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool = True, threads: int = 1) -> FlightAnalysis:
+    """Diagnose a read log (see :func:`replay_file`); ``threads`` compute a long flight's evidence pieces
+    (:func:`ident.health.diagnosis.diagnose`).
 
     The data-quality verdict (:mod:`procedures.flight_quality`) comes first: when it says the data are
     insufficient the diagnosis is not run and the finding says why.  BLAS runs on one thread: every product
@@ -112,10 +113,10 @@ def analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool = Tru
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):
-        return _analyse_log(log, flight, with_tracks)
+        return _analyse_log(log, flight, with_tracks, threads)
 
 
-def _analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool) -> FlightAnalysis:
+def _analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool, threads: int) -> FlightAnalysis:
     quality = log_quality(log, ROLES, flight.expected_rate_hz)
 
     def undecided(finding: str, **kw: Any) -> FlightAnalysis:
@@ -150,7 +151,7 @@ def _analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool) -> 
     except InputError as exc:  # e.g. a rate too low for the band: nothing can be decided
         return undecided(f"{NO_STREAM} usable ({exc})", aligned=aligned)
     bank = bank_for(flight, aligned.rate_hz)
-    result = diagnose(motion, flight.spec.isolator, flight.health, bank)
+    result = diagnose(motion, flight.spec.isolator, flight.health, bank, threads=threads)
     tracks = None
     if with_tracks:
         ts = flight.tracks
@@ -172,8 +173,10 @@ def _analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool) -> 
                           result=result, tracks=tracks, quality=quality)
 
 
-def replay_file(path: str | Path, flight: FlightConfig | None = None, with_tracks: bool = True) -> FlightAnalysis:
-    """Read a .tlog, PX4 ULog or ArduPilot DataFlash log (told apart by content) as far as it goes; diagnose it.
+def replay_file(path: str | Path, flight: FlightConfig | None = None, with_tracks: bool = True,
+                threads: int = 1) -> FlightAnalysis:
+    """Read a .tlog, PX4 ULog or ArduPilot DataFlash log (told apart by content) as far as it goes; diagnose it
+    (``threads``: see :func:`analyse_log`).
 
     Logs without both IMU streams give the counts and a plain "no base/payload IMU stream" finding that
     names where the missing stream was looked for (tlog message and ids, or onboard topic and instance);
@@ -186,13 +189,21 @@ def replay_file(path: str | Path, flight: FlightConfig | None = None, with_track
         content): one line naming it.
     """
     fl = flight or load_flight()
-    return analyse_log(read_flight_log(path, fl.selection, fl.onboard)[1], fl, with_tracks)
+    return analyse_log(read_flight_log(path, fl.selection, fl.onboard)[1], fl, with_tracks, threads)
 
 
-def _replay_job(path: str, flight_path: str | None, report_dir: str | None) -> dict[str, Any]:
+def evidence_threads() -> int:
+    """Threads for one replay in a process of its own: the cores this process may use, at most 2."""
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return max(1, min(2, cores))
+
+
+def _replay_job(path: str, flight_path: str | None, report_dir: str | None, threads: int = 1) -> dict[str, Any]:
     """One fleet job (runs in a worker process or on a dask worker): JSON summary, report written there."""
     flight = _flight_cached(flight_path)
-    analysis = replay_file(path, flight, with_tracks=report_dir is not None)
+    analysis = replay_file(path, flight, with_tracks=report_dir is not None, threads=threads)
     if report_dir is not None:
         from procedures.health_report import write_flight_report
 
@@ -217,7 +228,9 @@ def replay_many(paths: Sequence[str | Path], flight_path: str | Path | None = No
     ``"local"`` for a :class:`dask.distributed.LocalCluster` of ``workers`` single-threaded worker processes
     started for the call and closed after it.  Each job reads one log and returns only its JSON summary
     (a few kB), so the memory of the caller does not grow with the flights' data; a worker holds one
-    flight at a time.  ``progress(done, total)`` is called as each flight finishes (in finishing order).
+    flight at a time.  In this process, each flight's evidence pieces run on up to two threads
+    (:func:`evidence_threads`); a worker process or a dask worker uses one.  ``progress(done, total)`` is
+    called as each flight finishes (in finishing order).
 
     Returns the JSON summaries in the order of ``paths``.
     """
@@ -239,8 +252,9 @@ def replay_many(paths: Sequence[str | Path], flight_path: str | Path | None = No
                 if progress:
                     progress(done, total)
         return [o for o in out if o is not None]
+    threads = evidence_threads()  # one flight at a time here: its evidence pieces on the cores
     for i, p in enumerate(items):
-        out[i] = _replay_job(p, fp, rd)
+        out[i] = _replay_job(p, fp, rd, threads)
         if progress:
             progress(i + 1, total)
     return [o for o in out if o is not None]

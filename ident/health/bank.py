@@ -209,8 +209,9 @@ def innovations(filt: SteadyFilter, u: FloatArray, y: FloatArray) -> FloatArray:
     return y - (filt.h @ xs).T
 
 
-def _loglik_from_squares(r2: FloatArray, log_det_s: float, dof: float | None) -> FloatArray:
-    """Log-likelihood from squared whitened innovations r² (Gaussian, or Student t with ``dof``)."""
+def _loglik_from_squares(r2: FloatArray, log_det_s: float | FloatArray, dof: float | None) -> FloatArray:
+    """Log-likelihood from squared whitened innovations r² (Gaussian, or Student t with ``dof``);
+    ``log_det_s`` broadcasts against ``r2``."""
     m = 6
     if dof is None:
         return -0.5 * (r2 + log_det_s + m * np.log(2 * np.pi))
@@ -314,7 +315,7 @@ def fast_log_likelihoods(filt: SteadyFilter, u: FloatArray, y: FloatArray,
     return _loglik_from_squares(np.einsum("ij,ij->j", white, white), filt.log_det_s, dof)
 
 
-LOGLIK_BLOCK = 32768  # samples per block of bank_log_likelihoods (bounded memory, few lfilter calls)
+LOGLIK_BLOCK = 4096  # samples per block of bank_evidence: a block's arrays stay in cache (the fastest of 2048–32768)
 
 
 def bank_log_likelihoods(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: FloatArray, y: FloatArray,
@@ -323,14 +324,60 @@ def bank_log_likelihoods(filters: tuple[SteadyFilter, ...] | list[SteadyFilter],
     return bank_evidence(filters, u, y, dof, block, separation=False)[0]
 
 
+@dataclass(frozen=True)
+class StackedForms:
+    """The real modal forms of a bank's filters stacked into arrays, for :func:`bank_evidence`.
+
+    Every filter's predictor has as many modal rows r as states (a complex pair two, a real mode one), so the
+    forms stack along a leading hypothesis axis.
+
+    Attributes
+    ----------
+    drive : (h·r, 18) array
+        Every filter's :attr:`RealModalForm.drive`, one above the next (filter j's rows j·r … j·r + r − 1).
+    groups : tuple of (row, rows, denominator)
+        Every mode's first row in ``drive``, its number of rows and its recursion's denominator.
+    out_map : (h, 12, r) array
+        Per filter, :attr:`RealModalForm.out_now` (rows 0–5) above :attr:`RealModalForm.out_prev` (rows 6–11).
+    linv : (h·6, 6) array
+        Every filter's :attr:`RealModalForm.linv`, one above the next.
+    to_ref : (h, 6, 6) array
+        L₀⁻¹ L_j per filter (the identity for filter 0).
+    log_det_s : (h,) array
+    """
+
+    drive: FloatArray
+    groups: tuple[tuple[int, int, FloatArray], ...]
+    out_map: FloatArray
+    linv: FloatArray
+    to_ref: FloatArray
+    log_det_s: FloatArray
+
+
+def stacked_forms(filters: tuple[SteadyFilter, ...] | list[SteadyFilter]) -> StackedForms:
+    """:func:`real_modal_form` of every filter, stacked (see :class:`StackedForms`)."""
+    forms = [real_modal_form(f) for f in filters]
+    r = forms[0].drive.shape[0]
+    if any(fm.drive.shape[0] != r for fm in forms):
+        raise ValueError("bank_evidence: every filter must have the same number of states")
+    groups = tuple((j * r + row, rows, den) for j, fm in enumerate(forms) for row, rows, den in fm.groups)
+    return StackedForms(drive=np.vstack([fm.drive for fm in forms]), groups=groups,
+                        out_map=np.stack([np.vstack([fm.out_now, fm.out_prev]) for fm in forms]),
+                        linv=np.vstack([fm.linv for fm in forms]),
+                        to_ref=np.stack([forms[0].linv @ f.s_chol for f in filters]),
+                        log_det_s=np.array([f.log_det_s for f in filters]))
+
+
 def bank_evidence(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: FloatArray, y: FloatArray,
                   dof: float | None = None, block: int = LOGLIK_BLOCK,
-                  separation: bool = True) -> tuple[FloatArray, FloatArray]:
+                  separation: bool = True, stacked: StackedForms | None = None) -> tuple[FloatArray, FloatArray]:
     """Log-likelihoods of every filter and each one's prediction separation from the first (intact) one.
 
     The same recursions as :func:`fast_log_likelihoods`, run block by block (each mode's state carried
     across blocks by ``lfilter``'s ``zi``), every filter on one block before the next, so that the
-    memory stays bounded (a block's regressors and intermediate arrays, not the whole record's).
+    memory stays bounded (a block's regressors and intermediate arrays, not the whole record's).  All
+    filters' drives come from one matrix product and their outputs from one stacked product per block
+    (:class:`StackedForms`).
 
     Parameters
     ----------
@@ -344,6 +391,8 @@ def bank_evidence(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: Flo
         Samples per block.
     separation
         Also compute the separation (else it is returned as zeros).
+    stacked
+        :func:`stacked_forms` of ``filters``, if already built.
 
     Returns
     -------
@@ -355,49 +404,44 @@ def bank_evidence(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: Flo
         With e_j = L_j w_j (w_j filter j's whitened innovation), L₀⁻¹ (e₀ − e_j) = w₀ − L₀⁻¹ L_j w_j.
     """
     n = u.shape[0]
-    out = np.empty((n, len(filters)))
-    sep = np.zeros((n, len(filters)))
+    h = len(filters)
+    out = np.empty((n, h))
+    sep = np.zeros((n, h))
     if n < 2:  # no prediction yet: every innovation is y itself, every separation 0
         for j, f in enumerate(filters):
             out[:, j] = log_likelihoods(f, y, dof)
         return out, sep
-    forms = [real_modal_form(f) for f in filters]
-    to_ref = [forms[0].linv @ f.s_chol for f in filters]  # L₀⁻¹ L_j
-    states = [[np.zeros((rows, den.size - 1)) for _, rows, den in fm.groups] for fm in forms]
-    last = [np.zeros(fm.drive.shape[0]) for fm in forms]
+    sf = stacked_forms(filters) if stacked is None else stacked
+    r = sf.out_map.shape[2]
+    states = [np.zeros((rows, den.size - 1)) for _, rows, den in sf.groups]
+    last = np.zeros((h, r, 1))
     yt = np.ascontiguousarray(y.T)
-    r2 = np.empty(n)
     for c0 in range(0, n, block):
         c1 = min(c0 + block, n)  # samples c0 … c1−1; their drive is in regressor columns c0−1 … c1−2
         k0 = max(c0 - 1, 0)
         w = stacked_regressors(u[k0:c1], y[k0:c1])  # columns k0 … c1−2
-        white_ref: FloatArray | None = None
-        for j, (f, fm) in enumerate(zip(filters, forms, strict=True)):
-            v = fm.drive @ w
-            for g, (row, rows, den) in enumerate(fm.groups):
-                if v.shape[1]:  # (scipy's lfilter returns an uninitialised final state for an empty input)
-                    v[row:row + rows], states[j][g] = lfilter([1.0], den, v[row:row + rows], axis=-1,
-                                                              zi=states[j][g])
-            white = fm.linv @ yt[:, c0:c1]
-            # v column i drives sample k0 + 1 + i (out_now) and sample k0 + 2 + i (out_prev)
-            s0 = 1 if c0 == 0 else 0  # sample 0 has no drive
-            white[:, s0:] -= fm.out_now @ v
-            if c0 == 0:
-                white[:, 2:] -= fm.out_prev @ v[:, :-1]
-            else:
-                white[:, 0] -= fm.out_prev @ last[j]
-                white[:, 1:] -= fm.out_prev @ v[:, :-1]
-            if v.shape[1]:
-                last[j] = v[:, -1].copy()
-            np.einsum("ij,ij->j", white, white, out=r2[c0:c1])
-            out[c0:c1, j] = _loglik_from_squares(r2[c0:c1], f.log_det_s, dof)
-            if separation:
-                if j == 0:
-                    white_ref = white
-                else:
-                    assert white_ref is not None
-                    d = white_ref - to_ref[j] @ white
-                    np.einsum("ij,ij->j", d, d, out=sep[c0:c1, j])
+        v = sf.drive @ w  # (h·r, m)
+        if v.shape[1]:  # (scipy's lfilter returns an uninitialised final state for an empty input)
+            for g, (row, rows, den) in enumerate(sf.groups):
+                v[row:row + rows], states[g] = lfilter([1.0], den, v[row:row + rows], axis=-1, zi=states[g])
+        vh = v.reshape(h, r, -1)
+        mapped = np.matmul(sf.out_map, vh)  # (h, 12, m): out_now v (rows 0–5), out_prev v (rows 6–11)
+        white = (sf.linv @ yt[:, c0:c1]).reshape(h, 6, -1)
+        # v column i drives sample k0 + 1 + i (out_now) and sample k0 + 2 + i (out_prev)
+        s0 = 1 if c0 == 0 else 0  # sample 0 has no drive
+        white[:, :, s0:] -= mapped[:, :6]
+        if c0 == 0:
+            white[:, :, 2:] -= mapped[:, 6:, :-1]
+        else:
+            white[:, :, :1] -= np.matmul(sf.out_map[:, 6:], last)
+            white[:, :, 1:] -= mapped[:, 6:, :-1]
+        if vh.shape[2]:
+            last = vh[:, :, -1:].copy()
+        r2 = np.einsum("hij,hij->hj", white, white)
+        out[c0:c1] = _loglik_from_squares(r2, sf.log_det_s[:, None], dof).T
+        if separation and h > 1:
+            d = white[:1] - np.matmul(sf.to_ref[1:], white[1:])
+            sep[c0:c1, 1:] = np.einsum("hij,hij->hj", d, d).T
     return out, sep
 
 

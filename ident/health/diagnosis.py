@@ -14,8 +14,10 @@ from ident.health.bank import (
     Hypothesis,
     NoiseModel,
     SteadyFilter,
+    StackedForms,
     bank_evidence,
     hypothesis_set,
+    stacked_forms,
     steady_filter,
 )
 from ident.health.motion import MotionChannels
@@ -189,6 +191,14 @@ class HypothesisBank:
         self.unstable: tuple[Hypothesis, ...] = tuple(unstable)
         broken = {h.leg: f for h, f in zip(kept, filters, strict=True) if h.state == "leg_broken" and h.leg}
         self.severity = SeverityGrid(isolator, config.formulation, dt, config.noise, filters[0], broken)
+        self._stacked: StackedForms | None = None
+
+    @property
+    def stacked(self) -> StackedForms:
+        """The filters' stacked modal forms (built on first use)."""
+        if self._stacked is None:
+            self._stacked = stacked_forms(self.filters)
+        return self._stacked
 
     def sample_loglik(self, motion: MotionChannels) -> FloatArray:
         """(n, h) log-likelihood of every sample under every hypothesis."""
@@ -199,7 +209,8 @@ class HypothesisBank:
         difference ‖L₀⁻¹ (ŷ_j − ŷ₀)‖² between each filter's one-step prediction and the intact filter's."""
         # small matrices times long sample arrays: BLAS threads cost more than they gain
         with threadpool_limits(limits=1, user_api="blas"):
-            return bank_evidence(self.filters, motion.base_input, motion.payload_output, self.config.robust_dof)
+            return bank_evidence(self.filters, motion.base_input, motion.payload_output, self.config.robust_dof,
+                                 stacked=self.stacked)
 
 
 def evidence_mask(valid: NDArray[np.bool_], rate_hz: float, settle_s: float,
@@ -311,7 +322,7 @@ def leg_severity(bank: HypothesisBank, motion: MotionChannels, mask: NDArray[np.
 
 
 def diagnose(motion: MotionChannels, isolator: Isolator, config: HealthConfig | None = None,
-             bank: HypothesisBank | None = None) -> HealthResult:
+             bank: HypothesisBank | None = None, threads: int = 1) -> HealthResult:
     """Probabilities of every leg hypothesis over a flight, each fault event's and the final severity.
 
     Parameters
@@ -324,6 +335,9 @@ def diagnose(motion: MotionChannels, isolator: Isolator, config: HealthConfig | 
         Diagnosis settings.
     bank
         A prebuilt bank for the same isolator, settings and sample rate (built when omitted).
+    threads
+        Threads that compute the pieces of a long flight's evidence (:data:`CHUNK_S` each) at the same time;
+        the pieces and so the result are the same for any number.
     """
     cfg = config or HealthConfig()
     if motion.time_s.size < 2:
@@ -337,16 +351,30 @@ def diagnose(motion: MotionChannels, isolator: Isolator, config: HealthConfig | 
     n = motion.time_s.size
     chunk = max(int(CHUNK_S * rate) // per_block, 1) * per_block
     lead = int(round(CHUNK_LEAD_S * rate))
-    parts, seps = [], []
-    for s0 in range(0, n, chunk):  # long flights in pieces (bounded memory); each piece's filters start
-        a0 = max(s0 - lead, 0)     # CHUNK_LEAD_S early so that they have settled where its evidence begins
+    _ = bank.stacked  # built once, before any thread uses it
+
+    def piece_blocks(s0: int) -> tuple[FloatArray, FloatArray]:
+        # long flights in pieces (bounded memory); each piece's filters start CHUNK_LEAD_S early so that
+        # they have settled where its evidence begins
+        a0 = max(s0 - lead, 0)
         sl = slice(a0, min(s0 + chunk, n))
         piece = dataclasses.replace(motion, time_s=motion.time_s[sl], base_input=motion.base_input[sl],
                                     payload_output=motion.payload_output[sl],
                                     payload_accel=motion.payload_accel[sl], valid=motion.valid[sl])
         ll_p, sep_p = bank.sample_evidence(piece)
-        parts.append(block_sums(ll_p[s0 - a0:], mask[s0:sl.stop], per_block)[0])
-        seps.append(block_sums(sep_p[s0 - a0:], mask[s0:sl.stop], per_block)[0])
+        return (block_sums(ll_p[s0 - a0:], mask[s0:sl.stop], per_block)[0],
+                block_sums(sep_p[s0 - a0:], mask[s0:sl.stop], per_block)[0])
+
+    starts = range(0, n, chunk)
+    if threads > 1 and len(starts) > 1:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(max_workers=min(threads, len(starts))) as pool:
+            done = list(pool.map(piece_blocks, starts))
+    else:
+        done = [piece_blocks(s0) for s0 in starts]
+    parts = [d[0] for d in done]
+    seps = [d[1] for d in done]
     raw = np.vstack(parts)
     used = raw.shape[0] * per_block
     blocks, gated = gate_evidence(raw, np.vstack(seps), cfg.min_separation)

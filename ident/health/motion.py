@@ -103,19 +103,16 @@ def align_imus(base_time_s: FloatArray, base_accel: FloatArray, base_gyro: Float
     grid_k = np.arange(k0, k1 + 1)
     grid = t0b + grid_k * per_b
 
-    def onto(t_fit: FloatArray, k: NDArray[np.int64], per: float, values: FloatArray) -> tuple[FloatArray,
-                                                                                                NDArray[np.bool_]]:
-        out = np.column_stack([np.interp(grid, t_fit, values[:, i]) for i in range(values.shape[1])])
+    def onto(t_fit: FloatArray, k: NDArray[np.int64], per: float, *values: FloatArray) -> tuple[FloatArray, ...]:
+        out = tuple(np.column_stack([np.interp(grid, t_fit, v[:, i]) for i in range(v.shape[1])]) for v in values)
         # neighbours of each grid time in this stream must be consecutive samples
         pos = np.clip(np.searchsorted(t_fit, grid, side="right"), 1, t_fit.size - 1)
         ok = (k[pos] - k[pos - 1]) <= 1
         exact = np.abs(t_fit[np.clip(pos - 1, 0, None)] - grid) < 1e-3 * per
-        return out, ok | exact
+        return (*out, ok | exact)
 
-    ba, okb = onto(tb_fit, kb, per_b, base_accel)
-    bg, _ = onto(tb_fit, kb, per_b, base_gyro)
-    pa, okp = onto(tp_fit, kp, per_p, payload_accel)
-    pg, _ = onto(tp_fit, kp, per_p, payload_gyro)
+    ba, bg, okb = onto(tb_fit, kb, per_b, base_accel, base_gyro)
+    pa, pg, okp = onto(tp_fit, kp, per_p, payload_accel, payload_gyro)
     return AlignedImus(time_s=grid, rate_hz=1.0 / per_b, base_accel=ba, base_gyro=bg, payload_accel=pa,
                        payload_gyro=pg, valid=okb & okp)
 
@@ -157,7 +154,13 @@ def band_filter(rate_hz: float, band_hz: tuple[float, float]) -> FloatArray:
 
 
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
-    return np.cross(a, np.broadcast_to(b, a.shape))
+    """a × b for rows a (n, 3) and one vector b (3,), with ``np.cross``'s own products and differences."""
+    b = np.asarray(b, float)
+    out = np.empty(a.shape)
+    np.subtract(a[:, 1] * b[2], a[:, 2] * b[1], out=out[:, 0])
+    np.subtract(a[:, 2] * b[0], a[:, 0] * b[2], out=out[:, 1])
+    np.subtract(a[:, 0] * b[1], a[:, 1] * b[0], out=out[:, 2])
+    return out
 
 
 def motion_channels(imus: AlignedImus, base: ImuGeometry, payload: ImuGeometry, height_m: float,

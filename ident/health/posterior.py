@@ -81,14 +81,26 @@ def forward(block_loglik: FloatArray, prior: SwitchingPrior, log_alpha0: FloatAr
     ll = prior.tempering * np.asarray(block_loglik, float)
     if b:
         ll = np.maximum(ll - ll.max(axis=1, keepdims=True), -prior.max_block_evidence)
+    # the same operations as a plain loop, on preallocated rows (the loop runs once per block: its
+    # per-call overhead, not its arithmetic, is the cost); probabilities are exponentiated at the end
+    t1, t2 = np.empty(h), np.empty(h)
     for i in range(b):
         if first:
             pred = la
             first = False
         else:
-            pred = np.logaddexp(stay + la, move + np.log(np.maximum(-np.expm1(la), 1e-300)))
+            np.expm1(la, out=t1)
+            np.negative(t1, out=t1)
+            np.maximum(t1, 1e-300, out=t1)
+            np.log(t1, out=t1)
+            t1 += move
+            np.add(la, stay, out=t2)
+            pred = np.logaddexp(t2, t1, out=t2)
         la = pred + ll[i]
         top = la.max()
-        la = la - (top + np.log(np.exp(la - top).sum()))
-        out[i] = np.exp(la)
+        np.subtract(la, top, out=t1)
+        np.exp(t1, out=t1)
+        la -= top + np.log(t1.sum())
+        out[i] = la
+    np.exp(out, out=out)
     return out, la
