@@ -9,7 +9,11 @@ after the first).  ``ISOBENCH_FLEET_FLIGHT_S`` sets the flight length (default 3
 ``ISOBENCH_FLEET_DASK_FLIGHTS`` how many of the files the dask run replays (default all); the budget scales
 with the total flight time (600 s for 100 flight hours).  Each figure is the whole command's wall time,
 start-up included, as a subprocess; the peak memory is that of the whole process tree (the command and its
-workers), sampled every 0.2 s.  The directory is removed afterwards.
+workers), sampled every 0.2 s.  A run over fewer flights (e.g. ``ISOBENCH_FLEET_FLIGHTS=10``) states the wall
+time projected to 100 flight hours (linear in the flight hours: each flight is one job) next to the budget.
+Each figure also comes with the CPU time (user + system of the command and all its workers) per flight hour,
+which depends less than the wall time on the other jobs of the machine (the note gives the load average).
+The directory is removed afterwards.
 """
 
 from __future__ import annotations
@@ -79,8 +83,20 @@ def make_fleet(folder: Path, n: int, duration_s: float, distinct: int) -> list[P
 
 def timed_tree(cmd: list[str]) -> tuple[float, float, str]:
     """(wall s, peak RSS of the process tree in MB, stdout) of running ``cmd``."""
+    wall, peak, _, out = timed_tree_cpu(cmd)
+    return wall, peak, out
+
+
+def timed_tree_cpu(cmd: list[str]) -> tuple[float, float, float, str]:
+    """(wall s, peak RSS of the process tree in MB, CPU s of the tree, stdout) of running ``cmd``.
+
+    The CPU time is the user + system time of ``cmd`` and of every process it waited for (its workers).
+    """
+    import resource
+
     import psutil
 
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, cwd=REPO,
                             text=True)
@@ -100,7 +116,9 @@ def timed_tree(cmd: list[str]) -> tuple[float, float, str]:
         time.sleep(0.2)
     reader.join()
     wall = time.perf_counter() - t0
-    return wall, peak / 1e6, "".join(chunks)
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, peak / 1e6, cpu, "".join(chunks)
 
 
 def run() -> list[BenchmarkResult]:
@@ -117,17 +135,27 @@ def run() -> list[BenchmarkResult]:
                                 ("dask LocalCluster (--dask local --workers 2)", ["--dask", "local", "--workers", "2"],
                                  n_dask)):
             what = [str(folder)] if m == n else [str(p) for p in files[:m]]
-            wall, peak_mb, out = timed_tree(_cli("health", "fleet", *what, "--json", "--quiet", *extra))
+            wall, peak_mb, cpu, out = timed_tree_cpu(_cli("health", "fleet", *what, "--json", "--quiet", *extra))
+            la = os.getloadavg()
             doc = json.loads(out)
             flights = len(doc["flights"])
             hours = m * dur / 3600.0
             budget = BUDGET_S * hours / 100.0
             size_gb = sum(p.stat().st_size for p in files[:m]) / 1e9
+            projected = "" if hours == 100 else f"projected to 100 flight hours {wall * 100 / hours:.0f} s; "
             results.append(BenchmarkResult(
                 name=f"health fleet of {m} × {dur / 3600:g} h flights, {label}", figure=wall, baseline=budget,
                 unit="s", ratio=budget / wall, target_ratio=1.0, higher_is_better=False,
                 note=f"{flights} flights replayed ({hours:g} flight hours, {size_gb:.1f} GB of tlogs as named files, "
-                     f"{distinct} distinct flights hard-linked), {hours * 3600 / wall:.0f}× flight time, peak RSS of "
-                     f"the process tree {peak_mb:.0f} MB, summary {doc['summary']}; baseline = the issue's budget "
-                     f"(600 s per 100 flight hours); flights simulated in {t_make:.0f} s beforehand"))
+                     f"{distinct} distinct flights hard-linked), {hours * 3600 / wall:.0f}× flight time, {projected}"
+                     f"CPU {cpu:.0f} s = {cpu / hours:.1f} s per flight hour; peak RSS of the process tree "
+                     f"{peak_mb:.0f} MB, summary {doc['summary']}; load average {la[0]:.2f} / {la[1]:.2f} / "
+                     f"{la[2]:.2f} on {os.cpu_count()} cores; baseline = the issue's budget (600 s per 100 flight "
+                     f"hours); flights simulated in {t_make:.0f} s beforehand"))
+            results.append(BenchmarkResult(
+                name=f"health fleet CPU time per flight hour, {label}", figure=cpu / hours, baseline=2 * 6.0,
+                unit="CPU s per flight hour", ratio=2 * 6.0 / (cpu / hours), target_ratio=None,
+                higher_is_better=False,
+                note="user + system CPU of the fleet command and its workers; baseline = what two cores can spend "
+                     "per flight hour within the budget (2 × 600 s / 100 h)"))
     return results

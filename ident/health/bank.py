@@ -416,32 +416,45 @@ def bank_evidence(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: Flo
     states = [np.zeros((rows, den.size - 1)) for _, rows, den in sf.groups]
     last = np.zeros((h, r, 1))
     yt = np.ascontiguousarray(y.T)
+    # work arrays reused by every block (fresh ones of this size would each be mapped and faulted in anew)
+    b = min(block, n)
+    reg = np.empty((18, b))
+    drive = np.empty((h * r, b))
+    mapped = np.empty((h, 12, b))
+    white = np.empty((h * 6, b))
+    r2 = np.empty((h, b))
+    diff = np.empty((max(h - 1, 1), 6, b))
     for c0 in range(0, n, block):
         c1 = min(c0 + block, n)  # samples c0 … c1−1; their drive is in regressor columns c0−1 … c1−2
         k0 = max(c0 - 1, 0)
-        w = stacked_regressors(u[k0:c1], y[k0:c1])  # columns k0 … c1−2
-        v = sf.drive @ w  # (h·r, m)
-        if v.shape[1]:  # (scipy's lfilter returns an uninitialised final state for an empty input)
+        m, mm = c1 - 1 - k0, c1 - c0  # regressor columns k0 … c1−2, samples
+        w = reg[:, :m]  # [y[k]; u[k]; u[k+1]] (:func:`stacked_regressors`)
+        w[:6] = yt[:, k0:c1 - 1]
+        w[6:12] = u[k0:c1 - 1].T
+        w[12:] = u[k0 + 1:c1].T
+        v = np.matmul(sf.drive, w, out=drive[:, :m])  # (h·r, m)
+        if m:  # (scipy's lfilter returns an uninitialised final state for an empty input)
             for g, (row, rows, den) in enumerate(sf.groups):
                 v[row:row + rows], states[g] = lfilter([1.0], den, v[row:row + rows], axis=-1, zi=states[g])
-        vh = v.reshape(h, r, -1)
-        mapped = np.matmul(sf.out_map, vh)  # (h, 12, m): out_now v (rows 0–5), out_prev v (rows 6–11)
-        white = (sf.linv @ yt[:, c0:c1]).reshape(h, 6, -1)
+        vh = v.reshape(h, r, m)
+        mp = np.matmul(sf.out_map, vh, out=mapped[:, :, :m])  # out_now v (rows 0–5), out_prev v (rows 6–11)
+        wh = np.matmul(sf.linv, yt[:, c0:c1], out=white[:, :mm]).reshape(h, 6, mm)
         # v column i drives sample k0 + 1 + i (out_now) and sample k0 + 2 + i (out_prev)
         s0 = 1 if c0 == 0 else 0  # sample 0 has no drive
-        white[:, :, s0:] -= mapped[:, :6]
+        wh[:, :, s0:] -= mp[:, :6]
         if c0 == 0:
-            white[:, :, 2:] -= mapped[:, 6:, :-1]
+            wh[:, :, 2:] -= mp[:, 6:, :-1]
         else:
-            white[:, :, :1] -= np.matmul(sf.out_map[:, 6:], last)
-            white[:, :, 1:] -= mapped[:, 6:, :-1]
-        if vh.shape[2]:
+            wh[:, :, :1] -= np.matmul(sf.out_map[:, 6:], last)
+            wh[:, :, 1:] -= mp[:, 6:, :-1]
+        if m:
             last = vh[:, :, -1:].copy()
-        r2 = np.einsum("hij,hij->hj", white, white)
-        out[c0:c1] = _loglik_from_squares(r2, sf.log_det_s[:, None], dof).T
+        sq = np.einsum("hij,hij->hj", wh, wh, out=r2[:, :mm])
+        out[c0:c1] = _loglik_from_squares(sq, sf.log_det_s[:, None], dof).T
         if separation and h > 1:
-            d = white[:1] - np.matmul(sf.to_ref[1:], white[1:])
-            sep[c0:c1, 1:] = np.einsum("hij,hij->hj", d, d).T
+            d = np.matmul(sf.to_ref[1:], wh[1:], out=diff[:, :, :mm])
+            np.subtract(wh[:1], d, out=d)
+            sep[c0:c1, 1:] = np.einsum("hij,hij->hj", d, d, out=r2[1:, :mm]).T
     return out, sep
 
 

@@ -13,8 +13,8 @@ from ident.errors import GeometricallyUnstable, InputError
 from ident.health.bank import (
     Hypothesis,
     NoiseModel,
-    SteadyFilter,
     StackedForms,
+    SteadyFilter,
     bank_evidence,
     hypothesis_set,
     stacked_forms,
@@ -361,18 +361,22 @@ def diagnose(motion: MotionChannels, isolator: Isolator, config: HealthConfig | 
         piece = dataclasses.replace(motion, time_s=motion.time_s[sl], base_input=motion.base_input[sl],
                                     payload_output=motion.payload_output[sl],
                                     payload_accel=motion.payload_accel[sl], valid=motion.valid[sl])
-        ll_p, sep_p = bank.sample_evidence(piece)
+        ll_p, sep_p = bank_evidence(bank.filters, piece.base_input, piece.payload_output, cfg.robust_dof,
+                                    stacked=bank.stacked)
         return (block_sums(ll_p[s0 - a0:], mask[s0:sl.stop], per_block)[0],
                 block_sums(sep_p[s0 - a0:], mask[s0:sl.stop], per_block)[0])
 
     starts = range(0, n, chunk)
-    if threads > 1 and len(starts) > 1:
-        from concurrent.futures import ThreadPoolExecutor
+    # small matrices times long sample arrays: BLAS threads cost more than they gain; the limit is set once
+    # here (threadpoolctl is not meant to be entered from several threads at once)
+    with threadpool_limits(limits=1, user_api="blas"):
+        if threads > 1 and len(starts) > 1:
+            from concurrent.futures import ThreadPoolExecutor
 
-        with ThreadPoolExecutor(max_workers=min(threads, len(starts))) as pool:
-            done = list(pool.map(piece_blocks, starts))
-    else:
-        done = [piece_blocks(s0) for s0 in starts]
+            with ThreadPoolExecutor(max_workers=min(threads, len(starts))) as pool:
+                done = list(pool.map(piece_blocks, starts))
+        else:
+            done = [piece_blocks(s0) for s0 in starts]
     parts = [d[0] for d in done]
     seps = [d[1] for d in done]
     raw = np.vstack(parts)
