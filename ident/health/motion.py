@@ -103,13 +103,15 @@ def align_imus(base_time_s: FloatArray, base_accel: FloatArray, base_gyro: Float
     grid_k = np.arange(k0, k1 + 1)
     grid = t0b + grid_k * per_b
 
-    def onto(t_fit: FloatArray, k: NDArray[np.int64], per: float, *values: FloatArray) -> tuple[FloatArray, ...]:
-        out = tuple(np.column_stack([np.interp(grid, t_fit, v[:, i]) for i in range(v.shape[1])]) for v in values)
+    def onto(t_fit: FloatArray, k: NDArray[np.int64], per: float, accel: FloatArray,
+             gyro: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+        acc, gyr = (np.column_stack([np.interp(grid, t_fit, v[:, i]) for i in range(v.shape[1])])
+                    for v in (accel, gyro))
         # neighbours of each grid time in this stream must be consecutive samples
         pos = np.clip(np.searchsorted(t_fit, grid, side="right"), 1, t_fit.size - 1)
         ok = (k[pos] - k[pos - 1]) <= 1
         exact = np.abs(t_fit[np.clip(pos - 1, 0, None)] - grid) < 1e-3 * per
-        return (*out, ok | exact)
+        return acc, gyr, ok | exact
 
     ba, bg, okb = onto(tb_fit, kb, per_b, base_accel, base_gyro)
     pa, pg, okp = onto(tp_fit, kp, per_p, payload_accel, payload_gyro)
