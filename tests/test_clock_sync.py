@@ -39,9 +39,11 @@ def _answers(db: cantools.database.can.Database, name: str, beats_s: np.ndarray,
     offset, rate = clock
     out = []
     for t, c, d in zip(beats_s, counters, delay_s, strict=True):
-        us = int(round((offset + rate * t) * 1e6)) & 0xFFFFFFFF
+        us = (offset + rate * t) * 1e6
+        whole = int(np.floor(us))
         out.append(can.Message(arbitration_id=msg.frame_id, is_extended_id=False, timestamp=float(t + d),
-                               data=msg.encode({"HostCounter": int(c), "Timestamp": us})))
+                               data=msg.encode({"HostCounter": int(c), "Timestamp": whole & 0xFFFFFFFF,
+                                                "TimestampFraction": min(round((us - whole) * 65536), 65535) / 65536})))
     return out
 
 
@@ -52,7 +54,7 @@ def test_heartbeat_counters_unwrap_across_their_8_bit_wrap() -> None:
 
 def test_two_clocks_are_related_exactly_whatever_the_transport_delays() -> None:
     """Answers delayed by a wandering 25-80 ms (a relay on a busy computer), some lost, one device joining
-    late and its 32-bit µs clock wrapping: the relation between the clocks is exact to the µs stamps."""
+    late and its 32-bit µs clock wrapping: the relation between the clocks is exact to the stamps' resolution."""
     db = _dbc()
     rng = np.random.default_rng(3)
     n = 1200                                          # 60 s of heartbeats: the counter wraps four times
@@ -84,7 +86,7 @@ def test_two_clocks_are_related_exactly_whatever_the_transport_delays() -> None:
     dev_s = replies["dev"].device_s
     truth = r0 + r1 * t
     assert e == pytest.approx(r1 / d1, abs=1e-9)
-    assert np.max(np.abs(c + e * dev_s - truth)) < 2e-6
+    assert np.max(np.abs(c + e * dev_s - truth)) < 1e-9
     # the arrival times alone (what a lower envelope would use) are tens of ms off each other
     assert np.ptp(replies["dev"].arrival_s - t) > 0.04
 
@@ -133,15 +135,15 @@ def test_simulated_devices_answer_heartbeats_on_their_own_clocks(tmp_path: Path)
     ppm = {s["name"]: float(s.get("clock_ppm", 0.0)) for s in cfg["sensors"]}
     ref = next(iter(ppm))
     a_r, b_r = maps.sensors[ref]
-    # the answers carry µs stamps: over the span they cover, a rate is known to about 1 µs / span
+    # the answers carry stamps of 1/65536 µs: over the span they cover, a rate is known to that / span
     span = min(float(np.ptp(r.device_s)) for r in replies.values())
-    rate_tol = 2e-6 / span
+    rate_tol = 1e-10 / span
     for name, p in ppm.items():
         a, b = maps.sensors[name]
         # node clock = t (1 + ppm·1e-6) from bench time 0: bench = node / (1 + ppm·1e-6)
         assert b / b_r == pytest.approx((1 + ppm[ref] * 1e-6) / (1 + p * 1e-6), abs=rate_tol), name
-        assert a - a_r == pytest.approx(0.0, abs=2e-6 + rate_tol * 10), name
+        assert a - a_r == pytest.approx(0.0, abs=1e-9 + rate_tol * 10), name
     for drive in ("shaker", "stage"):        # drive status clocks read bench time
         a, b = maps.drives[drive]
         assert b / b_r == pytest.approx(1 + ppm[ref] * 1e-6, abs=rate_tol), drive
-        assert a - a_r == pytest.approx(0, abs=2e-6 + rate_tol * 10), drive
+        assert a - a_r == pytest.approx(0, abs=1e-9 + rate_tol * 10), drive

@@ -21,6 +21,7 @@ import pytest
 from hil_processes import Served, isobench, run_on_terminal
 
 from bench.recording import read_recording
+from bench.recording.analysis import clock_maps
 from bench.sim.bridge import LocalBridge
 from drivers.can.protocol import Codec
 from ident.kinematics.frames import G0
@@ -124,8 +125,13 @@ def _check_recordings(directory: Path, simulated: bool) -> None:
         stamps = np.array([m.timestamp for m in rec.raw_frames() if m.arbitration_id in device_ids])
         assert stamps.size > 500 and 0.0 <= stamps.min() < 5.0 and stamps.max() <= duration + 1e-6, path
         assert np.all(np.diff(stamps[np.argsort(stamps, kind="stable")]) < 0.5)
-        for s in rec.sensors.values():
-            assert 0.0 <= float(s.time_s[0]) and float(s.time_s[-1]) <= duration + 0.1
+        # samples carry their node's clock (a served node's runs from when `sim serve` started, as a real
+        # node's from its power-up); mapped onto bench time they lie in the session
+        maps = clock_maps(rec)
+        assert set(maps.synchronised) == set(rec.sensors) | {"shaker", "stage"}, maps.synchronised
+        for name, s in rec.sensors.items():
+            a, b = maps.sensors[name]
+            assert 0.0 <= a + b * float(s.time_s[0]) and a + b * float(s.time_s[-1]) <= duration + 0.1, name
 
 
 def test_served_campaign_is_complete_and_agrees_with_the_in_process_one(served: Served, bench_file: Path,

@@ -1,12 +1,13 @@
 """Device clocks tied to each other by the host heartbeat broadcast (reference-broadcast synchronisation).
 
 Every device answers each fifth ``HOST_HEARTBEAT`` with a ``*_SYNC`` frame: the heartbeat's counter and
-its own clock when the heartbeat came in.  One broadcast reaches every device on a CAN bus at the same
-instant (within microseconds), so two devices' answers to the same heartbeat are two readings of their
-clocks at one moment — however long the answers themselves then take to reach the host.  Through a relay
-between processes or a busy host, arrival times wander by tens of milliseconds; a clock map from
-arrivals (a lower envelope) is then milliseconds wrong between nodes, which the least-squares platform
-motion turns into rotations the base never made.  The broadcast readings are not touched by that.
+its own clock when the heartbeat came in (µs, and a sub-µs part where its clock has one).  One broadcast
+reaches every device on a CAN bus at the same instant (within microseconds), so two devices' answers to
+the same heartbeat are two readings of their clocks at one moment — however long the answers themselves
+then take to reach the host.  Through a relay between processes or a busy host, arrival times wander by
+tens of milliseconds; a clock map from arrivals (a lower envelope) is then milliseconds wrong between
+nodes, which the least-squares platform motion turns into rotations the base never made.  The broadcast
+readings are not touched by that.
 
 :func:`sync_replies` collects the answers from a recording's raw frames; :func:`clock_relation` fits the
 straight line between two devices' clocks from the heartbeats both answered.
@@ -66,18 +67,19 @@ def sync_replies(frames: Iterable[can.Message], frame_names: Mapping[int, str]) 
     frame_names
         Frame id of each device's ``*_SYNC`` frame → the device's name.
     """
-    rows: dict[str, list[tuple[int, int, float]]] = {}
+    rows: dict[str, list[tuple[int, int, float, float]]] = {}
     for m in frames:
         name = frame_names.get(int(m.arbitration_id))
         if name is None or len(m.data) < 5 or m.is_error_frame or m.is_remote_frame:
             continue
         d = bytes(m.data)
-        rows.setdefault(name, []).append((d[0], int.from_bytes(d[1:5], "little"), float(m.timestamp)))
+        frac = int.from_bytes(d[5:7], "little") / 65536 if len(d) >= 7 else 0.0   # TimestampFraction
+        rows.setdefault(name, []).append((d[0], int.from_bytes(d[1:5], "little"), frac, float(m.timestamp)))
     out = {}
     for name, r in rows.items():
         arr = np.array(r, dtype=float)
-        dev = np.unwrap(arr[:, 1] * 1e-6, period=CLOCK_WRAP_S)
-        out[name] = SyncReplies(arr[:, 0].astype(np.int64), dev, arr[:, 2])
+        dev = np.unwrap(arr[:, 1] * 1e-6, period=CLOCK_WRAP_S) + arr[:, 2] * 1e-6
+        out[name] = SyncReplies(arr[:, 0].astype(np.int64), dev, arr[:, 3])
     return out
 
 

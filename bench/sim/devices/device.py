@@ -129,11 +129,20 @@ class SimDevice:
         """
         self.host_heartbeat_s = t
         if counter is not None and self.sync_frame and counter % SYNC_EVERY == 0:
-            self.send(t + COMMAND_LATENCY_S, self.sync_frame, {"HostCounter": counter, "Timestamp": self.clock_us(t)})
+            us = self.clock_s(t) * 1e6
+            whole = math.floor(us)
+            frac = min(int(round((us - whole) * 65536)), 65535)
+            self.send(t + COMMAND_LATENCY_S, self.sync_frame, {"HostCounter": counter,
+                                                               "Timestamp": int(whole) & 0xFFFFFFFF,
+                                                               "TimestampFraction": frac / 65536})
+
+    def clock_s(self, t: float) -> float:
+        """The device's own clock at bench time ``t`` (s): the clock that stamps its status frames."""
+        return t
 
     def clock_us(self, t: float) -> int:
-        """The device's own clock at bench time ``t`` (µs, 32 bits): the clock that stamps its status frames."""
-        return int(round(t * 1e6)) & 0xFFFFFFFF
+        """:meth:`clock_s` as its frames carry it: µs, 32 bits."""
+        return int(round(self.clock_s(t) * 1e6)) & 0xFFFFFFFF
 
     # ------------------------------------------------------------------ periodic
     def heartbeat_state(self, t: float) -> str:

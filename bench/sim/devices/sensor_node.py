@@ -114,9 +114,9 @@ class SimSensorNode(SimDevice):
         self._last_sat_alarm = -math.inf
         self.status_period_s = 1.0
 
-    def clock_us(self, t: float) -> int:
-        """The node's clock at bench time ``t`` (µs, 32 bits): the clock that stamps its samples."""
-        return int(round(self.sensor.node_clock_at(t) * 1e6)) & 0xFFFFFFFF
+    def clock_s(self, t: float) -> float:
+        """The node's clock at bench time ``t`` (s): the clock that stamps its samples."""
+        return self.sensor.node_clock_at(t)
 
     def wants_heartbeat(self, t: float) -> bool:
         return not self.streaming  # a streaming node's frames are its heartbeat
