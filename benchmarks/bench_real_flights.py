@@ -93,6 +93,7 @@ def fly_case(path: str, rate_hz: float, seed: int) -> dict[str, Any]:
             ok = sev is not None and sev.leg == leg_d
             out["fraction"] = sev.fraction if ok and sev is not None else float("nan")
             out["covered"] = bool(ok and sev is not None and sev.interval[0] <= 0.6 <= sev.interval[1])
+            out["interval"] = [float(v) for v in sev.interval] if ok and sev is not None else [float("nan")] * 2
         else:
             out["false_alarms"] = sum(1 for e in result.events if e.state != "intact")
             out["intact_s"] = flight_s
@@ -115,6 +116,7 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, float]:
     """Fractions, delays and false alarms of one log and rate."""
     delays = np.array([r["broken_delay_s"] for r in rows if r["broken_delay_s"] is not None], float)
     frac = np.array([r["fraction"] for r in rows], float)
+    width = np.array([r["interval"][1] - r["interval"][0] for r in rows], float)
     return {"cases": float(len(rows)), "broken_ok": float(np.mean([r["broken_ok"] for r in rows])),
             "delay_median_s": float(np.median(delays)) if delays.size else float("nan"),
             "delay_max_s": float(delays.max()) if delays.size else float("nan"),
@@ -122,6 +124,8 @@ def summarise(rows: list[dict[str, Any]]) -> dict[str, float]:
             "fraction_within_0.1": float(np.mean(np.abs(frac - 0.6) <= 0.1)),
             "interval_covers": float(np.mean([r["covered"] for r in rows])),
             "fraction_median": float(np.nanmedian(frac)) if np.isfinite(frac).any() else float("nan"),
+            "fraction_max_error": float(np.nanmax(np.abs(frac - 0.6))) if np.isfinite(frac).any() else float("nan"),
+            "interval_width_median": float(np.nanmedian(width)) if np.isfinite(width).any() else float("nan"),
             "false_alarms": float(sum(r["false_alarms"] for r in rows)),
             "intact_s": float(sum(r["intact_s"] for r in rows))}
 
@@ -140,8 +144,9 @@ def run() -> list[BenchmarkResult]:
         tag = f"{log} {rate:g} Hz"
         note = (f"{n} seeded cases, {s['intact_s'] / s['cases']:g} s flights, fault at {FAULT_S:g} s; "
                 f"broken-leg delay median {s['delay_median_s']:.2f} s, max {s['delay_max_s']:.2f} s; "
-                f"60 % fraction median {s['fraction_median']:.2f}, interval covers 0.6 in "
-                f"{s['interval_covers']:.0%}; study wall {wall:.0f} s")
+                f"60 % fraction median {s['fraction_median']:.3f} (largest error {s['fraction_max_error']:.3f}), "
+                f"interval covers 0.6 in {s['interval_covers']:.0%}, median width {s['interval_width_median']:.3f}; "
+                f"study wall {wall:.0f} s")
         results += [
             BenchmarkResult(name=f"real flight {tag}: broken leg named", figure=s["broken_ok"], baseline=0.95,
                             unit="fraction", ratio=s["broken_ok"] / 0.95, target_ratio=1.0, higher_is_better=True,

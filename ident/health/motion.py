@@ -7,6 +7,18 @@ being p = [x_B + θ_B × (h e_z + ρ), θ_B].
 
 The band-pass pre-filter (same filter on every channel, so the linear input–output relation is kept)
 removes biases, gravity and slow manoeuvres below the isolator's band and noise above it.
+
+Angular accelerations come from the gyros through a wide-band differentiator (:func:`rate_differentiator`,
+exact to 0.5 % up to 0.4 × the rate; a central difference passes a sine at 0.4 × the rate with only
+sin(0.8π)/(0.8π) = 0.23 of its derivative).  The model input p̈ is then equalised for the hypothesis
+bank's first-order hold (:func:`hold_equaliser`): that hold sees a sampled sine at f through
+sinc²(f dt) (:mod:`ident.dynamics.discretise`; 0.57 at 0.4 × the rate), so the input is passed through
+1/sinc²(f dt), after which the hold's linear interpolant carries the band-limited input's amplitude in
+the band.  Without either, the high-frequency input looks weaker than the payload's answer and a
+softened leg reads stiffer (on a real airframe whose vibration lies mostly above the isolator's modes,
+a 60 % leg read 0.68 at 100 Hz).  Both are symmetric (non-causal) FIR filters of a few samples'
+half-length: the first and last :data:`EDGE_SAMPLES` samples of a record fall back to a central
+difference and to no equalisation.
 """
 
 from __future__ import annotations
@@ -15,6 +27,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import convolve1d
 from scipy.signal import butter, sosfilt
 
 from ident.errors import InputError
@@ -22,6 +35,14 @@ from ident.kinematics.frames import G0
 from ident.linalg import FloatArray
 
 GAP_FACTOR = 1.5
+DIFF_HALF_TAPS = 12
+"""Half-length of the differentiator (:func:`rate_differentiator`), samples."""
+EQ_HALF_TAPS = 8
+"""Half-length of the hold equaliser (:func:`hold_equaliser`), samples."""
+EDGE_SAMPLES = DIFF_HALF_TAPS + EQ_HALF_TAPS
+"""Samples at either end of a record where the FIR filters fall back (see the module docstring)."""
+FIT_TOP = 0.42
+"""Both FIR filters are fitted (least squares) from 0 to this fraction of the sample rate."""
 
 
 @dataclass(frozen=True)
@@ -156,6 +177,64 @@ def band_filter(rate_hz: float, band_hz: tuple[float, float]) -> FloatArray:
     return np.vstack([hp, lp])
 
 
+def rate_differentiator(half_taps: int = DIFF_HALF_TAPS) -> FloatArray:
+    """Antisymmetric FIR differentiator, least-squares fitted to jω from 0 to :data:`FIT_TOP` × the rate.
+
+    Returns
+    -------
+    (half_taps,) array
+        c_k, k = 1 … half_taps: ẋ[n] ≈ Σ_k c_k (x[n+k] − x[n−k]) / dt, whose response is
+        2j Σ_k c_k sin(k ω dt) / dt.
+    """
+    w = np.linspace(0.0, 2 * np.pi * FIT_TOP, 2000)
+    basis = 2 * np.sin(np.outer(w, np.arange(1, half_taps + 1)))
+    coef: FloatArray = np.linalg.lstsq(basis, w, rcond=None)[0]
+    return coef
+
+
+def hold_equaliser(half_taps: int = EQ_HALF_TAPS) -> FloatArray:
+    """Symmetric FIR 1/sinc²(f dt), least-squares fitted from 0 to :data:`FIT_TOP` × the rate (held at that
+    value above it, weighted 0.1 there).
+
+    Returns
+    -------
+    (2 half_taps + 1,) array
+        Taps h[−half_taps … half_taps] (h[k] = h[−k]), unit gain at 0 Hz.
+    """
+    w = np.linspace(0.0, np.pi, 2000)
+    f = w / (2 * np.pi)  # cycles per sample
+    target = 1.0 / np.sinc(np.minimum(f, FIT_TOP)) ** 2
+    weight = np.where(f <= FIT_TOP, 1.0, 0.1)
+    basis = np.hstack([np.ones((w.size, 1)), 2 * np.cos(np.outer(w, np.arange(1, half_taps + 1)))])
+    a = np.linalg.lstsq(basis * weight[:, None], target * weight, rcond=None)[0]
+    a = a / (a[0] + 2 * a[1:].sum())  # exactly 1 at 0 Hz
+    taps: FloatArray = np.concatenate([a[:0:-1], a])
+    return taps
+
+
+def differentiate(x: FloatArray, dt: float) -> FloatArray:
+    """Time derivative of uniformly sampled ``x`` (n, c) along axis 0 (:func:`rate_differentiator`; a central
+    difference within its half-length of either end)."""
+    c = rate_differentiator()
+    m = c.size
+    out = np.gradient(x, dt, axis=0) if x.shape[0] > 1 else np.zeros_like(x)
+    if x.shape[0] > 2 * m:
+        kernel = np.concatenate([-c[::-1], [0.0], c]) / dt  # correlation weights on x[n−m … n+m]
+        full = convolve1d(x, kernel[::-1], axis=0, mode="nearest")  # convolve1d convolves: flip
+        out[m:-m] = full[m:-m]
+    return out
+
+
+def equalise_hold(u: FloatArray) -> FloatArray:
+    """``u`` (n, c) through :func:`hold_equaliser` along axis 0 (unchanged within its half-length of either end)."""
+    h = hold_equaliser()
+    m = (h.size - 1) // 2
+    out = u.copy()
+    if u.shape[0] > 2 * m:
+        out[m:-m] = convolve1d(u, h, axis=0, mode="nearest")[m:-m]
+    return out
+
+
 def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
     return np.cross(a, np.broadcast_to(b, a.shape))
 
@@ -173,8 +252,8 @@ def motion_channels(imus: AlignedImus, base: ImuGeometry, payload: ImuGeometry, 
     w_p = w_p - w_p.mean(axis=0)
     f_b = imus.base_accel @ rb.T
     f_p = imus.payload_accel @ rp.T
-    a_b = np.gradient(w_b, dt, axis=0)
-    a_p = np.gradient(w_p, dt, axis=0)
+    a_b = differentiate(w_b, dt)
+    a_p = differentiate(w_p, dt)
     th_b = np.cumsum(w_b, axis=0) * dt
     th_p = np.cumsum(w_p, axis=0) * dt
     ez = np.array([0.0, 0.0, 1.0])
@@ -187,7 +266,7 @@ def motion_channels(imus: AlignedImus, base: ImuGeometry, payload: ImuGeometry, 
     u = np.hstack([p_t, a_b])
     y = np.hstack([q_t, w_p - w_b])
     qa = np.hstack([q_t, a_p])
-    u = sosfilt(sos, u - u[:1], axis=0)
+    u = equalise_hold(sosfilt(sos, u - u[:1], axis=0))
     y = sosfilt(sos, y - y[:1], axis=0)
     qa = sosfilt(sos, qa - qa[:1], axis=0)
     return MotionChannels(time_s=imus.time_s, dt=dt, base_input=u, payload_output=y, payload_accel=qa,
