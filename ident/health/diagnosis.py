@@ -18,7 +18,7 @@ from ident.health.bank import (
     hypothesis_set,
     steady_filter,
 )
-from ident.health.motion import MotionChannels
+from ident.health.motion import EDGE_SAMPLES, MotionChannels
 from ident.health.posterior import SwitchingPrior, forward
 from ident.health.severity import MAX_WINDOW_S, Severity, SeverityGrid, block_profile, change_point, profile_estimate
 from ident.linalg import FloatArray
@@ -371,8 +371,10 @@ class HealthMonitor:
 
     Each :meth:`update` gets the band-passed channels of a trailing window of data (which may overlap the
     previous one); its blocks are placed on an absolute grid (``origin_s`` + i · block), and only complete
-    blocks later than those already counted, and at least ``settle_s`` after the window's start (the filters
-    restart from zero on each window), add evidence, through the same excitation gate as :func:`diagnose`.
+    blocks later than those already counted, at least ``settle_s`` after the window's start (the filters
+    restart from zero on each window) and ending more than :data:`ident.health.motion.EDGE_SAMPLES` samples
+    before its end (where the input's FIR filters fall back), add evidence, through the same excitation gate
+    as :func:`diagnose`.
     A fault event's severity, and :attr:`severity`, come from the blocks of the current window.
 
     Parameters
@@ -424,7 +426,10 @@ class HealthMonitor:
         seps: list[FloatArray] = []
         ends: list[float] = []
         done = self.last_block
-        for b in range(max(self.last_block + 1, int(idx[0])), int(idx[-1])):  # the last index may be partial
+        # the last index may be partial; and the last EDGE_SAMPLES of a window carry the FIR filters' end
+        # fallback (ident.health.motion), so a block reaching into them waits for the next window
+        end = int(idx[max(t.size - 1 - EDGE_SAMPLES, 0)])
+        for b in range(max(self.last_block + 1, int(idx[0])), end):
             sel = idx == b
             if not sel.any():
                 continue
