@@ -22,7 +22,7 @@ from ident.health.bank import (
 )
 from ident.health.diagnosis import default_noise, evidence_mask
 from ident.health.model import relative_model
-from ident.health.motion import ImuGeometry, align_imus, motion_channels
+from ident.health.motion import EDGE_SAMPLES, ImuGeometry, align_imus, differentiate, equalise_hold, motion_channels
 from ident.health.posterior import SwitchingPrior, forward
 from ident.model.formulation import system_matrices
 from ident.model.isolator_file import IsolatorSpec
@@ -210,3 +210,51 @@ def test_blocked_prediction_separation_equals_filterpy_innovations(paper_spec: I
             d = l0 @ (e0 - e).T
             np.testing.assert_allclose(ll[:, j], log_likelihoods(f, e, 4.0), rtol=1e-9, atol=1e-9)
             np.testing.assert_allclose(sep[:, j], np.einsum("ij,ij->j", d, d), rtol=1e-8, atol=1e-9)
+
+
+@pytest.mark.parametrize("cycles_per_sample", [0.02, 0.1, 0.2, 0.3, 0.4])
+def test_gyro_differentiator_is_exact_in_the_band(cycles_per_sample: float) -> None:
+    """The angular acceleration of a sampled sine rate: within 0.5 % of the analytic derivative up to 0.4 × the
+    rate (a central difference gives sin(2πf dt)/(2πf dt), 0.23 at 0.4); its ends are the central difference."""
+    dt = 0.01
+    t = np.arange(2000) * dt
+    w = 2 * np.pi * cycles_per_sample / dt
+    rate = np.column_stack([np.sin(w * t + 0.3), np.cos(w * t)])
+    d = differentiate(rate, dt)
+    truth = w * np.column_stack([np.cos(w * t + 0.3), -np.sin(w * t)])
+    inner = slice(EDGE_SAMPLES, -EDGE_SAMPLES)
+    assert np.abs(d[inner] - truth[inner]).max() <= 0.005 * w
+    if cycles_per_sample >= 0.2:  # the central difference is far off there
+        assert np.abs(np.gradient(rate, dt, axis=0)[inner] - truth[inner]).max() > 0.1 * w
+    np.testing.assert_allclose(d[:3], np.gradient(rate, dt, axis=0)[:3])
+    np.testing.assert_allclose(d[-3:], np.gradient(rate, dt, axis=0)[-3:])
+
+
+@pytest.mark.parametrize("cycles_per_sample", [0.1, 0.2, 0.3])
+def test_hold_equaliser_gives_a_first_order_hold_the_band_limited_answer(cycles_per_sample: float) -> None:
+    """ẋ = −a x + u driven by a sampled sine, stepped exactly for a first-order hold.  Its steady amplitude is
+    |Σ_m G(i(ω + mΩ)) sinc²((ω + mΩ) dt / 2π)| (G = 1/(s + a), Ω = 2π/dt: the hold's linear interpolant and
+    its images); the equaliser multiplies it by 1/sinc²(f dt), so up to 0.2 × the rate the equalised answer
+    is the band-limited one, |G(iω)|, within 1.5 % (the raw one is sinc² of it, 12 % low at 0.2)."""
+    dt, a = 0.01, 20.0
+    n = 4000
+    t = np.arange(n) * dt
+    w = 2 * np.pi * cycles_per_sample / dt
+    u = np.sin(w * t)[:, None]
+    dm = foh_discretise(np.array([[-a]]), np.array([[1.0]]), dt)
+    m = np.arange(-200, 201)
+    wm = w + m * 2 * np.pi / dt
+    hold = abs(np.sum(np.sinc(wm * dt / (2 * np.pi)) ** 2 / (1j * wm + a)))
+    amp = {}
+    for name, drive in (("raw", u), ("equalised", equalise_hold(u))):
+        x = np.zeros(n)
+        for k in range(n - 1):
+            x[k + 1] = dm.phi[0, 0] * x[k] + dm.b0[0, 0] * drive[k, 0] + dm.b1[0, 0] * drive[k + 1, 0]
+        tail = x[n // 2:-EDGE_SAMPLES]  # steady state, clear of the equaliser's end
+        amp[name] = float(np.sqrt(2.0) * tail.std())
+    assert amp["raw"] == pytest.approx(hold, rel=0.005)
+    assert amp["equalised"] == pytest.approx(hold / np.sinc(cycles_per_sample) ** 2, rel=0.005)
+    band_limited = 1.0 / abs(1j * w + a)
+    if cycles_per_sample <= 0.2:
+        assert amp["equalised"] == pytest.approx(band_limited, rel=0.015)
+    assert abs(amp["equalised"] - band_limited) < 0.3 * abs(amp["raw"] - band_limited)

@@ -229,3 +229,21 @@ def test_quiet_ground_gives_no_evidence(shared_data: Path, rate: float) -> None:
 @lru_cache(maxsize=2)
 def _base_30s(path: str) -> BaseMotion:
     return airframe_base_motion(path, 600.0, duration_s=30.0)
+
+
+@pytest.mark.slow
+def test_rotation_dominated_vibration_gives_an_honest_fraction(shared_data: Path) -> None:
+    """sample_px4_events.ulg shakes the base mostly in rotation, above the isolator's modes: at 100 Hz a leg at
+    60 % reads within 0.03 of 0.6 and its interval covers 0.6 (with a central-difference angular acceleration
+    and the hold's sinc² left in, this flight read 0.678, interval 0.622–0.735)."""
+    src = _ulog(shared_data, "sample_px4_events.ulg")
+    flight = load_flight()
+    imu = ImuModel(rate_hz=100.0)
+    cfg = FlightSimConfig(duration_s=30.0, faults=(LegFault.stiffness_fault(4, 0.6, FAULT_S),), seed=3,
+                          base_imu=imu, payload_imu=imu, clock_ppm=0.0)
+    result, _ = diagnose_arrays(simulate_flight(flight.spec, cfg, base=_base_30s(str(src))), flight)
+    sev = result.severity
+    assert (result.final.state, result.final.leg) == ("leg_degraded", 4)
+    assert sev is not None and sev.leg == 4
+    assert abs(sev.fraction - 0.6) <= 0.03
+    assert sev.interval[0] <= 0.6 <= sev.interval[1]

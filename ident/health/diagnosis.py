@@ -20,7 +20,15 @@ from ident.health.bank import (
 )
 from ident.health.motion import EDGE_SAMPLES, MotionChannels
 from ident.health.posterior import SwitchingPrior, forward
-from ident.health.severity import MAX_WINDOW_S, Severity, SeverityGrid, block_profile, change_point, profile_estimate
+from ident.health.severity import (
+    MAX_WINDOW_S,
+    Severity,
+    SeverityGrid,
+    block_profile,
+    change_point,
+    profile_estimate,
+    with_model_error,
+)
 from ident.linalg import FloatArray
 from ident.model.isolator import Isolator
 
@@ -307,7 +315,8 @@ def leg_severity(bank: HypothesisBank, motion: MotionChannels, mask: NDArray[np.
                         evidence_blocks=0)
     profile = cfg.prior.tempering * prof_blocks[keep].sum(axis=0)
     est, lo, hi = profile_estimate(profile)
-    return Severity(leg=leg, fraction=est, interval=(lo, hi), onset_s=onset, evidence_blocks=int(keep.sum()))
+    return Severity(leg=leg, fraction=est, interval=with_model_error(est, lo, hi), onset_s=onset,
+                    evidence_blocks=int(keep.sum()))
 
 
 def diagnose(motion: MotionChannels, isolator: Isolator, config: HealthConfig | None = None,

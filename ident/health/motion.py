@@ -9,7 +9,7 @@ The band-pass pre-filter (same filter on every channel, so the linear input–ou
 removes biases, gravity and slow manoeuvres below the isolator's band and noise above it.
 
 Angular accelerations come from the gyros through a wide-band differentiator (:func:`rate_differentiator`,
-exact to 0.5 % up to 0.4 × the rate; a central difference passes a sine at 0.4 × the rate with only
+exact to 0.1 % up to 0.4 × the rate; a central difference passes a sine at 0.4 × the rate with only
 sin(0.8π)/(0.8π) = 0.23 of its derivative).  The model input p̈ is then equalised for the hypothesis
 bank's first-order hold (:func:`hold_equaliser`): that hold sees a sampled sine at f through
 sinc²(f dt) (:mod:`ident.dynamics.discretise`; 0.57 at 0.4 × the rate), so the input is passed through
@@ -178,7 +178,8 @@ def band_filter(rate_hz: float, band_hz: tuple[float, float]) -> FloatArray:
 
 
 def rate_differentiator(half_taps: int = DIFF_HALF_TAPS) -> FloatArray:
-    """Antisymmetric FIR differentiator, least-squares fitted to jω from 0 to :data:`FIT_TOP` × the rate.
+    """Antisymmetric FIR differentiator, least-squares fitted to jω (relative error) up to :data:`FIT_TOP` × the
+    rate.
 
     Returns
     -------
@@ -186,9 +187,9 @@ def rate_differentiator(half_taps: int = DIFF_HALF_TAPS) -> FloatArray:
         c_k, k = 1 … half_taps: ẋ[n] ≈ Σ_k c_k (x[n+k] − x[n−k]) / dt, whose response is
         2j Σ_k c_k sin(k ω dt) / dt.
     """
-    w = np.linspace(0.0, 2 * np.pi * FIT_TOP, 2000)
-    basis = 2 * np.sin(np.outer(w, np.arange(1, half_taps + 1)))
-    coef: FloatArray = np.linalg.lstsq(basis, w, rcond=None)[0]
+    w = np.linspace(2 * np.pi * 0.002, 2 * np.pi * FIT_TOP, 2000)
+    basis = 2 * np.sin(np.outer(w, np.arange(1, half_taps + 1))) / w[:, None]  # relative error
+    coef: FloatArray = np.linalg.lstsq(basis, np.ones_like(w), rcond=None)[0]
     return coef
 
 

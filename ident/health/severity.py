@@ -7,7 +7,9 @@ Their block log-likelihoods, summed over the blocks since the change point (the 
 named hypothesis's cumulative evidence against "intact" last stood at its minimum, the maximum-likelihood
 onset of a step change) and at most :data:`MAX_WINDOW_S` back, tempered as the bank's evidence is, give a
 1-D log-likelihood profile ℓ(k).  The estimate is its maximum (cubic-spline interpolation between grid points)
-and the interval is the likelihood-ratio interval {k : ℓ(k) ≥ ℓ_max − χ²₁(0.95)/2 = ℓ_max − 1.92}.
+and the interval is the likelihood-ratio interval {k : ℓ(k) ≥ ℓ_max − χ²₁(0.95)/2 = ℓ_max − 1.92}, each side
+widened in quadrature by the model's residual error :data:`MODEL_ERROR` (:func:`with_model_error`), so that a
+long window's interval does not shrink below what the model can tell.
 
 Which leg is named (mirror twins included) is the bank's decision, on all six base and six payload DOFs;
 the profile only measures how much stiffness that leg has left.
@@ -38,6 +40,11 @@ GRID = np.round(np.linspace(0.0, 1.0, 21), 4)
 """Stiffness fractions of the profile (0 = broken leg, 1 = intact)."""
 LR_HALF_WIDTH = 1.92
 """χ²₁(0.95) / 2: the tempered log-likelihood drop that bounds the 95 % likelihood-ratio interval (nats)."""
+MODEL_ERROR = 0.01
+"""Residual error of the fraction from the model itself (the hold near the band's top, the base gyro's noise),
+as measured on flights with a real airframe's vibration (docs/health.md § Severity): −0.007 … −0.009 median
+at 200 / 100 Hz on ``sample_px4_events.ulg``, at most 0.007 on ``sample.ulg``.  Added in quadrature to each
+side of the likelihood-ratio interval."""
 MAX_WINDOW_S = 300.0
 """The profile uses at most this much of the flight before the time it describes (s): a slow change is
 followed rather than averaged over the whole flight."""
@@ -53,7 +60,8 @@ class Severity:
     fraction : float
         Estimated stiffness fraction (0 broken … 1 intact).
     interval : (2,) tuple of float
-        95 % likelihood-ratio interval (lo, hi), within [0, 1].
+        95 % likelihood-ratio interval (lo, hi) widened by the model error (:func:`with_model_error`),
+        within [0, 1].
     onset_s : float
         Start of the evidence used (the change point, s on the input's time base).
     evidence_blocks : int
@@ -101,6 +109,15 @@ def profile_estimate(profile: FloatArray, grid: FloatArray = GRID) -> tuple[floa
     while hi < fine.size - 1 and inside[hi + 1]:
         hi += 1
     return float(fine[i]), float(fine[lo]), float(fine[hi])
+
+
+def with_model_error(fraction: float, lo: float, hi: float, model_error: float = MODEL_ERROR,
+                     ) -> tuple[float, float]:
+    """The interval (lo, hi) around ``fraction`` with ``model_error`` added in quadrature to each side,
+    clipped to [0, 1]."""
+    lo2 = fraction - float(np.hypot(fraction - lo, model_error))
+    hi2 = fraction + float(np.hypot(hi - fraction, model_error))
+    return max(lo2, 0.0), min(hi2, 1.0)
 
 
 def change_point(ratio: FloatArray) -> int:
