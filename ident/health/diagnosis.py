@@ -20,9 +20,17 @@ from ident.health.bank import (
     stacked_forms,
     steady_filter,
 )
-from ident.health.motion import MotionChannels
+from ident.health.motion import EDGE_SAMPLES, MotionChannels
 from ident.health.posterior import SwitchingPrior, forward
-from ident.health.severity import MAX_WINDOW_S, Severity, SeverityGrid, block_profile, change_point, profile_estimate
+from ident.health.severity import (
+    MAX_WINDOW_S,
+    Severity,
+    SeverityGrid,
+    block_profile,
+    change_point,
+    profile_estimate,
+    with_model_error,
+)
 from ident.linalg import FloatArray
 from ident.model.isolator import Isolator
 
@@ -318,7 +326,8 @@ def leg_severity(bank: HypothesisBank, motion: MotionChannels, mask: NDArray[np.
                         evidence_blocks=0)
     profile = cfg.prior.tempering * prof_blocks[keep].sum(axis=0)
     est, lo, hi = profile_estimate(profile)
-    return Severity(leg=leg, fraction=est, interval=(lo, hi), onset_s=onset, evidence_blocks=int(keep.sum()))
+    return Severity(leg=leg, fraction=est, interval=with_model_error(est, lo, hi), onset_s=onset,
+                    evidence_blocks=int(keep.sum()))
 
 
 def diagnose(motion: MotionChannels, isolator: Isolator, config: HealthConfig | None = None,
@@ -403,8 +412,10 @@ class HealthMonitor:
 
     Each :meth:`update` gets the band-passed channels of a trailing window of data (which may overlap the
     previous one); its blocks are placed on an absolute grid (``origin_s`` + i · block), and only complete
-    blocks later than those already counted, and at least ``settle_s`` after the window's start (the filters
-    restart from zero on each window), add evidence, through the same excitation gate as :func:`diagnose`.
+    blocks later than those already counted, at least ``settle_s`` after the window's start (the filters
+    restart from zero on each window) and ending more than :data:`ident.health.motion.EDGE_SAMPLES` samples
+    before its end (where the input's FIR filters fall back), add evidence, through the same excitation gate
+    as :func:`diagnose`.
     A fault event's severity, and :attr:`severity`, come from the blocks of the current window.
 
     Parameters
@@ -456,7 +467,10 @@ class HealthMonitor:
         seps: list[FloatArray] = []
         ends: list[float] = []
         done = self.last_block
-        for b in range(max(self.last_block + 1, int(idx[0])), int(idx[-1])):  # the last index may be partial
+        # the last index may be partial; and the last EDGE_SAMPLES of a window carry the FIR filters' end
+        # fallback (ident.health.motion), so a block reaching into them waits for the next window
+        end = int(idx[max(t.size - 1 - EDGE_SAMPLES, 0)])
+        for b in range(max(self.last_block + 1, int(idx[0])), end):
             sel = idx == b
             if not sel.any():
                 continue
