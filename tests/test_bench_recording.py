@@ -526,12 +526,13 @@ def test_frame_batches_round_trip_any_frames(frames):
 
 def test_drive_status_times_follow_the_drive_clock_not_the_arrival() -> None:
     """A bridge delays status frames by 0–150 ms; the drive's own clock, lowered onto the earliest, gives bench time."""
-    from bench.recording.analysis import DEVICE_CLOCK_WRAP_S, device_clock_times
+    from bench.recording.analysis import device_clock_times
+    from bench.recording.clock_sync import CLOCK_WRAP_S
 
     rng = np.random.default_rng(3)
     sent_bench = np.arange(0.0, 12.0, 0.02)                       # sent every 20 ms of bench time
-    device = (DEVICE_CLOCK_WRAP_S - 4.0) + sent_bench * (1 + 30e-6)  # the drive's clock: 30 ppm fast, wraps at 4 s
-    device_wrapped = np.mod(device, DEVICE_CLOCK_WRAP_S)
+    device = (CLOCK_WRAP_S - 4.0) + sent_bench * (1 + 30e-6)  # the drive's clock: 30 ppm fast, wraps at 4 s
+    device_wrapped = np.mod(device, CLOCK_WRAP_S)
     delay = rng.exponential(0.03, sent_bench.size)
     delay[::50] = 0.0                                              # now and then a frame goes straight through
     delay[100:110] += 0.15                                         # a stall

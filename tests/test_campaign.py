@@ -138,9 +138,10 @@ def test_campaign_with_no_identifiable_mode_ends_recorded_as_unknown(tmp_path: P
     """Six complete runs swept above every mode of the unit (24-30 Hz): the identification finds no stable
     pole; the campaign ends ABORTED with the reason in campaign.json, record.json and the report, exit 3."""
     text = (ROOT / "procedures" / "rehearsal.toml").read_text(encoding="utf-8")
+    assert "to_hz = 30.0" in text   # the rehearsal already ends at the stage's 30 Hz
     for old, new in (('isolator = "isolators/paper.toml"', f'isolator = "{ROOT / "procedures/isolators/paper.toml"}"'),
                      ('bench = "benches/sim.toml"', f'bench = "{ROOT / "procedures/benches/sim.toml"}"'),
-                     ("from_hz = 3.0", "from_hz = 24.0"), ("to_hz = 30.0", "to_hz = 30.0"),
+                     ("from_hz = 3.0", "from_hz = 24.0"),
                      ("rate_oct_per_min = 20.0", "rate_oct_per_min = 3.0"),
                      ('"2mm"', '"0.1mm"'), ('"0.5deg"', '"0.05deg"')):
         assert old in text, old

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,9 @@ from bench.sim.flight import FlightSimConfig, simulate_flight
 from ident.dynamics.discretise import foh_discretise
 from ident.dynamics.stepping import run_recursion
 from ident.health.bank import (
+    Hypothesis,
     NoiseModel,
+    SteadyFilter,
     fast_log_likelihoods,
     hypothesis_set,
     innovations,
@@ -24,6 +27,7 @@ from ident.health.diagnosis import default_noise, evidence_mask
 from ident.health.model import relative_model
 from ident.health.motion import EDGE_SAMPLES, ImuGeometry, align_imus, differentiate, equalise_hold, motion_channels
 from ident.health.posterior import SwitchingPrior, forward
+from ident.linalg import FloatArray
 from ident.model.formulation import system_matrices
 from ident.model.isolator_file import IsolatorSpec
 
@@ -174,16 +178,20 @@ def test_replay_modules_do_not_import_filterpy() -> None:
     assert out == ["False"]
 
 
+def _bank_on_noise(spec: IsolatorSpec, seed: int, n: int, hypotheses: Sequence[Hypothesis]
+                   ) -> tuple[list[SteadyFilter], FloatArray, FloatArray]:
+    """200 Hz filters of ``hypotheses`` and (n, 6) random base inputs and payload outputs for them."""
+    rng = np.random.default_rng(seed)
+    u = rng.standard_normal((n, 6))
+    y = rng.standard_normal((n, 6)) * 0.1
+    return [steady_filter(spec.isolator, h, "rigid-body", 1 / 200, default_noise()) for h in hypotheses], u, y
+
+
 def test_blocked_bank_equals_filterpy_across_block_boundaries(paper_spec: IsolatorSpec) -> None:
     """Every filter run block by block (state carried across blocks) gives filterpy's own innovations."""
     from ident.health.bank import bank_log_likelihoods
 
-    iso = paper_spec.isolator
-    rng = np.random.default_rng(5)
-    u = rng.standard_normal((500, 6))
-    y = rng.standard_normal((500, 6)) * 0.1
-    filters = [steady_filter(iso, h, "rigid-body", 1 / 200, default_noise())
-               for h in hypothesis_set(iso.n_legs)[::5]]
+    filters, u, y = _bank_on_noise(paper_spec, 5, 500, hypothesis_set(paper_spec.isolator.n_legs)[::5])
     for block in (1, 2, 97, 500, 4096):
         got = bank_log_likelihoods(filters, u, y, dof=4.0, block=block)
         for j, f in enumerate(filters):
@@ -195,12 +203,8 @@ def test_blocked_prediction_separation_equals_filterpy_innovations(paper_spec: I
     """The gate's separation ‖L₀⁻¹ (e₀ − e_j)‖², block by block, from filterpy's own innovations."""
     from ident.health.bank import bank_evidence
 
-    iso = paper_spec.isolator
-    rng = np.random.default_rng(8)
-    u = rng.standard_normal((400, 6))
-    y = rng.standard_normal((400, 6)) * 0.1
-    filters = [steady_filter(iso, h, "rigid-body", 1 / 200, default_noise())
-               for h in hypothesis_set(iso.n_legs, 0.5, 0.85)[::4]]
+    filters, u, y = _bank_on_noise(paper_spec, 8, 400,
+                                   hypothesis_set(paper_spec.isolator.n_legs, 0.5, 0.85)[::4])
     e0 = reference_innovations(filters[0], u, y)
     l0 = np.linalg.inv(filters[0].s_chol)
     for block in (1, 3, 128, 4096):

@@ -20,7 +20,13 @@ from scipy.optimize import linprog
 from scipy.stats import theilslopes
 
 from bench.errors import InsufficientData, RecordingError
-from bench.recording.clock_sync import DRIVE_SYNC_FRAMES, SENSOR_SYNC_PREFIX, clock_relation, sync_replies
+from bench.recording.clock_sync import (
+    CLOCK_WRAP_S,
+    DRIVE_SYNC_FRAMES,
+    SENSOR_SYNC_PREFIX,
+    clock_relation,
+    sync_replies,
+)
 from bench.recording.quality import DataQuality
 from bench.recording.reader import Recording, read_recording
 from drivers.can.protocol import Codec
@@ -182,7 +188,7 @@ def clock_maps(rec: Recording) -> ClockMaps:
         out[name] = line
         frames[name] = (t_node, t_bench)
     sensors = relative_clock_maps(out, frames)
-    replies = sync_replies(sync_frames, sync_names)
+    replies = sync_replies(sync_frames, sync_names, db)
     answering = [n for n in frames if n in replies]
     if not answering:
         return ClockMaps(sensors, {})
@@ -344,10 +350,6 @@ def lower_envelope_line(clock_s: FloatArray, arrival_s: FloatArray) -> tuple[flo
     return a - b * c0, b
 
 
-#: A drive status's ``device_time_s`` comes from a 32-bit µs counter: it wraps every 2³² µs (s).
-DEVICE_CLOCK_WRAP_S = 2.0**32 * 1e-6
-
-
 def device_clock_times(time_s: FloatArray, device_time_s: FloatArray,
                        line: tuple[float, float] | None = None) -> FloatArray:
     """Bench times of a drive's status frames, from the clock the drive stamped them with.
@@ -373,7 +375,7 @@ def device_clock_times(time_s: FloatArray, device_time_s: FloatArray,
     ok = np.isfinite(t) & np.isfinite(dev)
     if np.count_nonzero(ok) < 2:
         return t
-    d = np.unwrap(dev[ok], period=DEVICE_CLOCK_WRAP_S)
+    d = np.unwrap(dev[ok], period=CLOCK_WRAP_S)
     if not np.all(np.diff(d) > 0):
         return t
     if line is None:

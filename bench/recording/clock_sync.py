@@ -21,9 +21,11 @@ from dataclasses import dataclass
 import can
 import numpy as np
 
+from drivers.can.errors import ProtocolError
+from drivers.can.protocol import Codec
 from ident.linalg import FloatArray
 
-#: The 32-bit µs device clock wraps every 2³² µs (s).
+#: A device's 32-bit µs clock (its status frames' and its answers' stamps) wraps every 2³² µs (s).
 CLOCK_WRAP_S = 2.0**32 * 1e-6
 #: The host heartbeat counter is 8 bits.
 COUNTER_WRAP = 256
@@ -57,8 +59,9 @@ class SyncReplies:
     arrival_s: FloatArray
 
 
-def sync_replies(frames: Iterable[can.Message], frame_names: Mapping[int, str]) -> dict[str, SyncReplies]:
-    """Device name → its answers, from raw frames.
+def sync_replies(frames: Iterable[can.Message], frame_names: Mapping[int, str],
+                 codec: Codec | None = None) -> dict[str, SyncReplies]:
+    """Device name → its answers, from raw frames (decoded with the DBC; unreadable frames are skipped).
 
     Parameters
     ----------
@@ -66,15 +69,21 @@ def sync_replies(frames: Iterable[can.Message], frame_names: Mapping[int, str]) 
         Raw CAN frames of a recording (timestamps in bench time).
     frame_names
         Frame id of each device's ``*_SYNC`` frame → the device's name.
+    codec
+        The bench protocol (default: the shipped DBC).
     """
+    db = codec or Codec()
     rows: dict[str, list[tuple[int, int, float, float]]] = {}
     for m in frames:
         name = frame_names.get(int(m.arbitration_id))
-        if name is None or len(m.data) < 5 or m.is_error_frame or m.is_remote_frame:
+        if name is None or m.is_error_frame or m.is_remote_frame:
             continue
-        d = bytes(m.data)
-        frac = int.from_bytes(d[5:7], "little") / 65536 if len(d) >= 7 else 0.0   # TimestampFraction
-        rows.setdefault(name, []).append((d[0], int.from_bytes(d[1:5], "little"), frac, float(m.timestamp)))
+        try:
+            s = db.decode(m).signals
+        except ProtocolError:
+            continue
+        rows.setdefault(name, []).append((int(s["HostCounter"]), int(s["Timestamp"]),
+                                          float(s["TimestampFraction"]), float(m.timestamp)))
     out = {}
     for name, r in rows.items():
         arr = np.array(r, dtype=float)

@@ -333,7 +333,7 @@ class SimDrive(SimDevice):
         ref = float(self.exc.profile.values[0]) if isinstance(self.exc, SineSweep | SteppedSine) else \
             (self.exc.rms_g if isinstance(self.exc, RandomExcitation) else 1.0)
         level = amp / ref if ref > 0 else 0.0
-        sig = {"Timestamp": int(round(t * 1e6)) & 0xFFFFFFFF, "State": state, "Axis": axis,
+        sig = {"Timestamp": self.clock_us(t), "State": state, "Axis": axis,
                "Profile": self.profile_name(), "ActiveSeq": self.active_seq, "FrequencyHz": f, "Amplitude": amp,
                "DriveLevel": level, "Progress": progress}
         return sig, f, amp

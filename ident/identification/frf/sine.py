@@ -24,7 +24,14 @@ from ident.linalg import ComplexArray, FloatArray
 
 
 def sweep_departure(drive: DrivePhase, rtol: float = 1e-6) -> float | None:
-    """Bench time (s) at which a sweep leaves the start frequency its drive held (ramp-up, settling).
+    """Bench time (s) at which a sweep leaves the start frequency its drive held (:func:`held_start`)."""
+    held = held_start(drive, rtol)
+    return None if held is None else held[0]
+
+
+def held_start(drive: DrivePhase, rtol: float = 1e-6) -> tuple[float, float] | None:
+    """(departure time (s), held frequency f₀ (Hz)) of a sweep whose drive held its start frequency
+    (ramp-up, settling) before sweeping.
 
     The first running status gives the held frequency f₀; the sweep leaves it between the last status
     at f₀ and the next one, at the time the line through the next two statuses reaches f₀ (in log f
@@ -53,7 +60,7 @@ def sweep_departure(drive: DrivePhase, rtol: float = 1e-6) -> float | None:
             return None
         candidates.append((abs(s2 / s1 - 1), float(tt[0] - (y[0] - y0) / s1)))
     t_dep = min(candidates)[1]
-    return min(max(t_dep, float(t[j - 1])), float(t[j]))
+    return min(max(t_dep, float(t[j - 1])), float(t[j])), f0
 
 
 def sweep_blocks(drive: DrivePhase, bandwidth_hz: float = 1.0, min_cycles: float = 4.0,
@@ -74,10 +81,10 @@ def sweep_blocks(drive: DrivePhase, bandwidth_hz: float = 1.0, min_cycles: float
         raise InputError("tracking filter: bandwidth_hz and min_cycles must be positive")
     held_hz = None   # the first block's frequency where it starts: the held one (the trace's straight
     if t_range is None:  # line from the last held status to the first swept one cuts the corner)
-        departure = sweep_departure(drive)
-        if departure is not None:
-            held_hz = float(drive.frequency_hz[np.flatnonzero(drive.frequency_hz > 1e-3)[0]])
-        t_range = (float(drive.time_s[0]) if departure is None else departure, float(drive.time_s[-1]))
+        held = held_start(drive)
+        if held is not None:
+            held_hz = held[1]
+        t_range = (float(drive.time_s[0]) if held is None else held[0], float(drive.time_s[-1]))
     t_lo, t_hi = t_range
     blocks = []
     t = t_lo
@@ -368,6 +375,7 @@ def transmissibility_from_runs(runs: Sequence[SineRunEstimate], frequencies_hz: 
     same = all(r.frequencies_hz.shape == runs[0].frequencies_hz.shape
                and np.allclose(r.frequencies_hz, runs[0].frequencies_hz, rtol=1e-9) for r in runs)
     schedule = _shared_schedule(runs)
+    edge_rtol = (0.0, 0.0)
     if frequencies_hz is None and same:
         grid = runs[0].frequencies_hz.copy()
     elif frequencies_hz is None and schedule is not None:
@@ -375,18 +383,16 @@ def transmissibility_from_runs(runs: Sequence[SineRunEstimate], frequencies_hz: 
         # by frame loss: the lines of the least affected run, the others interpolated onto them (each
         # line within half a spacing of its own), not a new grid for everyone.
         grid = schedule.copy()
+        if grid.size >= 2 and all(r.method in ("swept-sine", "stepped-sine") for r in runs):
+            # one block schedule: each run's edge block is the schedule's edge line (its drive trace puts
+            # it a little off, within half a spacing); FFT lines of records of different lengths are not blocks
+            edge_rtol = (0.5 * (1 - grid[0] / grid[1]), 0.5 * (grid[-1] / grid[-2] - 1))
     elif frequencies_hz is None:
         n = 2 * max(r.frequencies_hz.size for r in runs)
         grid = np.logspace(np.log10(lo), np.log10(hi), n)
     else:
         grid = np.asarray(frequencies_hz, float)
         grid = grid[(grid >= lo) & (grid <= hi)]
-    edge_rtol = (0.0, 0.0)
-    if (frequencies_hz is None and not same and schedule is not None and grid.size >= 2
-            and all(r.method in ("swept-sine", "stepped-sine") for r in runs)):
-        # one block schedule: each run's edge block is the schedule's edge line (its drive trace puts it a
-        # little off, within half a spacing); FFT lines of records of different lengths are not blocks
-        edge_rtol = (0.5 * (1 - grid[0] / grid[1]), 0.5 * (grid[-1] / grid[-2] - 1))
     runs_sorted = sorted(runs, key=lambda r: DOF_NAMES.index(r.axis))
     q = np.empty((grid.size, 6, len(runs)), complex)
     p = np.empty((grid.size, 6, len(runs)), complex)
