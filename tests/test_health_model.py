@@ -262,3 +262,30 @@ def test_hold_equaliser_gives_a_first_order_hold_the_band_limited_answer(cycles_
     if cycles_per_sample <= 0.2:
         assert amp["equalised"] == pytest.approx(band_limited, rel=0.015)
     assert abs(amp["equalised"] - band_limited) < 0.3 * abs(amp["raw"] - band_limited)
+
+
+def test_block_evidence_sums_filterpy_innovations_over_counted_samples(paper_spec: IsolatorSpec) -> None:
+    """The diagnosis' evidence blocks: filterpy's own innovations, summed over each block's counted samples
+    from ``first`` on, whatever the time blocks of the computation."""
+    from ident.health.bank import bank_block_evidence
+
+    filters, u, y = _bank_on_noise(paper_spec, 9, 1300, hypothesis_set(paper_spec.isolator.n_legs, 0.5, 0.85)[::6])
+    counted = np.random.default_rng(2).random(1300) > 0.1
+    errs = [reference_innovations(f, u, y) for f in filters]
+    l0 = np.linalg.inv(filters[0].s_chol)
+    first, per_block = 137, 50
+    nb = (1300 - first) // per_block
+    ll_want = np.zeros((nb, len(filters)))
+    sep_want = np.zeros((nb, len(filters)))
+    for j, (f, e) in enumerate(zip(filters, errs, strict=True)):
+        ll = np.where(counted, log_likelihoods(f, e, 4.0), 0.0)
+        d = l0 @ (errs[0] - e).T
+        sep = np.where(counted, np.einsum("ij,ij->j", d, d), 0.0)
+        for b in range(nb):
+            s = slice(first + b * per_block, first + (b + 1) * per_block)
+            ll_want[b, j], sep_want[b, j] = ll[s].sum(), sep[s].sum()
+    for block in (50, 120, 4096):
+        ll_got, sep_got = bank_block_evidence(filters, u, y, counted, first, per_block, 4.0, block=block)
+        assert ll_got.shape == (nb, len(filters))
+        np.testing.assert_allclose(ll_got, ll_want, rtol=1e-9, atol=1e-8)
+        np.testing.assert_allclose(sep_got, sep_want, rtol=1e-8, atol=1e-8)

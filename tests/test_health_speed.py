@@ -4,7 +4,7 @@
   block) against each filter run alone through its state-space recursion (:func:`ident.health.bank.innovations`,
   no modal form), to 1e-10 of scale, for several block sizes;
 * the evidence pieces of a long flight computed on two threads against one thread (the same numbers);
-* the forward recursion against the plain formula written out here, bit for bit.
+* the forward recursion (on probabilities) against the plain log-space formula written out here, to 1e-12.
 """
 
 from __future__ import annotations
@@ -90,11 +90,13 @@ def _plain_forward(ll_raw: np.ndarray, prior: SwitchingPrior) -> np.ndarray:
     return out
 
 
-def test_forward_equals_the_plain_recursion() -> None:
+def test_forward_equals_the_plain_log_space_recursion() -> None:
     rng = np.random.default_rng(3)
     ll = rng.standard_normal((600, 9)) * 30.0
     ll[200:, 4] += 40.0  # a change of state
     prior = SwitchingPrior()
     post, _ = forward(ll, prior)
-    assert np.array_equal(post, _plain_forward(ll, prior))
+    want = _plain_forward(ll, prior)
+    assert want.min() < 1e-9  # probabilities far from 0.5 too
+    np.testing.assert_allclose(post, want, rtol=1e-12, atol=0)
     assert np.argmax(post[-1]) == 4

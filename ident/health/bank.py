@@ -14,13 +14,16 @@ predict/update loop sample by sample (slow; used to check the fast path).
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
+from numpy.typing import NDArray
 from scipy.linalg import solve_discrete_are, solve_triangular
 from scipy.signal import lfilter
 
+from ident.dynamics.chunked_recursion import SPARE, SecondOrderRows
 from ident.dynamics.discretise import foh_discretise
 from ident.dynamics.stepping import run_recursion
 from ident.errors import InputError
@@ -335,8 +338,8 @@ class StackedForms:
     ----------
     drive : (h·r, 18) array
         Every filter's :attr:`RealModalForm.drive`, one above the next (filter j's rows j·r … j·r + r − 1).
-    groups : tuple of (row, rows, denominator)
-        Every mode's first row in ``drive``, its number of rows and its recursion's denominator.
+    recursion : SecondOrderRows
+        Every drive row's recursion (its mode's denominator), advanced for all rows at once.
     out_map : (h, 12, r) array
         Per filter, :attr:`RealModalForm.out_now` (rows 0–5) above :attr:`RealModalForm.out_prev` (rows 6–11).
     linv : (h·6, 6) array
@@ -347,7 +350,7 @@ class StackedForms:
     """
 
     drive: FloatArray
-    groups: tuple[tuple[int, int, FloatArray], ...]
+    recursion: SecondOrderRows
     out_map: FloatArray
     linv: FloatArray
     to_ref: FloatArray
@@ -360,12 +363,90 @@ def stacked_forms(filters: tuple[SteadyFilter, ...] | list[SteadyFilter]) -> Sta
     r = forms[0].drive.shape[0]
     if any(fm.drive.shape[0] != r for fm in forms):
         raise ValueError("bank_evidence: every filter must have the same number of states")
-    groups = tuple((j * r + row, rows, den) for j, fm in enumerate(forms) for row, rows, den in fm.groups)
-    return StackedForms(drive=np.vstack([fm.drive for fm in forms]), groups=groups,
+    a1 = np.zeros(len(forms) * r)
+    a2 = np.zeros(len(forms) * r)
+    for j, fm in enumerate(forms):
+        for row, rows, den in fm.groups:  # den = [1, −a1] or [1, −a1, −a2]
+            a1[j * r + row:j * r + row + rows] = -den[1]
+            a2[j * r + row:j * r + row + rows] = -den[2] if den.size > 2 else 0.0
+    return StackedForms(drive=np.vstack([fm.drive for fm in forms]),
+                        recursion=SecondOrderRows.build(a1, a2),
                         out_map=np.stack([np.vstack([fm.out_now, fm.out_prev]) for fm in forms]),
                         linv=np.vstack([fm.linv for fm in forms]),
                         to_ref=np.stack([forms[0].linv @ f.s_chol for f in filters]),
                         log_det_s=np.array([f.log_det_s for f in filters]))
+
+
+def _evidence_blocks(sf: StackedForms, u: FloatArray, y: FloatArray, dof: float | None, edges: list[int],
+                     separation: bool) -> Iterator[tuple[int, int, FloatArray, FloatArray | None]]:
+    """The stacked bank's per-sample evidence, one time block after the next (see :func:`bank_evidence`).
+
+    Sample k's modal drive comes from the regressors [y[k−1]; u[k−1]; u[k]] (none for k = 0: every state starts
+    at rest); each row's recursion state is carried from block to block.
+
+    Parameters
+    ----------
+    edges
+        Increasing block boundaries from 0 to the last sample wanted (every block at least one sample long
+        and at most ``sf.recursion`` allows).
+
+    Yields
+    ------
+    c0, c1 : int
+        The block's samples c0 … c1−1 (mm = c1 − c0).
+    loglik : (h, mm) array
+        Log-likelihood of each sample under each filter (a work array, valid until the next block).
+    separation : (h − 1, mm) array or None
+        ‖L₀⁻¹ (ŷ_j − ŷ₀)‖² of filters 1 … h−1 (None unless ``separation``).
+    """
+    rec = sf.recursion
+    h, r = sf.out_map.shape[0], sf.out_map.shape[2]
+    big = max(c1 - c0 for c0, c1 in zip(edges[:-1], edges[1:], strict=True))
+    nc, chunk = rec.chunks(big), rec.chunk
+    yt = np.ascontiguousarray(y.T)
+    ut = np.ascontiguousarray(u.T)
+    # work arrays reused by every block (fresh ones of this size would each be mapped and faulted in anew)
+    reg = np.zeros((18, nc, chunk + SPARE))  # [y[k−1]; u[k−1]; u[k]] of every sample, in the chunk layout
+    reg_flat = np.zeros((18, nc * chunk))
+    drive = np.empty((h * r, nc, chunk + SPARE))
+    v = np.empty((h * r, nc, chunk))
+    mapped = np.empty((h, 12, nc * chunk))
+    white = np.empty((h * 6, big))
+    r2 = np.empty((h, big))
+    diff = np.empty((max(h - 1, 1), 6, big))
+    state = np.zeros((h * r, 2))  # (v[k−1], v[k−2]) of every row before the block
+    for c0, c1 in zip(edges[:-1], edges[1:], strict=True):
+        mm = c1 - c0
+        cb = rec.chunks(mm)
+        k0 = max(c0, 1)  # sample 0 has no drive
+        reg_flat[:, :k0 - c0] = 0.0
+        reg_flat[:6, k0 - c0:mm] = yt[:, k0 - 1:c1 - 1]
+        reg_flat[6:12, k0 - c0:mm] = ut[:, k0 - 1:c1 - 1]
+        reg_flat[12:, k0 - c0:mm] = ut[:, k0:c1]
+        w = reg[:, :cb]
+        w[:, :, :chunk] = reg_flat[:, :cb * chunk].reshape(18, cb, chunk)
+        x = np.matmul(sf.drive, w.reshape(18, -1), out=drive[:, :cb].reshape(h * r, -1)).reshape(h * r, cb, -1)
+        v_prev = state[:, 0].copy()  # v[c0 − 1], for the first sample's out_prev term
+        vv = rec.advance(x, state, mm, out=v[:, :cb]).reshape(h, r, cb * chunk)
+        mp = np.matmul(sf.out_map, vv, out=mapped[:, :, :cb * chunk])  # out_now v (rows 0–5), out_prev v (6–11)
+        wh = np.matmul(sf.linv, yt[:, c0:c1], out=white[:, :mm]).reshape(h, 6, mm)
+        wh -= mp[:, :6, :mm]
+        wh[:, :, 0] -= np.matmul(sf.out_map[:, 6:], v_prev.reshape(h, r, 1))[:, :, 0]
+        wh[:, :, 1:] -= mp[:, 6:, :mm - 1]
+        sq = np.einsum("hij,hij->hj", wh, wh, out=r2[:, :mm])
+        ll = _loglik_from_squares(sq, sf.log_det_s[:, None], dof)
+        sep = None
+        if separation and h > 1:
+            d = np.matmul(sf.to_ref[1:], wh[1:], out=diff[:, :, :mm])
+            np.subtract(wh[:1], d, out=d)
+            sep = np.einsum("hij,hij->hj", d, d, out=r2[1:, :mm])
+        yield c0, c1, ll, sep
+
+
+def _time_edges(n: int, block: int, first: int = 0) -> list[int]:
+    """Block boundaries 0, block, … (below ``first``), first, first + block, … up to n (no empty block)."""
+    first = min(max(first, 0), n)
+    return [*range(0, first, block), *range(first, n, block), n]
 
 
 def bank_evidence(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: FloatArray, y: FloatArray,
@@ -373,11 +454,11 @@ def bank_evidence(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: Flo
                   separation: bool = True, stacked: StackedForms | None = None) -> tuple[FloatArray, FloatArray]:
     """Log-likelihoods of every filter and each one's prediction separation from the first (intact) one.
 
-    The same recursions as :func:`fast_log_likelihoods`, run block by block (each mode's state carried
-    across blocks by ``lfilter``'s ``zi``), every filter on one block before the next, so that the
-    memory stays bounded (a block's regressors and intermediate arrays, not the whole record's).  All
-    filters' drives come from one matrix product and their outputs from one stacked product per block
-    (:class:`StackedForms`).
+    The same innovations as :func:`fast_log_likelihoods`, for every filter at once and in time blocks of
+    ``block`` samples, so that the memory stays bounded (a block's regressors and intermediate arrays, not the
+    whole record's): all filters' drives come from one matrix product per block, every modal recursion from
+    the batched Toeplitz products of :class:`ident.dynamics.chunked_recursion.SecondOrderRows` (state carried
+    across blocks), and all outputs from one stacked product (:class:`StackedForms`).
 
     Parameters
     ----------
@@ -412,49 +493,72 @@ def bank_evidence(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: Flo
             out[:, j] = log_likelihoods(f, y, dof)
         return out, sep
     sf = stacked_forms(filters) if stacked is None else stacked
-    r = sf.out_map.shape[2]
-    states = [np.zeros((rows, den.size - 1)) for _, rows, den in sf.groups]
-    last = np.zeros((h, r, 1))
-    yt = np.ascontiguousarray(y.T)
-    # work arrays reused by every block (fresh ones of this size would each be mapped and faulted in anew)
-    b = min(block, n)
-    reg = np.empty((18, b))
-    drive = np.empty((h * r, b))
-    mapped = np.empty((h, 12, b))
-    white = np.empty((h * 6, b))
-    r2 = np.empty((h, b))
-    diff = np.empty((max(h - 1, 1), 6, b))
-    for c0 in range(0, n, block):
-        c1 = min(c0 + block, n)  # samples c0 … c1−1; their drive is in regressor columns c0−1 … c1−2
-        k0 = max(c0 - 1, 0)
-        m, mm = c1 - 1 - k0, c1 - c0  # regressor columns k0 … c1−2, samples
-        w = reg[:, :m]  # [y[k]; u[k]; u[k+1]] (:func:`stacked_regressors`)
-        w[:6] = yt[:, k0:c1 - 1]
-        w[6:12] = u[k0:c1 - 1].T
-        w[12:] = u[k0 + 1:c1].T
-        v = np.matmul(sf.drive, w, out=drive[:, :m])  # (h·r, m)
-        if m:  # (scipy's lfilter returns an uninitialised final state for an empty input)
-            for g, (row, rows, den) in enumerate(sf.groups):
-                v[row:row + rows], states[g] = lfilter([1.0], den, v[row:row + rows], axis=-1, zi=states[g])
-        vh = v.reshape(h, r, m)
-        mp = np.matmul(sf.out_map, vh, out=mapped[:, :, :m])  # out_now v (rows 0–5), out_prev v (rows 6–11)
-        wh = np.matmul(sf.linv, yt[:, c0:c1], out=white[:, :mm]).reshape(h, 6, mm)
-        # v column i drives sample k0 + 1 + i (out_now) and sample k0 + 2 + i (out_prev)
-        s0 = 1 if c0 == 0 else 0  # sample 0 has no drive
-        wh[:, :, s0:] -= mp[:, :6]
-        if c0 == 0:
-            wh[:, :, 2:] -= mp[:, 6:, :-1]
-        else:
-            wh[:, :, :1] -= np.matmul(sf.out_map[:, 6:], last)
-            wh[:, :, 1:] -= mp[:, 6:, :-1]
-        if m:
-            last = vh[:, :, -1:].copy()
-        sq = np.einsum("hij,hij->hj", wh, wh, out=r2[:, :mm])
-        out[c0:c1] = _loglik_from_squares(sq, sf.log_det_s[:, None], dof).T
-        if separation and h > 1:
-            d = np.matmul(sf.to_ref[1:], wh[1:], out=diff[:, :, :mm])
-            np.subtract(wh[:1], d, out=d)
-            sep[c0:c1, 1:] = np.einsum("hij,hij->hj", d, d, out=r2[1:, :mm]).T
+    for c0, c1, ll, sp in _evidence_blocks(sf, u, y, dof, _time_edges(n, _block_size(sf, block)), separation):
+        out[c0:c1] = ll.T
+        if sp is not None:
+            sep[c0:c1, 1:] = sp.T
+    return out, sep
+
+
+def _block_size(sf: StackedForms, block: int) -> int:
+    """``block`` (≥ 1), at most what ``sf``'s recursion tables allow."""
+    return max(1, min(int(block), sf.recursion.max_samples))
+
+
+def bank_block_evidence(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: FloatArray, y: FloatArray,
+                        counted: NDArray[np.bool_], first: int, per_block: int, dof: float | None = None,
+                        stacked: StackedForms | None = None, block: int = LOGLIK_BLOCK,
+                        ) -> tuple[FloatArray, FloatArray]:
+    """:func:`bank_evidence` summed over evidence blocks: the counted samples' log-likelihoods and separations.
+
+    Parameters
+    ----------
+    filters, u, y, dof, stacked
+        As for :func:`bank_evidence`.
+    counted : (n,) bool array
+        Samples whose evidence counts (the others add nothing to their block).
+    first : int
+        First sample of the first evidence block (the samples before it only settle the filters).
+    per_block : int
+        Samples per evidence block; the samples after the last whole block are not used.
+    block
+        Samples per time block of the computation (rounded down to whole evidence blocks).
+
+    Returns
+    -------
+    loglik : (b, h) array
+        Σ over each evidence block's counted samples of the log-likelihood under every filter,
+        b = (n − first) // per_block.
+    separation : (b, h) array
+        The same sums of the separation (column 0 is zero).
+    """
+    n = u.shape[0]
+    h = len(filters)
+    nb = max((n - first) // per_block, 0)
+    out = np.zeros((nb, h))
+    sep = np.zeros((nb, h))
+    if nb == 0:
+        return out, sep
+    if n < 2:
+        ll1, _ = bank_evidence(filters, u, y, dof)
+        out[:] = np.where(counted[first:first + per_block, None], ll1[first:first + per_block], 0.0).sum(axis=0)
+        return out, sep
+    sf = stacked_forms(filters) if stacked is None else stacked
+    if per_block > sf.recursion.max_samples:
+        raise ValueError(f"bank_block_evidence: {per_block} samples per block, at most {sf.recursion.max_samples}")
+    step = per_block * max(_block_size(sf, block) // per_block, 1)
+    stop = first + nb * per_block
+    for c0, c1, ll, sp in _evidence_blocks(sf, u, y, dof, _time_edges(stop, step, first), True):
+        if c1 <= first:
+            continue
+        skip = ~counted[c0:c1]
+        b0 = (c0 - first) // per_block
+        k = (c1 - c0) // per_block
+        np.copyto(ll, 0.0, where=skip)
+        out[b0:b0 + k] = ll.reshape(h, k, per_block).sum(axis=2).T
+        if sp is not None:
+            np.copyto(sp, 0.0, where=skip)
+            sep[b0:b0 + k, 1:] = sp.reshape(h - 1, k, per_block).sum(axis=2).T
     return out, sep
 
 

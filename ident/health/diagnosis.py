@@ -15,6 +15,7 @@ from ident.health.bank import (
     NoiseModel,
     StackedForms,
     SteadyFilter,
+    bank_block_evidence,
     bank_evidence,
     hypothesis_set,
     stacked_forms,
@@ -367,13 +368,8 @@ def diagnose(motion: MotionChannels, isolator: Isolator, config: HealthConfig | 
         # they have settled where its evidence begins
         a0 = max(s0 - lead, 0)
         sl = slice(a0, min(s0 + chunk, n))
-        piece = dataclasses.replace(motion, time_s=motion.time_s[sl], base_input=motion.base_input[sl],
-                                    payload_output=motion.payload_output[sl],
-                                    payload_accel=motion.payload_accel[sl], valid=motion.valid[sl])
-        ll_p, sep_p = bank_evidence(bank.filters, piece.base_input, piece.payload_output, cfg.robust_dof,
-                                    stacked=bank.stacked)
-        return (block_sums(ll_p[s0 - a0:], mask[s0:sl.stop], per_block)[0],
-                block_sums(sep_p[s0 - a0:], mask[s0:sl.stop], per_block)[0])
+        return bank_block_evidence(bank.filters, motion.base_input[sl], motion.payload_output[sl], mask[sl],
+                                   s0 - a0, per_block, cfg.robust_dof, stacked=bank.stacked)
 
     starts = range(0, n, chunk)
     # small matrices times long sample arrays: BLAS threads cost more than they gain; the limit is set once

@@ -73,34 +73,32 @@ def forward(block_loglik: FloatArray, prior: SwitchingPrior, log_alpha0: FloatAr
         Normalised log posterior after the last block, to continue a later call.
     """
     b, h = block_loglik.shape
-    stay = np.log1p(-prior.switch_probability)
-    move = np.log(prior.switch_probability / (h - 1))
-    la = prior.initial_log(h) if log_alpha0 is None else np.asarray(log_alpha0, float)
+    move = prior.switch_probability / (h - 1)
+    keep = 1.0 - prior.switch_probability - move  # switching: α⁻ = (1 − p) α + p/(h − 1) (1 − α) = keep α + move
+    if log_alpha0 is None:
+        alpha = np.exp(prior.initial_log(h))
+    else:
+        la0 = np.asarray(log_alpha0, float)
+        alpha = np.exp(la0 - la0.max())
+    alpha /= alpha.sum()
     first = log_alpha0 is None
     out = np.empty((b, h))
     ll = prior.tempering * np.asarray(block_loglik, float)
     if b:
         ll = np.maximum(ll - ll.max(axis=1, keepdims=True), -prior.max_block_evidence)
-    # the same operations as a plain loop, on preallocated rows (the loop runs once per block: its
-    # per-call overhead, not its arithmetic, is the cost); probabilities are exponentiated at the end
-    t1, t2 = np.empty(h), np.empty(h)
+    # each block's likelihoods relative to its best lie in [exp(−max_block_evidence), 1] and every predicted
+    # probability is at least p/(h − 1), so the recursion runs on probabilities (normalised each block) without
+    # under- or overflow; the loop runs once per block, so its per-call overhead is the cost
+    like = np.exp(ll)
+    pred = np.empty(h)
     for i in range(b):
         if first:
-            pred = la
+            pred[:] = alpha
             first = False
         else:
-            np.expm1(la, out=t1)
-            np.negative(t1, out=t1)
-            np.maximum(t1, 1e-300, out=t1)
-            np.log(t1, out=t1)
-            t1 += move
-            np.add(la, stay, out=t2)
-            pred = np.logaddexp(t2, t1, out=t2)
-        la = pred + ll[i]
-        top = la.max()
-        np.subtract(la, top, out=t1)
-        np.exp(t1, out=t1)
-        la -= top + np.log(t1.sum())
-        out[i] = la
-    np.exp(out, out=out)
-    return out, la
+            np.multiply(alpha, keep, out=pred)
+            pred += move
+        row = np.multiply(pred, like[i], out=out[i])
+        row /= row.sum()
+        alpha = row
+    return out, np.log(alpha)

@@ -28,9 +28,10 @@ from ident.errors import GeometricallyUnstable
 from ident.health.bank import (
     Hypothesis,
     NoiseModel,
+    StackedForms,
     SteadyFilter,
-    fast_log_likelihoods,
-    stacked_regressors,
+    bank_evidence,
+    stacked_forms,
     steady_filter,
 )
 from ident.linalg import FloatArray
@@ -153,6 +154,7 @@ class SeverityGrid:
         self.intact = intact
         self.broken = broken
         self._legs: dict[int, list[SteadyFilter | None]] = {}
+        self._stacked: dict[int, StackedForms] = {}
 
     def filters(self, leg: int) -> list[SteadyFilter | None]:
         """One filter per :data:`GRID` fraction for ``leg`` (None where the model is geometrically unstable)."""
@@ -175,14 +177,19 @@ class SeverityGrid:
         return out
 
     def sample_loglik(self, leg: int, u: FloatArray, y: FloatArray, dof: float | None) -> FloatArray:
-        """(n, g) log-likelihood of every sample under each grid model of ``leg`` (NaN where none)."""
+        """(n, g) log-likelihood of every sample under each grid model of ``leg`` (NaN where none); the grid's
+        filters run as one stacked bank (:func:`ident.health.bank.bank_evidence`)."""
         fl = self.filters(leg)
         out = np.full((u.shape[0], len(fl)), np.nan)
+        kept = [j for j, f in enumerate(fl) if f is not None]
+        filters = [f for f in fl if f is not None]
+        if not filters:
+            return out
+        stacked = self._stacked.get(leg)
+        if stacked is None:
+            stacked = self._stacked[leg] = stacked_forms(filters)
         with threadpool_limits(limits=1, user_api="blas"):
-            reg = stacked_regressors(u, y) if u.shape[0] >= 2 else None
-            for j, f in enumerate(fl):
-                if f is not None:
-                    out[:, j] = fast_log_likelihoods(f, u, y, reg, dof)
+            out[:, kept] = bank_evidence(filters, u, y, dof, separation=False, stacked=stacked)[0]
         return out
 
 
