@@ -24,6 +24,7 @@ from ident.health.diagnosis import HealthResult, HypothesisBank, diagnose, sever
 from ident.health.motion import AlignedImus, MotionChannels, align_imus, motion_channels
 from ident.health.tracks import FrequencyTracks, frequency_tracks
 from ident.model.formulation import system_matrices
+from procedures.allocator import ALLOCATOR_ENV, tune_allocator
 from procedures.flight_file import ROLES, FlightConfig, analysis_band, load_flight
 from procedures.flight_quality import DataQuality, log_quality
 
@@ -245,7 +246,7 @@ def replay_many(paths: Sequence[str | Path], flight_path: str | Path | None = No
     if workers > 1 and total > 1:
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
-        with ProcessPoolExecutor(max_workers=min(workers, total)) as pool:
+        with ProcessPoolExecutor(max_workers=min(workers, total), initializer=tune_allocator) as pool:
             futs = {pool.submit(_replay_job, p, fp, rd): i for i, p in enumerate(items)}
             for done, f in enumerate(as_completed(futs), start=1):
                 out[futs.pop(f)] = f.result()
@@ -253,6 +254,7 @@ def replay_many(paths: Sequence[str | Path], flight_path: str | Path | None = No
                     progress(done, total)
         return [o for o in out if o is not None]
     threads = evidence_threads()  # one flight at a time here: its evidence pieces on the cores
+    tune_allocator()
     for i, p in enumerate(items):
         out[i] = _replay_job(p, fp, rd, threads)
         if progress:
@@ -260,16 +262,27 @@ def replay_many(paths: Sequence[str | Path], flight_path: str | Path | None = No
     return [o for o in out if o is not None]
 
 
+def local_cluster(workers: int) -> Any:
+    """A dask ``LocalCluster`` of ``workers`` single-threaded worker processes, their allocator set as
+    :func:`procedures.allocator.tune_allocator` sets this one's (through the environment they are spawned with)."""
+    import dask
+    from dask.distributed import LocalCluster
+
+    spawn_env = {f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in ALLOCATOR_ENV.items()}
+    with dask.config.set(spawn_env):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+
+
 def _replay_dask(items: list[str], fp: str | None, rd: str | None, workers: int, address: str,
                  progress: Callable[[int, int], None] | None) -> list[dict[str, Any]]:
     """:func:`replay_many` on a dask.distributed scheduler (or a LocalCluster started here)."""
     try:
-        from dask.distributed import Client, LocalCluster, as_completed
+        from dask.distributed import Client, as_completed
     except ImportError:  # pragma: no cover - dask[distributed] is a dependency
         raise InputError("--dask: dask.distributed is not installed (pip install 'dask[distributed]')") from None
     cluster = None
     if address == LOCAL_DASK:
-        cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
+        cluster = local_cluster(workers)
         target: Any = cluster
     else:
         target = address

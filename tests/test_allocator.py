@@ -1,0 +1,62 @@
+"""The replays' allocator settings (:mod:`procedures.allocator`): a large array freed and made again reuses the
+heap instead of faulting in fresh pages, in this process and in the dask workers the fleet starts."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+REALLOCATE = """
+import resource, sys
+import numpy as np
+def faults():
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(10):
+        a = np.ones(6_000_000)  # 48 MB, above glibc's largest mmap threshold
+        del a
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+if sys.argv[1] == "tuned":
+    from procedures.allocator import tune_allocator
+    assert tune_allocator()
+faults()  # the first allocation may fault whatever the settings
+print(faults())
+"""
+
+
+def _faults(mode: str) -> int:
+    out = subprocess.run([sys.executable, "-c", REALLOCATE, mode], capture_output=True, text=True, check=True)
+    return int(out.stdout.split()[-1])
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_tuned_process_reuses_freed_arrays() -> None:
+    plain, tuned = _faults("plain"), _faults("tuned")
+    assert plain >= 100  # ten 48 MB arrays faulted in afresh (fewer faults where huge pages serve them)
+    assert tuned <= plain // 20
+
+
+def _worker_faults() -> int:
+    import resource
+
+    import numpy as np
+
+    np.ones(6_000_000)
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
+    for _ in range(10):
+        a = np.ones(6_000_000)
+        del a
+    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
+def test_fleet_local_cluster_workers_reuse_freed_arrays() -> None:
+    from dask.distributed import Client
+
+    from procedures.flight_replay import local_cluster
+
+    with local_cluster(1) as cluster, Client(cluster) as client:
+        faults = list(client.run(_worker_faults).values())
+    assert faults and faults[0] < 5_000
