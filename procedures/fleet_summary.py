@@ -15,6 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from procedures.health_finding import reported_stiffness
+
 STATES = ("intact", "leg_degrading", "leg_degraded", "leg_broken", "unknown")
 
 
@@ -65,13 +67,7 @@ def _number(v: Any) -> float | None:
 
 def severity(final: dict[str, Any]) -> tuple[float | None, tuple[float, float] | None]:
     """(stiffness fraction, its interval) of a flight's ``final`` object (see the module docstring)."""
-    frac = _number(final.get("stiffness_fraction"))
-    iv = final.get("stiffness_interval")
-    interval = None
-    if isinstance(iv, list | tuple) and len(iv) == 2:
-        lo, hi = _number(iv[0]), _number(iv[1])
-        if lo is not None and hi is not None:
-            interval = (lo, hi)
+    frac, interval = reported_stiffness(final)
     if frac is None:
         state = final.get("state")
         frac = 1.0 if state == "intact" else 0.0 if state == "leg_broken" else None

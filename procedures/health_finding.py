@@ -233,13 +233,27 @@ def _onset(events: Sequence[Mapping[str, Any]], state: str, leg: int | None) -> 
     return onset, (j if onset is not None and j < onset else None)
 
 
-def _reported_severity(d: Mapping[str, Any], where: str) -> Severity | None:
-    frac = d.get("stiffness_fraction")
-    if frac is None or not math.isfinite(float(frac)):
-        return None
+def _finite(v: Any) -> float | None:
+    return float(v) if isinstance(v, int | float) and math.isfinite(float(v)) else None
+
+
+def reported_stiffness(d: Mapping[str, Any]) -> tuple[float | None, tuple[float, float] | None]:
+    """(``stiffness_fraction``, ``stiffness_interval``) of a JSON event or ``final`` object, each None when
+    absent or not finite numbers."""
     iv = d.get("stiffness_interval")
-    interval = None if not iv or len(iv) != 2 or iv[0] is None or iv[1] is None else (float(iv[0]), float(iv[1]))
-    return Severity(float(frac), interval, "diagnosis", f"stiffness estimated by the diagnosis ({where})")
+    interval = None
+    if isinstance(iv, list | tuple) and len(iv) == 2:
+        lo, hi = _finite(iv[0]), _finite(iv[1])
+        if lo is not None and hi is not None:
+            interval = (lo, hi)
+    return _finite(d.get("stiffness_fraction")), interval
+
+
+def _reported_severity(d: Mapping[str, Any], where: str) -> Severity | None:
+    frac, interval = reported_stiffness(d)
+    if frac is None:
+        return None
+    return Severity(frac, interval, "diagnosis", f"stiffness estimated by the diagnosis ({where})")
 
 
 def finding_of(summary: Mapping[str, Any], tracks: FrequencyTracks | None = None, window_s: float = 4.0) -> Finding:
