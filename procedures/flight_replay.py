@@ -148,7 +148,7 @@ def _analyse_log(log: TelemetryLog, flight: FlightConfig, with_tracks: bool, thr
     try:
         motion = motion_channels(aligned, flight.geometry["base"], flight.geometry["payload"],
                                  flight.spec.isolator.layout.height, sm.reference_point,
-                                 analysis_band(flight.health.band_hz, aligned.rate_hz))
+                                 analysis_band(flight.health.band_hz, aligned.rate_hz), with_payload_accel=with_tracks)
     except InputError as exc:  # e.g. a rate too low for the band: nothing can be decided
         return undecided(f"{NO_STREAM} usable ({exc})", aligned=aligned)
     bank = bank_for(flight, aligned.rate_hz)

@@ -48,6 +48,15 @@ def test_tracks_follow_the_model_and_show_the_broken_leg(paper_spec: IsolatorSpe
     assert np.all(np.abs(np.delete(legs_after, 1) - 1) < 0.15)
     assert np.all(np.abs(legs_before - 1) < 0.15)
     assert np.all(tr.frequency_sigma_hz[np.isfinite(tr.frequency_sigma_hz)] > 0)
+    # the diagnosis alone does not need the band-passed q̈: channels made without it refuse the tracks
+    sm = system_matrices(paper_spec.isolator)
+    al = align_imus(mo.time_s, np.zeros((mo.time_s.size, 3)), np.zeros((mo.time_s.size, 3)), mo.time_s,
+                    np.zeros((mo.time_s.size, 3)), np.zeros((mo.time_s.size, 3)))
+    lean = motion_channels(al, ImuGeometry.centred(), ImuGeometry.centred(), paper_spec.isolator.layout.height,
+                           sm.reference_point, with_payload_accel=False)
+    assert lean.payload_accel.shape == (0, 6) and lean.base_input.shape == (mo.time_s.size, 6)
+    with pytest.raises(ValueError, match="without payload_accel"):
+        frequency_tracks(lean, paper_spec.isolator)
 
 
 def test_six_leg_bank_leaves_out_unstable_hypotheses(paper_spec: IsolatorSpec) -> None:

@@ -154,7 +154,8 @@ class MotionChannels:
         Measured payload quantities the hypothesis models predict: q̈_t (m/s², translational acceleration
         of the reference point) and the relative angular rate q̇_r − θ̇_B (rad/s).
     payload_accel : (n, 6) array
-        q̈ (translations and angular accelerations) of the reference point, for the frequency tracks.
+        q̈ (translations and angular accelerations) of the reference point, for the frequency tracks ((0, 6)
+        when :func:`motion_channels` was told they are not wanted).
     valid : (n,) bool array
     """
 
@@ -246,8 +247,12 @@ def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
 
 
 def motion_channels(imus: AlignedImus, base: ImuGeometry, payload: ImuGeometry, height_m: float,
-                    reference_point: FloatArray, band_hz: tuple[float, float] = (2.0, 40.0)) -> MotionChannels:
-    """Model input and measurements from aligned IMU readings (see the module docstring)."""
+                    reference_point: FloatArray, band_hz: tuple[float, float] = (2.0, 40.0),
+                    with_payload_accel: bool = True) -> MotionChannels:
+    """Model input and measurements from aligned IMU readings (see the module docstring).
+
+    ``with_payload_accel``: also band-pass q̈ for the frequency tracks (else ``payload_accel`` is (0, 6)).
+    """
     dt = 1.0 / imus.rate_hz
     sos = band_filter(imus.rate_hz, band_hz)
     rb = np.asarray(base.orientation, float)
@@ -271,9 +276,11 @@ def motion_channels(imus: AlignedImus, base: ImuGeometry, payload: ImuGeometry, 
     q_t = acc_pc + _cross(a_p, rho)
     u = np.hstack([p_t, a_b])
     y = np.hstack([q_t, w_p - w_b])
-    qa = np.hstack([q_t, a_p])
     u = equalise_hold(sosfilt(sos, u - u[:1], axis=0))
     y = sosfilt(sos, y - y[:1], axis=0)
-    qa = sosfilt(sos, qa - qa[:1], axis=0)
+    qa = np.zeros((0, 6))
+    if with_payload_accel:
+        qa = np.hstack([q_t, a_p])
+        qa = sosfilt(sos, qa - qa[:1], axis=0)
     return MotionChannels(time_s=imus.time_s, dt=dt, base_input=u, payload_output=y, payload_accel=qa,
                           valid=imus.valid)

@@ -163,6 +163,8 @@ def frequency_tracks(motion: MotionChannels, isolator: Isolator, formulation: st
 
 def _tracks(motion: MotionChannels, isolator: Isolator, formulation: str, window_s: float, hop_s: float,
             band_hz: tuple[float, float], segment_s: float, drift: float) -> FrequencyTracks:
+    if motion.payload_accel.shape[0] != motion.time_s.size:
+        raise ValueError("frequency_tracks: motion channels made without payload_accel (with_payload_accel=False)")
     sm = system_matrices(isolator, formulation)
     nominal = modal_analysis(sm)
     rate = 1.0 / motion.dt
