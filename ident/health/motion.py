@@ -89,8 +89,11 @@ def _regular_times(t: FloatArray, period: float) -> tuple[NDArray[np.int64], flo
     steps = np.maximum(np.rint(np.diff(t) / period).astype(np.int64), 1)
     k = np.concatenate([[0], np.cumsum(steps)])
     if k.size >= 3 and k[-1] > 0:
-        slope, icpt = np.polyfit(k.astype(float), t, 1)
-        return k, float(icpt), float(slope)
+        kf = k.astype(float)
+        kc = kf - kf.mean()  # least-squares line through (k, t), centred: the same fit as polyfit(k, t, 1)
+        tm = float(t.mean())
+        slope = float(kc @ (t - tm)) / float(kc @ kc)
+        return k, tm - slope * float(kf.mean()), slope
     return k, float(t[0]), period
 
 
