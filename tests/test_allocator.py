@@ -3,6 +3,7 @@ heap instead of faulting in fresh pages, in this process and in the dask workers
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 
@@ -26,7 +27,11 @@ print(faults())
 
 
 def _faults(mode: str) -> int:
-    out = subprocess.run([sys.executable, "-c", REALLOCATE, mode], capture_output=True, text=True, check=True)
+    # glibc's defaults: no MALLOC_* variables (dask's nannies put theirs into the environment of the process
+    # that starts them, and an earlier test may have started some)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    out = subprocess.run([sys.executable, "-c", REALLOCATE, mode], capture_output=True, text=True, check=True,
+                         env=env)
     return int(out.stdout.split()[-1])
 
 
