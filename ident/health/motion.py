@@ -221,11 +221,12 @@ def differentiate(x: FloatArray, dt: float) -> FloatArray:
     difference within its half-length of either end)."""
     c = rate_differentiator()
     m = c.size
-    out = np.gradient(x, dt, axis=0) if x.shape[0] > 1 else np.zeros_like(x)
-    if x.shape[0] > 2 * m:
-        kernel = np.concatenate([-c[::-1], [0.0], c]) / dt  # correlation weights on x[n−m … n+m]
-        full = convolve1d(x, kernel[::-1], axis=0, mode="nearest")  # convolve1d convolves: flip
-        out[m:-m] = full[m:-m]
+    if x.shape[0] <= 2 * m:
+        return np.gradient(x, dt, axis=0) if x.shape[0] > 1 else np.zeros_like(x)
+    kernel = np.concatenate([-c[::-1], [0.0], c]) / dt  # correlation weights on x[n−m … n+m]
+    out = convolve1d(x, kernel[::-1], axis=0, mode="nearest")  # convolve1d convolves: flip
+    out[:m] = np.gradient(x[:m + 1], dt, axis=0)[:m]  # the ends: np.gradient's differences
+    out[-m:] = np.gradient(x[-m - 1:], dt, axis=0)[1:]
     return out
 
 
