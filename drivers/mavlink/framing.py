@@ -113,25 +113,32 @@ def _record_candidates(raw: NDArray[np.uint8]) -> NDArray[np.int64]:
 HEAD_BYTES = 18  # record bytes read per candidate: 8 stamp bytes, then a MAVLink 2 header up to its msgid
 
 
+def _windows(raw: NDArray[np.uint8], width: int) -> NDArray[np.void]:
+    """Every ``width``-byte window of ``raw`` as one item of a (raw.size − width + 1,) array (no copy).
+
+    Indexing it with an array of offsets copies whole rows at once, faster than a sliding window view.
+    """
+    return np.ndarray((raw.size - width + 1,), dtype=np.dtype((np.void, width)), buffer=raw, strides=(1,))
+
+
 def window_rows(raw: NDArray[np.uint8], at: NDArray[np.int64], width: int) -> NDArray[np.uint8]:
     """Bytes ``raw[at[i] : at[i] + width]`` as rows of a (len(at), width) array, zero past the buffer's end.
 
     One gather of whole rows (no copy of the buffer); the few rows that run past the end come from a small
-    zero-padded copy of the tail.
+    zero-padded copy of the tail.  The result is always a new, writable, C-contiguous array.
     """
     if at.size == 0:
         return np.zeros((0, width), dtype=np.uint8)
+    if raw.size >= width and int(at.max()) + width <= raw.size:
+        return _windows(raw, width)[at].view(np.uint8).reshape(at.size, width)
     full = at + width <= raw.size
-    if raw.size >= width and full.all():
-        rows: NDArray[np.uint8] = np.lib.stride_tricks.sliding_window_view(raw, width)[at]
-        return rows
     out = np.zeros((at.size, width), dtype=np.uint8)
     if raw.size >= width:
-        out[full] = np.lib.stride_tricks.sliding_window_view(raw, width)[at[full]]
+        out[full] = _windows(raw, width)[at[full]].view(np.uint8).reshape(-1, width)
     if not full.all():
         lo = max(int(at[~full].min()), 0)
         tail = np.concatenate([raw[lo:], np.zeros(width, dtype=np.uint8)])
-        out[~full] = np.lib.stride_tricks.sliding_window_view(tail, width)[at[~full] - lo]
+        out[~full] = _windows(tail, width)[at[~full] - lo].view(np.uint8).reshape(-1, width)
     return out
 
 

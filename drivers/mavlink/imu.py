@@ -99,19 +99,47 @@ def message_layout(name: str) -> MessageLayout:
                          dtype=dtype)
 
 
+def _zero_past(out: NDArray[np.uint8], valid: NDArray[np.int64]) -> None:
+    """Zero the bytes of each row of ``out`` (frames, bytes) from column ``valid[i]`` on, in place.
+
+    Rows are handled by distinct ``valid`` value (a few in practice), so only the bytes to clear are touched.
+    """
+    short = np.flatnonzero(valid < out.shape[1])
+    if short.size == 0:
+        return
+    cut = valid[short]
+    for v in np.unique(cut):
+        out[short[cut == v], max(int(v), 0):] = 0
+
+
 def decode_payloads(index: FrameIndex, rows: NDArray[np.int64], layout: MessageLayout) -> NDArray[Any]:
     """Decode the payloads of frames ``rows`` of ``index`` into a structured array of ``layout.dtype``."""
     raw = np.frombuffer(index.buffer, dtype=np.uint8)
     n = rows.size
     if n == 0:
         return np.zeros((0, layout.length), dtype=np.uint8).view(layout.dtype).reshape(0)
-    plen = np.minimum(index.payload_len[rows], layout.length)
-    first = index.start[rows] + index.header_len[rows]
-    out = np.array(window_rows(raw, first, layout.length))  # a copy, one row per frame
-    short = plen < layout.length
-    if short.any():  # MAVLink 2 truncated trailing zero bytes (or the CRC follows): restore them
-        cols = np.arange(layout.length)
-        sub = out[short]
-        sub[cols[None, :] >= plen[short][:, None]] = 0
-        out[short] = sub
-    return np.ascontiguousarray(out).view(layout.dtype).reshape(n)
+    out = window_rows(raw, index.start[rows] + index.header_len[rows], layout.length)  # a copy, one row per frame
+    # MAVLink 2 truncated trailing zero bytes (or the CRC follows): restore them
+    _zero_past(out, index.payload_len[rows])
+    return out.view(layout.dtype).reshape(n)
+
+
+def decode_field(index: FrameIndex, rows: NDArray[np.int64], layout: MessageLayout, name: str) -> NDArray[Any]:
+    """Field ``name`` of the payloads of frames ``rows``, as ``decode_payloads(index, rows, layout)[name]``.
+
+    Only the field's bytes are read, so this is the cheap way to look at one field of many frames.
+
+    Returns
+    -------
+    (len(rows),) or (len(rows), count) array
+        Of the field's dtype (the second axis for array fields).
+    """
+    ftype, offset = layout.dtype.fields[name][:2]  # type: ignore[index]
+    wide = np.dtype([(name, ftype)])
+    n = rows.size
+    if n == 0:
+        return np.zeros(0, dtype=wide)[name]
+    raw = np.frombuffer(index.buffer, dtype=np.uint8)
+    out = window_rows(raw, index.start[rows] + index.header_len[rows] + offset, wide.itemsize)
+    _zero_past(out, index.payload_len[rows] - offset)
+    return out.view(wide).reshape(n)[name]

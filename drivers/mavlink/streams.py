@@ -97,6 +97,21 @@ class ImuStream:
                            gyro=self.gyro, lost_before=0)
 
 
+def _gaps(t: NDArray[np.float64], step: NDArray[np.float64], period: float) -> tuple[Gap, ...]:
+    """The gaps of samples ``t`` (s, increasing) whose steps ``step = diff(t)`` exceed 1.5 ``period`` (s)."""
+    at = np.flatnonzero(step > GAP_FACTOR * period)
+    if at.size == 0:
+        return ()
+    dur = step[at]
+    ratio = np.rint(dur / period)  # round half to even, as round() of a float
+    if ratio.max() < 2.0**62:  # the usual case: every count fits an int64
+        missing = np.maximum(ratio.astype(np.int64) - 1, 1).tolist()
+    else:
+        missing = [max(int(round(x / period)) - 1, 1) for x in dur]
+    return tuple(Gap(after_s=a, duration_s=d, missing=m)
+                 for a, d, m in zip(t[at].tolist(), dur.tolist(), missing, strict=True))
+
+
 def build_stream(name: str, component_id: int, imu_id: int, time_s: NDArray[np.float64],
                  log_time_s: NDArray[np.float64], accel: NDArray[np.float64],
                  gyro: NDArray[np.float64]) -> ImuStream:
@@ -107,10 +122,10 @@ def build_stream(name: str, component_id: int, imu_id: int, time_s: NDArray[np.f
     are reported as gaps.  Non-finite values drop the sample (counted as a duplicate of nothing: lost).
     """
     n = time_s.size
-    finite = np.isfinite(time_s) & np.isfinite(accel).all(axis=1) & np.isfinite(gyro).all(axis=1)
-    if finite.all():
+    if np.isfinite(time_s).all() and np.isfinite(accel).all() and np.isfinite(gyro).all():  # the usual case
         t, lt, a, g = time_s, log_time_s, accel, gyro
     else:
+        finite = np.isfinite(time_s) & np.isfinite(accel).all(axis=1) & np.isfinite(gyro).all(axis=1)
         t, lt, a, g = time_s[finite], log_time_s[finite], accel[finite], gyro[finite]
     if t.size < 2 or bool((t[1:] > t[:-1]).all()):  # already in order, no duplicate (the usual case)
         duplicates = out_of_order = 0
@@ -126,17 +141,15 @@ def build_stream(name: str, component_id: int, imu_id: int, time_s: NDArray[np.f
         # a late frame that is a duplicate counts as a duplicate only
         out_of_order = int((late[order] & keep).sum())
         sel = order[keep]
-        t, lt, a, g = t[sel], lt[sel], a[sel], g[sel]
-    gaps: list[Gap] = []
+        t, lt, a, g = t[sel], lt[sel], np.take(a, sel, axis=0), np.take(g, sel, axis=0)
+    gaps: tuple[Gap, ...] = ()
     rate = float("nan")
     if t.size >= 2:
         step = np.diff(t)
         period = float(np.median(step))
         if period > 0:
             rate = 1.0 / period
-            for i in np.flatnonzero(step > GAP_FACTOR * period):
-                gaps.append(Gap(after_s=float(t[i]), duration_s=float(step[i]),
-                                missing=max(int(round(step[i] / period)) - 1, 1)))
+            gaps = _gaps(t, step, period)
     return ImuStream(name=name, component_id=component_id, imu_id=imu_id, time_s=t, log_time_s=lt,
                      accel=a, gyro=g, received=int(n), duplicates=duplicates, out_of_order=out_of_order,
-                     gaps=tuple(gaps), rate_hz=rate)
+                     gaps=gaps, rate_hz=rate)

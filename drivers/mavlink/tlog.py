@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from drivers.mavlink.errors import TelemetryConfigError, TelemetryError
 from drivers.mavlink.framing import FrameIndex, check_crc, crc_extra_table, scan_tlog
-from drivers.mavlink.imu import ImuMessageSpec, decode_payloads
+from drivers.mavlink.imu import ImuMessageSpec, MessageLayout, decode_field, decode_payloads
 from drivers.mavlink.signing import SigningKey, SigningState, check_signatures
 from drivers.mavlink.streams import ImuStream, build_stream
 
@@ -132,6 +132,36 @@ def _message_names(ids: NDArray[np.int64]) -> dict[int, str]:
     return out
 
 
+def _decode_imu(index: FrameIndex, rows: NDArray[np.int64], spec: ImuMessageSpec, layout: MessageLayout,
+                t0_us: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                                     NDArray[np.float64]]:
+    """Samples of IMU frames ``rows`` (arrival order), in DECODE_CHUNK pieces (bounded memory).
+
+    Returns
+    -------
+    time_s : (n,) array
+        Sample time (s, the message's clock).
+    log_time_s : (n,) array
+        Receive time (s since ``t0_us``, µs since 1970).
+    accel, gyro : (n, 3) arrays
+        Specific force (m/s²) and angular rate (rad/s) along the sensor's x, y, z.
+    """
+    n = rows.size
+    lt = (index.log_time_us[rows] - t0_us).astype(np.float64) * 1e-6
+    t = np.empty(n)
+    acc = np.empty((n, 3))
+    gyr = np.empty((n, 3))
+    for c0 in range(0, n, DECODE_CHUNK):
+        sl = slice(c0, c0 + DECODE_CHUNK)
+        rec = decode_payloads(index, rows[sl], layout)
+        np.multiply(rec[spec.time_field].astype(np.float64), spec.time_scale_s, out=t[sl])
+        for i, f in enumerate(spec.accel_fields):
+            np.multiply(rec[f].astype(np.float64), spec.accel_scale, out=acc[sl, i])
+        for i, f in enumerate(spec.gyro_fields):
+            np.multiply(rec[f].astype(np.float64), spec.gyro_scale, out=gyr[sl, i])
+    return t, lt, acc, gyr
+
+
 def decode_index(index: FrameIndex, selection: TelemetrySelection, source: str,
                  signing_state: SigningState | None = None) -> TelemetryLog:
     """Counts and selected IMU streams of an already framed buffer.
@@ -162,25 +192,14 @@ def decode_index(index: FrameIndex, selection: TelemetrySelection, source: str,
     imu_rows = np.flatnonzero(own & (index.msgid == layout.msgid))
     if imu_rows.size:
         comp = index.compid[imu_rows]
-        lt = (stamps[imu_rows] - t0).astype(np.float64) * 1e-6
         ids = np.zeros(imu_rows.size, np.int64)
-        t = np.empty(imu_rows.size)
-        acc = np.empty((imu_rows.size, 3))
-        gyr = np.empty((imu_rows.size, 3))
-        for c0 in range(0, imu_rows.size, DECODE_CHUNK):  # bounded memory for long logs
-            sl = slice(c0, c0 + DECODE_CHUNK)
-            rec = decode_payloads(index, imu_rows[sl], layout)
-            if spec.id_field:
-                ids[sl] = rec[spec.id_field]
-            t[sl] = rec[spec.time_field].astype(np.float64) * spec.time_scale_s
-            for i, f in enumerate(spec.accel_fields):
-                acc[sl, i] = rec[f].astype(np.float64) * spec.accel_scale
-            for i, f in enumerate(spec.gyro_fields):
-                gyr[sl, i] = rec[f].astype(np.float64) * spec.gyro_scale
+        if spec.id_field:
+            ids[:] = decode_field(index, imu_rows, layout, spec.id_field)
         for role, src in selection.streams.items():
-            m = (comp == src.component_id) & (ids == src.imu_id)
-            if m.any():
-                streams[role] = build_stream(role, src.component_id, src.imu_id, t[m], lt[m], acc[m], gyr[m])
+            rows = imu_rows[(comp == src.component_id) & (ids == src.imu_id)]
+            if rows.size:  # only the frames of wanted streams are decoded
+                t, lt, acc, gyr = _decode_imu(index, rows, spec, layout, t0)
+                streams[role] = build_stream(role, src.component_id, src.imu_id, t, lt, acc, gyr)
     counts = TelemetryCounts(
         frames=len(index), bytes=len(index.buffer), bad_bytes=index.bad_bytes, crc_failures=crc_fail,
         unknown_messages=int((~known).sum()), foreign_system=foreign,
