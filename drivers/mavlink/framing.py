@@ -360,22 +360,27 @@ def _crc_ok(index: FrameIndex, idx: NDArray[np.int64], table: NDArray[np.int64],
     covered = index.header_len[idx] - 1 + index.payload_len[idx]  # bytes after the magic, before the CRC
     ok = np.empty(idx.size, dtype=bool)
     extra_all = table[index.msgid[idx]].astype(np.uint16)
-    for length in np.unique(covered):
-        group = np.flatnonzero(covered == length)
+    by_length = np.argsort(covered.astype(np.int16), kind="stable")  # at most 264: a radix sort
+    count = np.bincount(covered)
+    lengths = np.flatnonzero(count)
+    for length, group in zip(lengths.tolist(), np.split(by_length, np.cumsum(count[lengths])[:-1]), strict=True):
         cov = int(length)
         pairs = cov // 2
+        width = 2 * pairs + 2 if cov % 2 == 0 else cov + 3  # even: the rows read as little-endian pairs
         for c0 in range(0, group.size, CRC_BLOCK):  # blocks that stay in cache
             sel = group[c0:c0 + CRC_BLOCK]
-            rows = window_rows(raw, index.start[idx[sel]] + 1, cov + 2)  # covered bytes, then the stored CRC
-            words = np.ascontiguousarray(rows[:, :2 * pairs]).view("<u2").T.copy()  # (pairs, frames)
+            rows = window_rows(raw, index.start[idx[sel]] + 1, width)  # covered bytes, then the stored CRC
+            words = rows.view("<u2")  # (frames, width / 2)
+            columns = words[:, :pairs].T.copy()  # (pairs, frames)
             crc = np.full(sel.size, 0xFFFF, dtype=np.uint16)
             for j in range(pairs):
-                crc = np.take(_X25_PAIR, crc ^ words[j])
+                crc = np.take(_X25_PAIR, crc ^ columns[j])
             if cov % 2:
                 crc = _x25_step(crc, rows[:, cov - 1])
-            crc = _x25_step(crc, extra_all[sel])
-            stored = rows[:, cov].astype(np.uint16) | (rows[:, cov + 1].astype(np.uint16) << 8)
-            ok[sel] = stored == crc
+                stored = rows[:, cov].astype(np.uint16) | (rows[:, cov + 1].astype(np.uint16) << 8)
+            else:
+                stored = words[:, pairs]
+            ok[sel] = stored == _x25_step(crc, extra_all[sel])
     return ok
 
 
