@@ -92,7 +92,7 @@ def _plausible_stamp(buf: bytes, at: int) -> bool:
     return 10**14 <= int.from_bytes(buf[at:at + 8], "big") <= 10**17
 
 
-CANDIDATE_CHUNK = 1 << 24  # bytes searched for magic bytes at once (bounded temporary memory)
+CANDIDATE_CHUNK = 1 << 18  # bytes searched for magic bytes at once (bounded temporary memory, stays in cache)
 
 
 def _record_candidates(raw: NDArray[np.uint8]) -> NDArray[np.int64]:
@@ -103,11 +103,29 @@ def _record_candidates(raw: NDArray[np.uint8]) -> NDArray[np.int64]:
         return np.zeros(0, dtype=np.int64)
     out = []
     three = np.uint8(3)
+    shifted = np.empty(min(CANDIDATE_CHUNK, last + 1), dtype=np.uint8)
+    magic = np.empty(shifted.size, dtype=bool)
     for a in range(0, last + 1, CANDIDATE_CHUNK):
         b = min(a + CANDIDATE_CHUNK, last + 1)
-        seg = raw[a + 8:b + 8]
-        out.append(np.flatnonzero((seg + three) < 2) + a)  # 0xFD + 3 = 0, 0xFE + 3 = 1 (uint8 wraps)
+        np.add(raw[a + 8:b + 8], three, out=shifted[:b - a])  # 0xFD + 3 = 0, 0xFE + 3 = 1 (uint8 wraps)
+        np.less(shifted[:b - a], 2, out=magic[:b - a])
+        found = np.flatnonzero(magic[:b - a])
+        found += a
+        out.append(found)
     return np.concatenate(out).astype(np.int64, copy=False)
+
+
+def _record_size(first: NDArray[np.uint8]) -> NDArray[np.int16]:
+    """Bytes of the records (stamp and frame) whose frames start with the rows of ``first``.
+
+    ``first`` holds each frame's magic, length and incompatibility-flags bytes, as (frames, 3) rows.
+    """
+    frame: NDArray[np.int16] = np.where(first[:, 0] == MAGIC_V2,
+                                        np.where(first[:, 2] & 0x01, np.int16(12 + 13), np.int16(12)),
+                                        np.int16(8))
+    frame += first[:, 1]
+    frame += 8
+    return frame
 
 
 HEAD_BYTES = 18  # record bytes read per candidate: 8 stamp bytes, then a MAVLink 2 header up to its msgid
@@ -142,7 +160,7 @@ def window_rows(raw: NDArray[np.uint8], at: NDArray[np.int64], width: int) -> ND
     return out
 
 
-def _path_from(succ: NDArray[np.int64], first: int, stop: int) -> NDArray[np.int64]:
+def _path_by_doubling(succ: NDArray[np.int64], first: int, stop: int) -> NDArray[np.int64]:
     """Nodes first, succ[first], succ[succ[first]], … up to (not including) ``stop``, by pointer doubling.
 
     ``succ`` maps every node to a later one or to ``stop`` (which maps to itself).
@@ -155,6 +173,27 @@ def _path_from(succ: NDArray[np.int64], first: int, stop: int) -> NDArray[np.int
         path = np.concatenate([path, jump[path]])  # path[k] = node k steps on: append k + 2^t
         jump = jump[jump]
     return path[: int(np.searchsorted(path == stop, True))] if (path == stop).any() else path
+
+
+def _path_from(succ: NDArray[np.int64], first: int, stop: int) -> NDArray[np.int64]:
+    """Nodes first, succ[first], succ[succ[first]], … up to (not including) ``stop``.
+
+    ``succ`` maps every node to a later one or to ``stop`` (which maps to itself).  Most nodes lead to the
+    next one (k → k + 1), so the walk is taken over the other nodes only (the breaks): from a break it runs
+    through succ[break] and the nodes after it up to the next break, which the pointer doubling of
+    :func:`_path_by_doubling` finds for all breaks at once; the runs in between are filled in as ranges.
+    """
+    if first == stop:
+        return np.zeros(0, dtype=np.int64)
+    brk = np.flatnonzero(succ[:stop] != np.arange(1, stop + 1))
+    then = succ[brk]
+    nxt = np.append(np.searchsorted(brk, then), brk.size)  # break reached next (brk.size: none, the end)
+    run = _path_by_doubling(nxt, int(np.searchsorted(brk, first)), brk.size)
+    entry = np.concatenate([np.array([first], dtype=np.int64), then[run]])  # where each run starts ...
+    last = np.append(brk[run], stop - 1)  # ... and ends (the last one at the end, possibly empty)
+    size = last - entry + 1
+    offset = np.cumsum(size) - size
+    return np.repeat(entry - offset, size) + np.arange(int(size.sum()), dtype=np.int64)
 
 
 def scan_tlog(buf: bytes) -> FrameIndex:
@@ -184,56 +223,65 @@ def scan_tlog(buf: bytes) -> FrameIndex:
     raw = np.frombuffer(buf, dtype=np.uint8)
     cand = _record_candidates(raw)
     three = np.uint8(3)
-
-    def frame_end(at: NDArray[np.int64], head: NDArray[np.uint8]) -> NDArray[np.int64]:
-        """End of the records at ``at`` whose first bytes are the rows of ``head``."""
-        plen = head[:, 9].astype(np.int64)
-        v2 = head[:, 8] == MAGIC_V2
-        return at + 8 + np.where(v2, 12 + plen + np.where(head[:, 10] & 0x01, 13, 0), 8 + plen)
-
-    head = window_rows(raw, cand, HEAD_BYTES)
-    end = frame_end(cand, head)
-    inside = end + 10 <= n
-    lines_up = np.zeros(cand.size, dtype=bool)
-    lines_up[inside] = (raw[end[inside] + 8] + three) < 2
-    accept = (end == n) | lines_up
-    stamp = np.minimum(np.ascontiguousarray(head[:, :8]).view(">u8")[:, 0], np.uint64(2**62)).astype(np.int64)
-    plausible = (stamp >= 10**14) & (stamp <= 10**17)
+    end = cand + _record_size(window_rows(raw, cand + 8, 3))
+    probe = end + 8  # where the next record's magic byte is (inside the buffer when probe + 2 <= n)
+    inside = probe <= n - 2
+    np.minimum(probe, n - 1, out=probe)
+    accept = (end == n) | (inside & ((raw[probe] + three) < 2))
+    del probe, inside
     acc = np.flatnonzero(accept)  # node k = candidate acc[k]; node acc.size = the end
-    node_of = np.cumsum(accept) - 1  # candidate index -> node (where accepted)
     stop = acc.size
-    resync = np.flatnonzero(accept & plausible)
-    resync_at = cand[resync]
-    resync_node = node_of[resync]
+    at_acc, end = cand[acc], end[acc]  # record offsets and ends of the nodes
+    del cand, accept, acc
+    head = window_rows(raw, at_acc, HEAD_BYTES)  # each node's stamp and frame header
+    plausible = _plausible(head)
+    resync_node = np.flatnonzero(plausible)
+    resync_at = at_acc[resync_node]
 
-    def step(pos: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
+    def node_at(pos: NDArray[np.int64], guess: NDArray[np.int64] | None) -> NDArray[np.int64]:
+        """The node whose record starts at each offset of ``pos`` (−1 where none); ``guess``: likely nodes."""
+        node = np.full(pos.size, -1, dtype=np.int64)
+        if stop == 0:
+            return node
+        todo = np.arange(pos.size)
+        if guess is not None:
+            g = np.minimum(guess, stop - 1)
+            hit = at_acc[g] == pos
+            node[hit] = g[hit]
+            todo = np.flatnonzero(~hit)
+        j = np.minimum(np.searchsorted(at_acc, pos[todo]), stop - 1)
+        hit = at_acc[j] == pos[todo]
+        node[todo[hit]] = j[hit]
+        return node
+
+    def step(pos: NDArray[np.int64], guess: NDArray[np.int64] | None = None) -> tuple[
+            NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
         """Where a walk standing at record offsets ``pos`` goes: (next node or stop, bad bytes, truncated)."""
         nxt = np.full(pos.size, stop, dtype=np.int64)
         bad = np.zeros(pos.size, dtype=np.int64)
         cut = np.zeros(pos.size, dtype=bool)
         live = pos + 8 + _MIN_FRAME <= n
-        j = np.searchsorted(cand, pos)
-        here = live & (j < cand.size)
-        here[here] = (cand[j[here]] == pos[here]) & accept[j[here]]
-        nxt[here] = node_of[j[here]]
+        node = node_at(pos, guess)  # an accepted record has room for a frame: live there
+        here = node >= 0
+        nxt[here] = node[here]
         rest = np.flatnonzero(live & ~here)
         if rest.size:
             p = pos[rest]
             magic = (raw[p + 8] + three) < 2
-            cut[rest] = magic & (frame_end(p, window_rows(raw, p, HEAD_BYTES)) > n)  # the last record is cut
+            cut[rest] = magic & (p + _record_size(window_rows(raw, p + 8, 3)) > n)  # the last record is cut
             go = rest[~cut[rest]]
             r = np.searchsorted(resync_at, np.maximum(pos[go] + 1, 8) - 8)
-            found = r < resync.size
+            found = r < resync_node.size
             nxt[go[found]] = resync_node[r[found]]
             bad[go[found]] = resync_at[r[found]] - pos[go[found]]
         return nxt, bad, cut
 
-    succ, edge_bad, edge_cut = step(end[acc])
+    succ, edge_bad, edge_cut = step(end, np.arange(1, stop + 1))  # a record is mostly followed by the next node
     first, bad0, cut0 = step(np.zeros(1, dtype=np.int64))
     path = _path_from(np.append(succ, stop), int(first[0]), stop)
     if path.size:
         last = int(path[-1])
-        final_pos = int(end[acc[last]])
+        final_pos = int(end[last])
         truncated = bool(edge_cut[last])
         bad = int(bad0[0]) + int(edge_bad[path[:-1]].sum())
     else:
@@ -241,16 +289,30 @@ def scan_tlog(buf: bytes) -> FrameIndex:
     if final_pos < n:
         bad += n - final_pos
         truncated = truncated or final_pos + 8 < n
-    rows = acc[path]
-    st = stamp[rows]
-    ok = plausible[rows]
-    # a damaged stamp keeps the previous good one (0 before any)
-    last_good = np.maximum.accumulate(np.where(ok, np.arange(rows.size), -1)) if rows.size else rows
-    st = np.where(last_good >= 0, st[np.maximum(last_good, 0)], 0).astype(np.int64)
-    if st.size and st[0] == 0:
-        good = np.flatnonzero(st)
-        st[: good[0] if good.size else st.size] = st[good[0]] if good.size else 0
-    return _index(buf, cand[rows] + 8, st, bad, truncated, head[rows, 8:])
+    if path.size < stop:  # some nodes are off the walk (else path is 0, 1, …, stop − 1)
+        head = window_rows(head.reshape(-1), path * HEAD_BYTES, HEAD_BYTES)
+        plausible = plausible[path]
+        at_acc = at_acc[path]
+    st = np.minimum(_stamps(head), np.uint64(2**62)).astype(np.int64)
+    if not plausible.all():  # a damaged stamp keeps the previous good one (0 before any)
+        last_good = np.maximum.accumulate(np.where(plausible, np.arange(path.size), -1))
+        st = np.where(last_good >= 0, st[np.maximum(last_good, 0)], 0).astype(np.int64)
+        if st.size and st[0] == 0:
+            good = np.flatnonzero(st)
+            st[: good[0] if good.size else st.size] = st[good[0]] if good.size else 0
+    return _index(buf, at_acc + 8, st, bad, truncated, head[:, 8:])
+
+
+def _stamps(head: NDArray[np.uint8]) -> NDArray[np.uint64]:
+    """The big-endian stamps (µs) that start the rows of ``head`` (records, HEAD_BYTES), without a copy."""
+    return np.ndarray((head.shape[0],), dtype=">u8", buffer=head, strides=(HEAD_BYTES,))
+
+
+def _plausible(head: NDArray[np.uint8]) -> NDArray[np.bool_]:
+    """Whether the stamps of the rows of ``head`` read as wall-clock times in µs (between 1973 and 5138)."""
+    stamp = _stamps(head)
+    out: NDArray[np.bool_] = (stamp >= 10**14) & (stamp <= 10**17)
+    return out
 
 
 def scan_stream(buf: bytes) -> FrameIndex:
