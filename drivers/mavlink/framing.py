@@ -352,15 +352,25 @@ def _index(buf: bytes, start: NDArray[np.int64], stamps: NDArray[np.int64], bad:
         return FrameIndex(buf, z, z, np.zeros(0, np.uint8), z, z, z, z, z, z, bad, truncated)
     hd = window_rows(raw, start, 10) if header is None else header
     v2 = hd[:, 0] == MAGIC_V2
+    every_v2 = bool(v2.all())
+    no_v2 = not every_v2 and not v2.any()
 
     def at(off_v2: int, off_v1: int) -> NDArray[np.int64]:
+        """Header byte ``off_v2`` of MAVLink 2 frames, ``off_v1`` of MAVLink 1 frames."""
+        if every_v2 or no_v2:  # one framing version (the usual case): a plain column
+            return hd[:, off_v2 if every_v2 else off_v1].astype(np.int64)
         return np.where(v2, hd[:, off_v2], hd[:, off_v1]).astype(np.int64)
 
-    msgid = np.where(v2, at(7, 5) | (at(8, 5) << 8) | (at(9, 5) << 16), at(7, 5))
+    msgid = at(7, 5)
+    if not no_v2:  # MAVLink 2 ids: 24 bits, little-endian
+        id_bytes = np.zeros((start.size, 4), dtype=np.uint8)
+        id_bytes[:, :3] = hd[:, 7:10]
+        long_id = id_bytes.view("<u4")[:, 0].astype(np.int64)
+        msgid = long_id if every_v2 else np.where(v2, long_id, msgid)
     return FrameIndex(
-        buffer=buf, start=start, log_time_us=stamps, version=np.where(v2, 2, 1).astype(np.uint8),
+        buffer=buf, start=start, log_time_us=stamps, version=v2.astype(np.uint8) + np.uint8(1),
         payload_len=hd[:, 1].astype(np.int64), seq=at(4, 2), sysid=at(5, 3), compid=at(6, 4),
-        msgid=msgid, header_len=np.where(v2, 10, 6).astype(np.int64), bad_bytes=bad, truncated=truncated,
+        msgid=msgid, header_len=np.where(v2, np.int64(10), np.int64(6)), bad_bytes=bad, truncated=truncated,
     )
 
 

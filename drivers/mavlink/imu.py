@@ -6,6 +6,7 @@ dialect; payloads that MAVLink 2 truncated (trailing zero bytes) are zero-extend
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -107,39 +108,41 @@ def _zero_past(out: NDArray[np.uint8], valid: NDArray[np.int64]) -> None:
     short = np.flatnonzero(valid < out.shape[1])
     if short.size == 0:
         return
-    cut = valid[short]
-    for v in np.unique(cut):
-        out[short[cut == v], max(int(v), 0):] = 0
+    cut = np.maximum(valid[short], 0)
+    for v in np.flatnonzero(np.bincount(cut)).tolist():
+        out[short[cut == v], v:] = 0
 
 
 def decode_payloads(index: FrameIndex, rows: NDArray[np.int64], layout: MessageLayout) -> NDArray[Any]:
     """Decode the payloads of frames ``rows`` of ``index`` into a structured array of ``layout.dtype``."""
-    raw = np.frombuffer(index.buffer, dtype=np.uint8)
-    n = rows.size
-    if n == 0:
-        return np.zeros((0, layout.length), dtype=np.uint8).view(layout.dtype).reshape(0)
-    out = window_rows(raw, index.start[rows] + index.header_len[rows], layout.length)  # a copy, one row per frame
-    # MAVLink 2 truncated trailing zero bytes (or the CRC follows): restore them
-    _zero_past(out, index.payload_len[rows])
-    return out.view(layout.dtype).reshape(n)
+    names = layout.dtype.names
+    assert names is not None
+    return decode_fields(index, rows, layout, names)
 
 
-def decode_field(index: FrameIndex, rows: NDArray[np.int64], layout: MessageLayout, name: str) -> NDArray[Any]:
-    """Field ``name`` of the payloads of frames ``rows``, as ``decode_payloads(index, rows, layout)[name]``.
+def decode_fields(index: FrameIndex, rows: NDArray[np.int64], layout: MessageLayout,
+                  names: Sequence[str]) -> NDArray[Any]:
+    """Fields ``names`` of the payloads of frames ``rows``, with the values of :func:`decode_payloads`.
 
-    Only the field's bytes are read, so this is the cheap way to look at one field of many frames.
+    Only the payload bytes from the first to the last of these fields are read, so this is the cheap way to
+    look at a few fields of many frames.
 
     Returns
     -------
-    (len(rows),) or (len(rows), count) array
-        Of the field's dtype (the second axis for array fields).
+    (len(rows),) structured array
+        With the named fields (each of its type in ``layout.dtype``) and no others.
     """
-    ftype, offset = layout.dtype.fields[name][:2]  # type: ignore[index]
-    wide = np.dtype([(name, ftype)])
+    fields = layout.dtype.fields
+    assert fields is not None
+    wanted = list(dict.fromkeys(names))
+    lo = min(fields[f][1] for f in wanted)
+    hi = max(fields[f][1] + fields[f][0].itemsize for f in wanted)
+    part = np.dtype({"names": wanted, "formats": [fields[f][0] for f in wanted],
+                     "offsets": [fields[f][1] - lo for f in wanted], "itemsize": hi - lo})
     n = rows.size
     if n == 0:
-        return np.zeros(0, dtype=wide)[name]
+        return np.zeros(0, dtype=part)
     raw = np.frombuffer(index.buffer, dtype=np.uint8)
-    out = window_rows(raw, index.start[rows] + index.header_len[rows] + offset, wide.itemsize)
-    _zero_past(out, index.payload_len[rows] - offset)
-    return out.view(wide).reshape(n)[name]
+    out = window_rows(raw, index.start[rows] + index.header_len[rows] + lo, hi - lo)
+    _zero_past(out, index.payload_len[rows] - lo)
+    return out.view(part).reshape(n)

@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from drivers.mavlink.errors import TelemetryConfigError, TelemetryError
 from drivers.mavlink.framing import FrameIndex, check_crc, crc_extra_table, scan_tlog
-from drivers.mavlink.imu import ImuMessageSpec, MessageLayout, decode_field, decode_payloads
+from drivers.mavlink.imu import ImuMessageSpec, MessageLayout, decode_fields
 from drivers.mavlink.signing import SigningKey, SigningState, check_signatures
 from drivers.mavlink.streams import ImuStream, build_stream
 
@@ -153,7 +153,7 @@ def _decode_imu(index: FrameIndex, rows: NDArray[np.int64], spec: ImuMessageSpec
     gyr = np.empty((n, 3))
     for c0 in range(0, n, DECODE_CHUNK):
         sl = slice(c0, c0 + DECODE_CHUNK)
-        rec = decode_payloads(index, rows[sl], layout)
+        rec = decode_fields(index, rows[sl], layout, (spec.time_field, *spec.accel_fields, *spec.gyro_fields))
         np.multiply(rec[spec.time_field].astype(np.float64), spec.time_scale_s, out=t[sl])
         for i, f in enumerate(spec.accel_fields):
             np.multiply(rec[f].astype(np.float64), spec.accel_scale, out=acc[sl, i])
@@ -194,7 +194,7 @@ def decode_index(index: FrameIndex, selection: TelemetrySelection, source: str,
         comp = index.compid[imu_rows]
         ids = np.zeros(imu_rows.size, np.int64)
         if spec.id_field:
-            ids[:] = decode_field(index, imu_rows, layout, spec.id_field)
+            ids[:] = decode_fields(index, imu_rows, layout, [spec.id_field])[spec.id_field]
         for role, src in selection.streams.items():
             rows = imu_rows[(comp == src.component_id) & (ids == src.imu_id)]
             if rows.size:  # only the frames of wanted streams are decoded
