@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -155,11 +156,28 @@ def _decode_imu(index: FrameIndex, rows: NDArray[np.int64], spec: ImuMessageSpec
         sl = slice(c0, c0 + DECODE_CHUNK)
         rec = decode_fields(index, rows[sl], layout, (spec.time_field, *spec.accel_fields, *spec.gyro_fields))
         np.multiply(rec[spec.time_field].astype(np.float64), spec.time_scale_s, out=t[sl])
-        for i, f in enumerate(spec.accel_fields):
-            np.multiply(rec[f].astype(np.float64), spec.accel_scale, out=acc[sl, i])
-        for i, f in enumerate(spec.gyro_fields):
-            np.multiply(rec[f].astype(np.float64), spec.gyro_scale, out=gyr[sl, i])
+        _scaled(rec, spec.accel_fields, spec.accel_scale, acc[sl])
+        _scaled(rec, spec.gyro_fields, spec.gyro_scale, gyr[sl])
     return t, lt, acc, gyr
+
+
+def _scaled(rec: NDArray[Any], names: tuple[str, ...], scale: float, out: NDArray[np.float64]) -> None:
+    """``out[:, i] = rec[names[i]]`` as float64 times ``scale``, for a C-contiguous structured ``rec``.
+
+    Fields of one type that follow each other (x, y, z of a message) are converted as one (n, 3) block.
+    """
+    fields = rec.dtype.fields
+    assert fields is not None
+    ftype, first = fields[names[0]][:2]
+    size = ftype.itemsize
+    if not ftype.shape and all(fields[f][0] == ftype and fields[f][1] == first + i * size
+                               for i, f in enumerate(names)):
+        out[...] = np.ndarray((rec.size, len(names)), dtype=ftype, buffer=rec.view(np.uint8), offset=first,
+                              strides=(rec.dtype.itemsize, size))
+        np.multiply(out, scale, out=out)
+        return
+    for i, f in enumerate(names):
+        np.multiply(rec[f].astype(np.float64), scale, out=out[:, i])
 
 
 def decode_index(index: FrameIndex, selection: TelemetrySelection, source: str,
