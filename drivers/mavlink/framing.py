@@ -421,17 +421,16 @@ def _x25_step(crc: NDArray[np.uint16], byte: NDArray[np.uint8] | NDArray[np.uint
     return out
 
 
-def _crc_ok(index: FrameIndex, idx: NDArray[np.int64], table: NDArray[np.int64],
+def _crc_ok(start: NDArray[np.int64], covered: NDArray[np.int64], extra: NDArray[np.uint16],
             raw: NDArray[np.uint8]) -> NDArray[np.bool_]:
-    """CRC check of frames ``idx`` (all with known ids), frames of one covered length at a time.
+    """CRC check of the frames at ``start`` in ``raw``, frames of one covered length at a time.
 
-    Each group's bytes are gathered as rows, turned into little-endian byte pairs, transposed so that pair
-    j of every frame is contiguous, and run through the two-byte table; an odd last byte and the CRC extra
-    byte take one single-byte step each.
+    ``covered`` is each frame's byte count after the magic byte and before the CRC, ``extra`` its
+    message's CRC extra byte.  Each group's bytes are gathered as rows, turned into little-endian byte
+    pairs, transposed so that pair j of every frame is contiguous, and run through the two-byte table; an
+    odd last byte and the CRC extra byte take one single-byte step each.
     """
-    covered = index.header_len[idx] - 1 + index.payload_len[idx]  # bytes after the magic, before the CRC
-    ok = np.empty(idx.size, dtype=bool)
-    extra_all = table[index.msgid[idx]].astype(np.uint16)
+    ok = np.empty(start.size, dtype=bool)
     by_length = np.argsort(covered.astype(np.int16), kind="stable")  # at most 264: a radix sort
     count = np.bincount(covered)
     lengths = np.flatnonzero(count)
@@ -441,7 +440,7 @@ def _crc_ok(index: FrameIndex, idx: NDArray[np.int64], table: NDArray[np.int64],
         width = 2 * pairs + 2 if cov % 2 == 0 else cov + 3  # even: the rows read as little-endian pairs
         for c0 in range(0, group.size, CRC_BLOCK):  # blocks that stay in cache
             sel = group[c0:c0 + CRC_BLOCK]
-            rows = window_rows(raw, index.start[idx[sel]] + 1, width)  # covered bytes, then the stored CRC
+            rows = window_rows(raw, start[sel] + 1, width)  # covered bytes, then the stored CRC
             words = rows.view("<u2")  # (frames, width / 2)
             columns = words[:, :pairs].T.copy()  # (pairs, frames)
             crc = np.full(sel.size, 0xFFFF, dtype=np.uint16)
@@ -452,7 +451,7 @@ def _crc_ok(index: FrameIndex, idx: NDArray[np.int64], table: NDArray[np.int64],
                 stored = rows[:, cov].astype(np.uint16) | (rows[:, cov + 1].astype(np.uint16) << 8)
             else:
                 stored = words[:, pairs]
-            ok[sel] = stored == _x25_step(crc, extra_all[sel])
+            ok[sel] = stored == _x25_step(crc, extra[sel])
     return ok
 
 
@@ -476,8 +475,9 @@ def check_crc(index: FrameIndex, select: NDArray[np.bool_] | None = None) -> tup
     if not todo.any():
         return valid, known
     raw = np.frombuffer(index.buffer, dtype=np.uint8)
-    rows_all = np.flatnonzero(todo)
-    for c0 in range(0, rows_all.size, CRC_CHUNK):  # bounded memory for long logs
-        idx = rows_all[c0:c0 + CRC_CHUNK]
-        valid[idx] = _crc_ok(index, idx, table, raw)
+    rows_all = None if todo.all() else np.flatnonzero(todo)  # all: chunks are slices, no gathers
+    for c0 in range(0, n if rows_all is None else rows_all.size, CRC_CHUNK):  # bounded memory for long logs
+        idx = slice(c0, c0 + CRC_CHUNK) if rows_all is None else rows_all[c0:c0 + CRC_CHUNK]
+        valid[idx] = _crc_ok(index.start[idx], index.header_len[idx] - 1 + index.payload_len[idx],
+                             table[mid[idx]].astype(np.uint16), raw)
     return valid, known
