@@ -240,31 +240,30 @@ def scan_tlog(buf: bytes) -> FrameIndex:
 
     def node_at(pos: NDArray[np.int64], guess: NDArray[np.int64] | None) -> NDArray[np.int64]:
         """The node whose record starts at each offset of ``pos`` (−1 where none); ``guess``: likely nodes."""
-        node = np.full(pos.size, -1, dtype=np.int64)
         if stop == 0:
-            return node
-        todo = np.arange(pos.size)
-        if guess is not None:
-            g = np.minimum(guess, stop - 1)
-            hit = at_acc[g] == pos
-            node[hit] = g[hit]
+            return np.full(pos.size, -1, dtype=np.int64)
+        if guess is None:
+            node = np.full(pos.size, -1, dtype=np.int64)
+            todo = np.arange(pos.size)
+        else:
+            hit = at_acc[guess] == pos
+            node = np.where(hit, guess, -1)
             todo = np.flatnonzero(~hit)
-        j = np.minimum(np.searchsorted(at_acc, pos[todo]), stop - 1)
-        hit = at_acc[j] == pos[todo]
-        node[todo[hit]] = j[hit]
+        if todo.size:
+            j = np.minimum(np.searchsorted(at_acc, pos[todo]), stop - 1)
+            hit = at_acc[j] == pos[todo]
+            node[todo[hit]] = j[hit]
         return node
 
     def step(pos: NDArray[np.int64], guess: NDArray[np.int64] | None = None) -> tuple[
             NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
         """Where a walk standing at record offsets ``pos`` goes: (next node or stop, bad bytes, truncated)."""
-        nxt = np.full(pos.size, stop, dtype=np.int64)
-        bad = np.zeros(pos.size, dtype=np.int64)
-        cut = np.zeros(pos.size, dtype=bool)
-        live = pos + 8 + _MIN_FRAME <= n
         node = node_at(pos, guess)  # an accepted record has room for a frame: live there
         here = node >= 0
-        nxt[here] = node[here]
-        rest = np.flatnonzero(live & ~here)
+        nxt = np.where(here, node, stop)
+        bad = np.zeros(pos.size, dtype=np.int64)
+        cut = np.zeros(pos.size, dtype=bool)
+        rest = np.flatnonzero(~here & (pos <= n - 8 - _MIN_FRAME))  # live, no accepted record there
         if rest.size:
             p = pos[rest]
             magic = (raw[p + 8] + three) < 2
@@ -276,14 +275,17 @@ def scan_tlog(buf: bytes) -> FrameIndex:
             bad[go[found]] = resync_at[r[found]] - pos[go[found]]
         return nxt, bad, cut
 
-    succ, edge_bad, edge_cut = step(end, np.arange(1, stop + 1))  # a record is mostly followed by the next node
+    guess = np.arange(1, stop + 1)  # a record is mostly followed by the next node
+    if stop:
+        guess[-1] = stop - 1
+    succ, edge_bad, edge_cut = step(end, guess)
     first, bad0, cut0 = step(np.zeros(1, dtype=np.int64))
     path = _path_from(np.append(succ, stop), int(first[0]), stop)
     if path.size:
         last = int(path[-1])
         final_pos = int(end[last])
         truncated = bool(edge_cut[last])
-        bad = int(bad0[0]) + int(edge_bad[path[:-1]].sum())
+        bad = int(bad0[0]) + int((edge_bad[:last] if path.size == stop else edge_bad[path[:-1]]).sum())
     else:
         final_pos, truncated, bad = 0, bool(cut0[0]), int(bad0[0])
     if final_pos < n:
