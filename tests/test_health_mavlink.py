@@ -22,7 +22,7 @@ from drivers.mavlink import (
     read_tlog,
 )
 from drivers.mavlink.framing import check_crc, scan_stream, scan_tlog
-from drivers.mavlink.imu import message_layout
+from drivers.mavlink.imu import decode_fields, message_layout
 
 T0 = 1_767_225_600.0
 
@@ -189,6 +189,25 @@ def test_selection_errors_and_missing_file(tmp_path: Path) -> None:
         read_tlog(tmp_path / "absent.tlog")
     empty = read_tlog(b"")
     assert empty.counts.frames == 0 and not empty.streams
+
+
+def test_decoded_fields_of_truncated_payloads_match_pymavlink() -> None:
+    """MAVLink 2 drops a payload's trailing zero bytes; the fields read back are pymavlink's values."""
+    enc = mav2.MAVLink(None, srcSystem=1, srcComponent=154)
+    tails = [(20.0, 0x3F, 1), (20.0, 0x3F, 0), (20.0, 0, 0), (0.0, 0, 0), (0.0, 0x100, 0)]
+    msgs = [enc.highres_imu_encode(1000 + k, 0.5 * k, -1.0, 0.0, 0.25, 0.0, 0.0, 0, 0, 0, 0, 0, 0, temp, upd, imu)
+            for k, (temp, upd, imu) in enumerate(tails * 3)]
+    frames = [m.pack(enc) for m in msgs]
+    index = scan_stream(b"".join(frames))
+    assert len(index) == len(frames) and len(set(index.payload_len.tolist())) >= 4  # truncated differently
+    names = ["time_usec", "xacc", "ygyro", "temperature", "fields_updated", "id"]
+    parser = mav2.MAVLink(None)
+    expect = [parser.decode(bytearray(f)) for f in frames]
+    got = decode_fields(index, np.arange(len(frames)), message_layout("HIGHRES_IMU"), names)
+    for name in names:
+        assert got[name].tolist() == [getattr(m, name) for m in expect], name
+    tail = decode_fields(index, np.arange(len(frames)), message_layout("HIGHRES_IMU"), ["id"])
+    assert tail["id"].tolist() == [m.id for m in expect]
 
 
 def test_stream_framing_of_datagrams() -> None:

@@ -212,7 +212,9 @@ def decode_index(index: FrameIndex, selection: TelemetrySelection, source: str,
         comp = index.compid[imu_rows]
         ids = np.zeros(imu_rows.size, np.int64)
         if spec.id_field:
-            ids[:] = decode_fields(index, imu_rows, layout, [spec.id_field])[spec.id_field]
+            for c0 in range(0, imu_rows.size, DECODE_CHUNK):  # bounded memory for long logs
+                sl = slice(c0, c0 + DECODE_CHUNK)
+                ids[sl] = decode_fields(index, imu_rows[sl], layout, [spec.id_field])[spec.id_field]
         for role, src in selection.streams.items():
             rows = imu_rows[(comp == src.component_id) & (ids == src.imu_id)]
             if rows.size:  # only the frames of wanted streams are decoded
