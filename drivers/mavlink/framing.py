@@ -175,25 +175,29 @@ def _path_by_doubling(succ: NDArray[np.int64], first: int, stop: int) -> NDArray
     return path[: int(np.searchsorted(path == stop, True))] if (path == stop).any() else path
 
 
-def _path_from(succ: NDArray[np.int64], first: int, stop: int) -> NDArray[np.int64]:
+def _path_from(succ: NDArray[np.int64], first: int, stop: int, breaks: NDArray[np.int64]) -> NDArray[np.int64]:
     """Nodes first, succ[first], succ[succ[first]], … up to (not including) ``stop``.
 
-    ``succ`` maps every node to a later one or to ``stop`` (which maps to itself).  Most nodes lead to the
-    next one (k → k + 1), so the walk is taken over the other nodes only (the breaks): from a break it runs
-    through succ[break] and the nodes after it up to the next break, which the pointer doubling of
-    :func:`_path_by_doubling` finds for all breaks at once; the runs in between are filled in as ranges.
+    ``succ`` maps every node 0 … stop − 1 to a later one or to ``stop``; ``breaks`` are, in order, the
+    nodes k with ``succ[k] != k + 1``.  Most nodes lead to the next one, so the walk is taken over the
+    breaks only: from a break it runs through succ[break] and the nodes after it up to the next break,
+    which the pointer doubling of :func:`_path_by_doubling` finds for all breaks at once; the runs in
+    between are filled in as ranges.
     """
     if first == stop:
         return np.zeros(0, dtype=np.int64)
-    brk = np.flatnonzero(succ[:stop] != np.arange(1, stop + 1))
-    then = succ[brk]
-    nxt = np.append(np.searchsorted(brk, then), brk.size)  # break reached next (brk.size: none, the end)
-    run = _path_by_doubling(nxt, int(np.searchsorted(brk, first)), brk.size)
+    then = succ[breaks]
+    nxt = np.append(np.searchsorted(breaks, then), breaks.size)  # break reached next (breaks.size: none)
+    run = _path_by_doubling(nxt, int(np.searchsorted(breaks, first)), breaks.size)
     entry = np.concatenate([np.array([first], dtype=np.int64), then[run]])  # where each run starts ...
-    last = np.append(brk[run], stop - 1)  # ... and ends (the last one at the end, possibly empty)
+    last = np.append(breaks[run], stop - 1)  # ... and ends (the last one at the end)
+    if entry[-1] == stop:  # the walk left the last break for the end: no last run
+        entry, last = entry[:-1], last[:-1]
     size = last - entry + 1
-    offset = np.cumsum(size) - size
-    return np.repeat(entry - offset, size) + np.arange(int(size.sum()), dtype=np.int64)
+    path = np.ones(int(size.sum()), dtype=np.int64)  # steps of +1 inside a run, jumps between runs
+    path[0] = first
+    path[(np.cumsum(size) - size)[1:]] = entry[1:] - last[:-1]
+    return np.cumsum(path, out=path)
 
 
 def scan_tlog(buf: bytes) -> FrameIndex:
@@ -223,7 +227,7 @@ def scan_tlog(buf: bytes) -> FrameIndex:
     raw = np.frombuffer(buf, dtype=np.uint8)
     cand = _record_candidates(raw)
     three = np.uint8(3)
-    end = cand + _record_size(window_rows(raw, cand + 8, 3))
+    end = cand + _record_size(window_rows(raw[8:], cand, 3))
     probe = end + 8  # where the next record's magic byte is (inside the buffer when probe + 2 <= n)
     inside = probe <= n - 2
     np.minimum(probe, n - 1, out=probe)
@@ -238,32 +242,41 @@ def scan_tlog(buf: bytes) -> FrameIndex:
     resync_node = np.flatnonzero(plausible)
     resync_at = at_acc[resync_node]
 
-    def node_at(pos: NDArray[np.int64], guess: NDArray[np.int64] | None) -> NDArray[np.int64]:
-        """The node whose record starts at each offset of ``pos`` (−1 where none); ``guess``: likely nodes."""
+    def node_at(pos: NDArray[np.int64], ends: bool) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """The node whose record starts at each offset of ``pos`` (−1 where none), and where it was searched.
+
+        ``ends``: ``pos`` are the nodes' ends, so that node k is mostly followed by node k + 1 (tried first;
+        the positions where that failed are returned as searched).
+        """
         if stop == 0:
-            return np.full(pos.size, -1, dtype=np.int64)
-        if guess is None:
+            return np.full(pos.size, -1, dtype=np.int64), np.arange(pos.size)
+        if ends:
+            node = np.arange(1, stop + 1)
+            hit = np.zeros(stop, dtype=bool)
+            np.equal(at_acc[1:], pos[:-1], out=hit[:-1])
+            todo = np.flatnonzero(~hit)
+            node[todo] = -1
+        else:
             node = np.full(pos.size, -1, dtype=np.int64)
             todo = np.arange(pos.size)
-        else:
-            hit = at_acc[guess] == pos
-            node = np.where(hit, guess, -1)
-            todo = np.flatnonzero(~hit)
         if todo.size:
             j = np.minimum(np.searchsorted(at_acc, pos[todo]), stop - 1)
             hit = at_acc[j] == pos[todo]
             node[todo[hit]] = j[hit]
-        return node
+        return node, todo
 
-    def step(pos: NDArray[np.int64], guess: NDArray[np.int64] | None = None) -> tuple[
-            NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
-        """Where a walk standing at record offsets ``pos`` goes: (next node or stop, bad bytes, truncated)."""
-        node = node_at(pos, guess)  # an accepted record has room for a frame: live there
-        here = node >= 0
-        nxt = np.where(here, node, stop)
+    def step(pos: NDArray[np.int64], ends: bool = False) -> tuple[NDArray[np.int64], NDArray[np.int64],
+                                                                  NDArray[np.bool_], NDArray[np.int64]]:
+        """Where a walk standing at record offsets ``pos`` goes.
+
+        Returns the next node (or stop), the bad bytes skipped to get there, whether the record there is
+        cut by the buffer's end, and the positions where :func:`node_at` had to search.
+        """
+        nxt, searched = node_at(pos, ends)  # an accepted record has room for a frame: live there
+        rest = np.flatnonzero((nxt < 0) & (pos <= n - 8 - _MIN_FRAME))  # live, no accepted record there
+        nxt[nxt < 0] = stop
         bad = np.zeros(pos.size, dtype=np.int64)
         cut = np.zeros(pos.size, dtype=bool)
-        rest = np.flatnonzero(~here & (pos <= n - 8 - _MIN_FRAME))  # live, no accepted record there
         if rest.size:
             p = pos[rest]
             magic = (raw[p + 8] + three) < 2
@@ -273,14 +286,12 @@ def scan_tlog(buf: bytes) -> FrameIndex:
             found = r < resync_node.size
             nxt[go[found]] = resync_node[r[found]]
             bad[go[found]] = resync_at[r[found]] - pos[go[found]]
-        return nxt, bad, cut
+        return nxt, bad, cut, searched
 
-    guess = np.arange(1, stop + 1)  # a record is mostly followed by the next node
-    if stop:
-        guess[-1] = stop - 1
-    succ, edge_bad, edge_cut = step(end, guess)
-    first, bad0, cut0 = step(np.zeros(1, dtype=np.int64))
-    path = _path_from(np.append(succ, stop), int(first[0]), stop)
+    succ, edge_bad, edge_cut, searched = step(end, ends=True)
+    first, bad0, cut0, _ = step(np.zeros(1, dtype=np.int64))
+    breaks = searched[succ[searched] != searched + 1]  # elsewhere node k + 1 follows node k
+    path = _path_from(succ, int(first[0]), stop, breaks)
     if path.size:
         last = int(path[-1])
         final_pos = int(end[last])
@@ -295,7 +306,7 @@ def scan_tlog(buf: bytes) -> FrameIndex:
         head = window_rows(head.reshape(-1), path * HEAD_BYTES, HEAD_BYTES)
         plausible = plausible[path]
         at_acc = at_acc[path]
-    st = np.minimum(_stamps(head), np.uint64(2**62)).astype(np.int64)
+    st = np.minimum(_stamps(head), np.uint64(2**62)).view(np.int64)  # below 2**62: the same value
     if not plausible.all():  # a damaged stamp keeps the previous good one (0 before any)
         last_good = np.maximum.accumulate(np.where(plausible, np.arange(path.size), -1))
         st = np.where(last_good >= 0, st[np.maximum(last_good, 0)], 0).astype(np.int64)
