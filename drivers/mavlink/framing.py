@@ -92,16 +92,23 @@ def _plausible_stamp(buf: bytes, at: int) -> bool:
     return 10**14 <= int.from_bytes(buf[at:at + 8], "big") <= 10**17
 
 
-CANDIDATE_CHUNK = 1 << 18  # bytes searched for magic bytes at once (bounded temporary memory, stays in cache)
+CANDIDATE_CHUNK = 1 << 18  # bytes searched for records at once (bounded temporary memory, stays in cache)
+HEAD_BYTES = 18  # record bytes read per accepted record: 8 stamp bytes, then a MAVLink 2 header up to its msgid
 
 
-def _record_candidates(raw: NDArray[np.uint8]) -> NDArray[np.int64]:
-    """Offsets p of possible records: a magic byte at p + 8 and room for the smallest frame after it."""
+def _accepted_records(raw: NDArray[np.uint8]) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.uint8]]:
+    """The records a walk can stand on: offsets, ends and first HEAD_BYTES bytes (rows).
+
+    A candidate is an offset p with a magic byte at p + 8 and room for the smallest frame after it; it is
+    accepted when its record (by the frame's length byte) ends at the buffer's end or where the next
+    record's magic byte follows.  The buffer is taken CANDIDATE_CHUNK bytes at a time, so that each piece
+    is still in cache when its candidates' length bytes, the byte after them and their heads are read.
+    """
     n = raw.size
     last = n - 8 - _MIN_FRAME  # largest p with p + 8 + _MIN_FRAME <= n
     if last < 0:
-        return np.zeros(0, dtype=np.int64)
-    out = []
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros((0, HEAD_BYTES), np.uint8)
+    at_parts, end_parts, head_parts = [], [], []
     three = np.uint8(3)
     shifted = np.empty(min(CANDIDATE_CHUNK, last + 1), dtype=np.uint8)
     magic = np.empty(shifted.size, dtype=bool)
@@ -109,10 +116,17 @@ def _record_candidates(raw: NDArray[np.uint8]) -> NDArray[np.int64]:
         b = min(a + CANDIDATE_CHUNK, last + 1)
         np.add(raw[a + 8:b + 8], three, out=shifted[:b - a])  # 0xFD + 3 = 0, 0xFE + 3 = 1 (uint8 wraps)
         np.less(shifted[:b - a], 2, out=magic[:b - a])
-        found = np.flatnonzero(magic[:b - a])
-        found += a
-        out.append(found)
-    return np.concatenate(out).astype(np.int64, copy=False)
+        cand = np.flatnonzero(magic[:b - a])
+        cand += a
+        end = cand + _record_size(window_rows(raw[8:], cand, 3))
+        probe = end + 8  # where the next record's magic byte is (inside the buffer when probe + 2 <= n)
+        inside = probe <= n - 2
+        np.minimum(probe, n - 1, out=probe)
+        accept = np.flatnonzero((end == n) | (inside & ((raw[probe] + three) < 2)))
+        at_parts.append(cand[accept])
+        end_parts.append(end[accept])
+        head_parts.append(window_rows(raw, at_parts[-1], HEAD_BYTES))
+    return np.concatenate(at_parts), np.concatenate(end_parts), np.concatenate(head_parts)
 
 
 def _record_size(first: NDArray[np.uint8]) -> NDArray[np.int16]:
@@ -126,9 +140,6 @@ def _record_size(first: NDArray[np.uint8]) -> NDArray[np.int16]:
     frame += first[:, 1]
     frame += 8
     return frame
-
-
-HEAD_BYTES = 18  # record bytes read per candidate: 8 stamp bytes, then a MAVLink 2 header up to its msgid
 
 
 def _windows(raw: NDArray[np.uint8], width: int) -> NDArray[np.void]:
@@ -225,19 +236,9 @@ def scan_tlog(buf: bytes) -> FrameIndex:
     """
     n = len(buf)
     raw = np.frombuffer(buf, dtype=np.uint8)
-    cand = _record_candidates(raw)
     three = np.uint8(3)
-    end = cand + _record_size(window_rows(raw[8:], cand, 3))
-    probe = end + 8  # where the next record's magic byte is (inside the buffer when probe + 2 <= n)
-    inside = probe <= n - 2
-    np.minimum(probe, n - 1, out=probe)
-    accept = (end == n) | (inside & ((raw[probe] + three) < 2))
-    del probe, inside
-    acc = np.flatnonzero(accept)  # node k = candidate acc[k]; node acc.size = the end
-    stop = acc.size
-    at_acc, end = cand[acc], end[acc]  # record offsets and ends of the nodes
-    del cand, accept, acc
-    head = window_rows(raw, at_acc, HEAD_BYTES)  # each node's stamp and frame header
+    at_acc, end, head = _accepted_records(raw)  # node k = accepted record k; node at_acc.size = the end
+    stop = at_acc.size
     plausible = _plausible(head)
     resync_node = np.flatnonzero(plausible)
     resync_at = at_acc[resync_node]
