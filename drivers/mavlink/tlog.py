@@ -199,7 +199,11 @@ def decode_index(index: FrameIndex, selection: TelemetrySelection, source: str,
     if selection.signing is not None:
         check = check_signatures(index, own, selection.signing, signing_state)
         own, signing = check.accepted, check.to_json()
-    pairs = index.sysid[valid] * (1 << 32) + index.compid[valid] * (1 << 24) + index.msgid[valid]
+    pairs = index.sysid << 32  # system, component and message id in disjoint bits
+    pairs |= index.compid << 24
+    pairs |= index.msgid
+    if not valid.all():
+        pairs = pairs[valid]
     uniq, cnt = np.unique(pairs, return_counts=True)
     names = _message_names(uniq & 0xFFFFFF)
     sources = {f"{int(p >> 32)}/{int((p >> 24) & 0xFF)} {names[int(p & 0xFFFFFF)]}": int(c)
