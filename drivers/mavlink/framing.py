@@ -92,50 +92,86 @@ def _plausible_stamp(buf: bytes, at: int) -> bool:
     return 10**14 <= int.from_bytes(buf[at:at + 8], "big") <= 10**17
 
 
-CANDIDATE_CHUNK = 1 << 24  # bytes searched for magic bytes at once (bounded temporary memory)
+CANDIDATE_CHUNK = 1 << 18  # bytes searched for records at once (bounded temporary memory, stays in cache)
+HEAD_BYTES = 18  # record bytes read per accepted record: 8 stamp bytes, then a MAVLink 2 header up to its msgid
 
 
-def _record_candidates(raw: NDArray[np.uint8]) -> NDArray[np.int64]:
-    """Offsets p of possible records: a magic byte at p + 8 and room for the smallest frame after it."""
+def _accepted_records(raw: NDArray[np.uint8]) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.uint8]]:
+    """The records a walk can stand on: offsets, ends and first HEAD_BYTES bytes (rows).
+
+    A candidate is an offset p with a magic byte at p + 8 and room for the smallest frame after it; it is
+    accepted when its record (by the frame's length byte) ends at the buffer's end or where the next
+    record's magic byte follows.  The buffer is taken CANDIDATE_CHUNK bytes at a time, so that each piece
+    is still in cache when its candidates' length bytes, the byte after them and their heads are read.
+    """
     n = raw.size
     last = n - 8 - _MIN_FRAME  # largest p with p + 8 + _MIN_FRAME <= n
     if last < 0:
-        return np.zeros(0, dtype=np.int64)
-    out = []
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), np.zeros((0, HEAD_BYTES), np.uint8)
+    at_parts, end_parts, head_parts = [], [], []
     three = np.uint8(3)
+    shifted = np.empty(min(CANDIDATE_CHUNK, last + 1), dtype=np.uint8)
+    magic = np.empty(shifted.size, dtype=bool)
     for a in range(0, last + 1, CANDIDATE_CHUNK):
         b = min(a + CANDIDATE_CHUNK, last + 1)
-        seg = raw[a + 8:b + 8]
-        out.append(np.flatnonzero((seg + three) < 2) + a)  # 0xFD + 3 = 0, 0xFE + 3 = 1 (uint8 wraps)
-    return np.concatenate(out).astype(np.int64, copy=False)
+        np.add(raw[a + 8:b + 8], three, out=shifted[:b - a])  # 0xFD + 3 = 0, 0xFE + 3 = 1 (uint8 wraps)
+        np.less(shifted[:b - a], 2, out=magic[:b - a])
+        cand = np.flatnonzero(magic[:b - a])
+        cand += a
+        end = cand + _record_size(window_rows(raw[8:], cand, 3))
+        probe = end + 8  # where the next record's magic byte is (inside the buffer when probe + 2 <= n)
+        inside = probe <= n - 2
+        np.minimum(probe, n - 1, out=probe)
+        accept = np.flatnonzero((end == n) | (inside & ((raw[probe] + three) < 2)))
+        at_parts.append(cand[accept])
+        end_parts.append(end[accept])
+        head_parts.append(window_rows(raw, at_parts[-1], HEAD_BYTES))
+    return np.concatenate(at_parts), np.concatenate(end_parts), np.concatenate(head_parts)
 
 
-HEAD_BYTES = 18  # record bytes read per candidate: 8 stamp bytes, then a MAVLink 2 header up to its msgid
+def _record_size(first: NDArray[np.uint8]) -> NDArray[np.int16]:
+    """Bytes of the records (stamp and frame) whose frames start with the rows of ``first``.
+
+    ``first`` holds each frame's magic, length and incompatibility-flags bytes, as (frames, 3) rows.
+    """
+    frame: NDArray[np.int16] = np.where(first[:, 0] == MAGIC_V2,
+                                        np.where(first[:, 2] & 0x01, np.int16(12 + 13), np.int16(12)),
+                                        np.int16(8))
+    frame += first[:, 1]
+    frame += 8
+    return frame
+
+
+def _windows(raw: NDArray[np.uint8], width: int) -> NDArray[np.void]:
+    """Every ``width``-byte window of ``raw`` as one item of a (raw.size − width + 1,) array (no copy).
+
+    Indexing it with an array of offsets copies whole rows at once, faster than a sliding window view.
+    """
+    return np.ndarray((raw.size - width + 1,), dtype=np.dtype((np.void, width)), buffer=raw, strides=(1,))
 
 
 def window_rows(raw: NDArray[np.uint8], at: NDArray[np.int64], width: int) -> NDArray[np.uint8]:
     """Bytes ``raw[at[i] : at[i] + width]`` as rows of a (len(at), width) array, zero past the buffer's end.
 
     One gather of whole rows (no copy of the buffer); the few rows that run past the end come from a small
-    zero-padded copy of the tail.
+    zero-padded copy of the tail.  The result is always a new, writable, C-contiguous array.
     """
     if at.size == 0:
         return np.zeros((0, width), dtype=np.uint8)
+    if raw.size >= width and int(at.max()) + width <= raw.size:
+        return _windows(raw, width)[at].view(np.uint8).reshape(at.size, width)
     full = at + width <= raw.size
-    if raw.size >= width and full.all():
-        rows: NDArray[np.uint8] = np.lib.stride_tricks.sliding_window_view(raw, width)[at]
-        return rows
     out = np.zeros((at.size, width), dtype=np.uint8)
     if raw.size >= width:
-        out[full] = np.lib.stride_tricks.sliding_window_view(raw, width)[at[full]]
+        out[full] = _windows(raw, width)[at[full]].view(np.uint8).reshape(-1, width)
     if not full.all():
         lo = max(int(at[~full].min()), 0)
         tail = np.concatenate([raw[lo:], np.zeros(width, dtype=np.uint8)])
-        out[~full] = np.lib.stride_tricks.sliding_window_view(tail, width)[at[~full] - lo]
+        out[~full] = _windows(tail, width)[at[~full] - lo].view(np.uint8).reshape(-1, width)
     return out
 
 
-def _path_from(succ: NDArray[np.int64], first: int, stop: int) -> NDArray[np.int64]:
+def _path_by_doubling(succ: NDArray[np.int64], first: int, stop: int) -> NDArray[np.int64]:
     """Nodes first, succ[first], succ[succ[first]], … up to (not including) ``stop``, by pointer doubling.
 
     ``succ`` maps every node to a later one or to ``stop`` (which maps to itself).
@@ -148,6 +184,31 @@ def _path_from(succ: NDArray[np.int64], first: int, stop: int) -> NDArray[np.int
         path = np.concatenate([path, jump[path]])  # path[k] = node k steps on: append k + 2^t
         jump = jump[jump]
     return path[: int(np.searchsorted(path == stop, True))] if (path == stop).any() else path
+
+
+def _path_from(succ: NDArray[np.int64], first: int, stop: int, breaks: NDArray[np.int64]) -> NDArray[np.int64]:
+    """Nodes first, succ[first], succ[succ[first]], … up to (not including) ``stop``.
+
+    ``succ`` maps every node 0 … stop − 1 to a later one or to ``stop``; ``breaks`` are, in order, the
+    nodes k with ``succ[k] != k + 1``.  Most nodes lead to the next one, so the walk is taken over the
+    breaks only: from a break it runs through succ[break] and the nodes after it up to the next break,
+    which the pointer doubling of :func:`_path_by_doubling` finds for all breaks at once; the runs in
+    between are filled in as ranges.
+    """
+    if first == stop:
+        return np.zeros(0, dtype=np.int64)
+    then = succ[breaks]
+    nxt = np.append(np.searchsorted(breaks, then), breaks.size)  # break reached next (breaks.size: none)
+    run = _path_by_doubling(nxt, int(np.searchsorted(breaks, first)), breaks.size)
+    entry = np.concatenate([np.array([first], dtype=np.int64), then[run]])  # where each run starts ...
+    last = np.append(breaks[run], stop - 1)  # ... and ends (the last one at the end)
+    if entry[-1] == stop:  # the walk left the last break for the end: no last run
+        entry, last = entry[:-1], last[:-1]
+    size = last - entry + 1
+    path = np.ones(int(size.sum()), dtype=np.int64)  # steps of +1 inside a run, jumps between runs
+    path[0] = first
+    path[(np.cumsum(size) - size)[1:]] = entry[1:] - last[:-1]
+    return np.cumsum(path, out=path)
 
 
 def scan_tlog(buf: bytes) -> FrameIndex:
@@ -175,75 +236,97 @@ def scan_tlog(buf: bytes) -> FrameIndex:
     """
     n = len(buf)
     raw = np.frombuffer(buf, dtype=np.uint8)
-    cand = _record_candidates(raw)
     three = np.uint8(3)
+    at_acc, end, head = _accepted_records(raw)  # node k = accepted record k; node at_acc.size = the end
+    stop = at_acc.size
+    plausible = _plausible(head)
+    resync_node = np.flatnonzero(plausible)
+    resync_at = at_acc[resync_node]
 
-    def frame_end(at: NDArray[np.int64], head: NDArray[np.uint8]) -> NDArray[np.int64]:
-        """End of the records at ``at`` whose first bytes are the rows of ``head``."""
-        plen = head[:, 9].astype(np.int64)
-        v2 = head[:, 8] == MAGIC_V2
-        return at + 8 + np.where(v2, 12 + plen + np.where(head[:, 10] & 0x01, 13, 0), 8 + plen)
+    def node_at(pos: NDArray[np.int64], ends: bool) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+        """The node whose record starts at each offset of ``pos`` (−1 where none), and where it was searched.
 
-    head = window_rows(raw, cand, HEAD_BYTES)
-    end = frame_end(cand, head)
-    inside = end + 10 <= n
-    lines_up = np.zeros(cand.size, dtype=bool)
-    lines_up[inside] = (raw[end[inside] + 8] + three) < 2
-    accept = (end == n) | lines_up
-    stamp = np.minimum(np.ascontiguousarray(head[:, :8]).view(">u8")[:, 0], np.uint64(2**62)).astype(np.int64)
-    plausible = (stamp >= 10**14) & (stamp <= 10**17)
-    acc = np.flatnonzero(accept)  # node k = candidate acc[k]; node acc.size = the end
-    node_of = np.cumsum(accept) - 1  # candidate index -> node (where accepted)
-    stop = acc.size
-    resync = np.flatnonzero(accept & plausible)
-    resync_at = cand[resync]
-    resync_node = node_of[resync]
+        ``ends``: ``pos`` are the nodes' ends, so that node k is mostly followed by node k + 1 (tried first;
+        the positions where that failed are returned as searched).
+        """
+        if stop == 0:
+            return np.full(pos.size, -1, dtype=np.int64), np.arange(pos.size)
+        if ends:
+            node = np.arange(1, stop + 1)
+            hit = np.zeros(stop, dtype=bool)
+            np.equal(at_acc[1:], pos[:-1], out=hit[:-1])
+            todo = np.flatnonzero(~hit)
+            node[todo] = -1
+        else:
+            node = np.full(pos.size, -1, dtype=np.int64)
+            todo = np.arange(pos.size)
+        if todo.size:
+            j = np.minimum(np.searchsorted(at_acc, pos[todo]), stop - 1)
+            hit = at_acc[j] == pos[todo]
+            node[todo[hit]] = j[hit]
+        return node, todo
 
-    def step(pos: NDArray[np.int64]) -> tuple[NDArray[np.int64], NDArray[np.int64], NDArray[np.bool_]]:
-        """Where a walk standing at record offsets ``pos`` goes: (next node or stop, bad bytes, truncated)."""
-        nxt = np.full(pos.size, stop, dtype=np.int64)
+    def step(pos: NDArray[np.int64], ends: bool = False) -> tuple[NDArray[np.int64], NDArray[np.int64],
+                                                                  NDArray[np.bool_], NDArray[np.int64]]:
+        """Where a walk standing at record offsets ``pos`` goes.
+
+        Returns the next node (or stop), the bad bytes skipped to get there, whether the record there is
+        cut by the buffer's end, and the positions where :func:`node_at` had to search.
+        """
+        nxt, searched = node_at(pos, ends)  # an accepted record has room for a frame: live there
+        rest = np.flatnonzero((nxt < 0) & (pos <= n - 8 - _MIN_FRAME))  # live, no accepted record there
+        nxt[nxt < 0] = stop
         bad = np.zeros(pos.size, dtype=np.int64)
         cut = np.zeros(pos.size, dtype=bool)
-        live = pos + 8 + _MIN_FRAME <= n
-        j = np.searchsorted(cand, pos)
-        here = live & (j < cand.size)
-        here[here] = (cand[j[here]] == pos[here]) & accept[j[here]]
-        nxt[here] = node_of[j[here]]
-        rest = np.flatnonzero(live & ~here)
         if rest.size:
             p = pos[rest]
             magic = (raw[p + 8] + three) < 2
-            cut[rest] = magic & (frame_end(p, window_rows(raw, p, HEAD_BYTES)) > n)  # the last record is cut
+            cut[rest] = magic & (p + _record_size(window_rows(raw, p + 8, 3)) > n)  # the last record is cut
             go = rest[~cut[rest]]
             r = np.searchsorted(resync_at, np.maximum(pos[go] + 1, 8) - 8)
-            found = r < resync.size
+            found = r < resync_node.size
             nxt[go[found]] = resync_node[r[found]]
             bad[go[found]] = resync_at[r[found]] - pos[go[found]]
-        return nxt, bad, cut
+        return nxt, bad, cut, searched
 
-    succ, edge_bad, edge_cut = step(end[acc])
-    first, bad0, cut0 = step(np.zeros(1, dtype=np.int64))
-    path = _path_from(np.append(succ, stop), int(first[0]), stop)
+    succ, edge_bad, edge_cut, searched = step(end, ends=True)
+    first, bad0, cut0, _ = step(np.zeros(1, dtype=np.int64))
+    breaks = searched[succ[searched] != searched + 1]  # elsewhere node k + 1 follows node k
+    path = _path_from(succ, int(first[0]), stop, breaks)
     if path.size:
         last = int(path[-1])
-        final_pos = int(end[acc[last]])
+        final_pos = int(end[last])
         truncated = bool(edge_cut[last])
-        bad = int(bad0[0]) + int(edge_bad[path[:-1]].sum())
+        bad = int(bad0[0]) + int((edge_bad[:last] if path.size == stop else edge_bad[path[:-1]]).sum())
     else:
         final_pos, truncated, bad = 0, bool(cut0[0]), int(bad0[0])
     if final_pos < n:
         bad += n - final_pos
         truncated = truncated or final_pos + 8 < n
-    rows = acc[path]
-    st = stamp[rows]
-    ok = plausible[rows]
-    # a damaged stamp keeps the previous good one (0 before any)
-    last_good = np.maximum.accumulate(np.where(ok, np.arange(rows.size), -1)) if rows.size else rows
-    st = np.where(last_good >= 0, st[np.maximum(last_good, 0)], 0).astype(np.int64)
-    if st.size and st[0] == 0:
-        good = np.flatnonzero(st)
-        st[: good[0] if good.size else st.size] = st[good[0]] if good.size else 0
-    return _index(buf, cand[rows] + 8, st, bad, truncated, head[rows, 8:])
+    if path.size < stop:  # some nodes are off the walk (else path is 0, 1, …, stop − 1)
+        head = window_rows(head.reshape(-1), path * HEAD_BYTES, HEAD_BYTES)
+        plausible = plausible[path]
+        at_acc = at_acc[path]
+    st = np.minimum(_stamps(head), np.uint64(2**62)).view(np.int64)  # below 2**62: the same value
+    if not plausible.all():  # a damaged stamp keeps the previous good one (0 before any)
+        last_good = np.maximum.accumulate(np.where(plausible, np.arange(path.size), -1))
+        st = np.where(last_good >= 0, st[np.maximum(last_good, 0)], 0).astype(np.int64)
+        if st.size and st[0] == 0:
+            good = np.flatnonzero(st)
+            st[: good[0] if good.size else st.size] = st[good[0]] if good.size else 0
+    return _index(buf, at_acc + 8, st, bad, truncated, head[:, 8:])
+
+
+def _stamps(head: NDArray[np.uint8]) -> NDArray[np.uint64]:
+    """The big-endian stamps (µs) that start the rows of ``head`` (records, HEAD_BYTES), without a copy."""
+    return np.ndarray((head.shape[0],), dtype=">u8", buffer=head, strides=(HEAD_BYTES,))
+
+
+def _plausible(head: NDArray[np.uint8]) -> NDArray[np.bool_]:
+    """Whether the stamps of the rows of ``head`` read as wall-clock times in µs (between 1973 and 5138)."""
+    stamp = _stamps(head)
+    out: NDArray[np.bool_] = (stamp >= 10**14) & (stamp <= 10**17)
+    return out
 
 
 def scan_stream(buf: bytes) -> FrameIndex:
@@ -283,15 +366,25 @@ def _index(buf: bytes, start: NDArray[np.int64], stamps: NDArray[np.int64], bad:
         return FrameIndex(buf, z, z, np.zeros(0, np.uint8), z, z, z, z, z, z, bad, truncated)
     hd = window_rows(raw, start, 10) if header is None else header
     v2 = hd[:, 0] == MAGIC_V2
+    every_v2 = bool(v2.all())
+    no_v2 = not every_v2 and not v2.any()
 
     def at(off_v2: int, off_v1: int) -> NDArray[np.int64]:
+        """Header byte ``off_v2`` of MAVLink 2 frames, ``off_v1`` of MAVLink 1 frames."""
+        if every_v2 or no_v2:  # one framing version (the usual case): a plain column
+            return hd[:, off_v2 if every_v2 else off_v1].astype(np.int64)
         return np.where(v2, hd[:, off_v2], hd[:, off_v1]).astype(np.int64)
 
-    msgid = np.where(v2, at(7, 5) | (at(8, 5) << 8) | (at(9, 5) << 16), at(7, 5))
+    msgid = at(7, 5)
+    if not no_v2:  # MAVLink 2 ids: 24 bits, little-endian
+        id_bytes = np.zeros((start.size, 4), dtype=np.uint8)
+        id_bytes[:, :3] = hd[:, 7:10]
+        long_id = id_bytes.view("<u4")[:, 0].astype(np.int64)
+        msgid = long_id if every_v2 else np.where(v2, long_id, msgid)
     return FrameIndex(
-        buffer=buf, start=start, log_time_us=stamps, version=np.where(v2, 2, 1).astype(np.uint8),
+        buffer=buf, start=start, log_time_us=stamps, version=v2.astype(np.uint8) + np.uint8(1),
         payload_len=hd[:, 1].astype(np.int64), seq=at(4, 2), sysid=at(5, 3), compid=at(6, 4),
-        msgid=msgid, header_len=np.where(v2, 10, 6).astype(np.int64), bad_bytes=bad, truncated=truncated,
+        msgid=msgid, header_len=np.where(v2, np.int64(10), np.int64(6)), bad_bytes=bad, truncated=truncated,
     )
 
 
@@ -342,33 +435,37 @@ def _x25_step(crc: NDArray[np.uint16], byte: NDArray[np.uint8] | NDArray[np.uint
     return out
 
 
-def _crc_ok(index: FrameIndex, idx: NDArray[np.int64], table: NDArray[np.int64],
+def _crc_ok(start: NDArray[np.int64], covered: NDArray[np.int64], extra: NDArray[np.uint16],
             raw: NDArray[np.uint8]) -> NDArray[np.bool_]:
-    """CRC check of frames ``idx`` (all with known ids), frames of one covered length at a time.
+    """CRC check of the frames at ``start`` in ``raw``, frames of one covered length at a time.
 
-    Each group's bytes are gathered as rows, turned into little-endian byte pairs, transposed so that pair
-    j of every frame is contiguous, and run through the two-byte table; an odd last byte and the CRC extra
-    byte take one single-byte step each.
+    ``covered`` is each frame's byte count after the magic byte and before the CRC, ``extra`` its
+    message's CRC extra byte.  Each group's bytes are gathered as rows, turned into little-endian byte
+    pairs, transposed so that pair j of every frame is contiguous, and run through the two-byte table; an
+    odd last byte and the CRC extra byte take one single-byte step each.
     """
-    covered = index.header_len[idx] - 1 + index.payload_len[idx]  # bytes after the magic, before the CRC
-    ok = np.empty(idx.size, dtype=bool)
-    extra_all = table[index.msgid[idx]].astype(np.uint16)
-    for length in np.unique(covered):
-        group = np.flatnonzero(covered == length)
+    ok = np.empty(start.size, dtype=bool)
+    by_length = np.argsort(covered.astype(np.int16), kind="stable")  # at most 264: a radix sort
+    count = np.bincount(covered)
+    lengths = np.flatnonzero(count)
+    for length, group in zip(lengths.tolist(), np.split(by_length, np.cumsum(count[lengths])[:-1]), strict=True):
         cov = int(length)
         pairs = cov // 2
+        width = 2 * pairs + 2 if cov % 2 == 0 else cov + 3  # even: the rows read as little-endian pairs
         for c0 in range(0, group.size, CRC_BLOCK):  # blocks that stay in cache
             sel = group[c0:c0 + CRC_BLOCK]
-            rows = window_rows(raw, index.start[idx[sel]] + 1, cov + 2)  # covered bytes, then the stored CRC
-            words = np.ascontiguousarray(rows[:, :2 * pairs]).view("<u2").T.copy()  # (pairs, frames)
+            rows = window_rows(raw, start[sel] + 1, width)  # covered bytes, then the stored CRC
+            words = rows.view("<u2")  # (frames, width / 2)
+            columns = words[:, :pairs].T.copy()  # (pairs, frames)
             crc = np.full(sel.size, 0xFFFF, dtype=np.uint16)
             for j in range(pairs):
-                crc = np.take(_X25_PAIR, crc ^ words[j])
+                crc = np.take(_X25_PAIR, crc ^ columns[j])
             if cov % 2:
                 crc = _x25_step(crc, rows[:, cov - 1])
-            crc = _x25_step(crc, extra_all[sel])
-            stored = rows[:, cov].astype(np.uint16) | (rows[:, cov + 1].astype(np.uint16) << 8)
-            ok[sel] = stored == crc
+                stored = rows[:, cov].astype(np.uint16) | (rows[:, cov + 1].astype(np.uint16) << 8)
+            else:
+                stored = words[:, pairs]
+            ok[sel] = stored == _x25_step(crc, extra[sel])
     return ok
 
 
@@ -392,8 +489,9 @@ def check_crc(index: FrameIndex, select: NDArray[np.bool_] | None = None) -> tup
     if not todo.any():
         return valid, known
     raw = np.frombuffer(index.buffer, dtype=np.uint8)
-    rows_all = np.flatnonzero(todo)
-    for c0 in range(0, rows_all.size, CRC_CHUNK):  # bounded memory for long logs
-        idx = rows_all[c0:c0 + CRC_CHUNK]
-        valid[idx] = _crc_ok(index, idx, table, raw)
+    rows_all = None if todo.all() else np.flatnonzero(todo)  # all: chunks are slices, no gathers
+    for c0 in range(0, n if rows_all is None else rows_all.size, CRC_CHUNK):  # bounded memory for long logs
+        idx = slice(c0, c0 + CRC_CHUNK) if rows_all is None else rows_all[c0:c0 + CRC_CHUNK]
+        valid[idx] = _crc_ok(index.start[idx], index.header_len[idx] - 1 + index.payload_len[idx],
+                             table[mid[idx]].astype(np.uint16), raw)
     return valid, known

@@ -6,6 +6,7 @@ dialect; payloads that MAVLink 2 truncated (trailing zero bytes) are zero-extend
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import Any
@@ -99,19 +100,49 @@ def message_layout(name: str) -> MessageLayout:
                          dtype=dtype)
 
 
+def _zero_past(out: NDArray[np.uint8], valid: NDArray[np.int64]) -> None:
+    """Zero the bytes of each row of ``out`` (frames, bytes) from column ``valid[i]`` on, in place.
+
+    Rows are handled by distinct ``valid`` value (a few in practice), so only the bytes to clear are touched.
+    """
+    short = np.flatnonzero(valid < out.shape[1])
+    if short.size == 0:
+        return
+    cut = np.maximum(valid[short], 0)
+    for v in np.flatnonzero(np.bincount(cut)).tolist():
+        out[short[cut == v], v:] = 0
+
+
 def decode_payloads(index: FrameIndex, rows: NDArray[np.int64], layout: MessageLayout) -> NDArray[Any]:
     """Decode the payloads of frames ``rows`` of ``index`` into a structured array of ``layout.dtype``."""
-    raw = np.frombuffer(index.buffer, dtype=np.uint8)
+    names = layout.dtype.names
+    assert names is not None
+    return decode_fields(index, rows, layout, names)
+
+
+def decode_fields(index: FrameIndex, rows: NDArray[np.int64], layout: MessageLayout,
+                  names: Sequence[str]) -> NDArray[Any]:
+    """Fields ``names`` of the payloads of frames ``rows``, with the values of :func:`decode_payloads`.
+
+    Only the payload bytes from the first to the last of these fields are read, so this is the cheap way to
+    look at a few fields of many frames.
+
+    Returns
+    -------
+    (len(rows),) structured array
+        With the named fields (each of its type in ``layout.dtype``) and no others.
+    """
+    fields = layout.dtype.fields
+    assert fields is not None
+    wanted = list(dict.fromkeys(names))
+    lo = min(fields[f][1] for f in wanted)
+    hi = max(fields[f][1] + fields[f][0].itemsize for f in wanted)
+    part = np.dtype({"names": wanted, "formats": [fields[f][0] for f in wanted],
+                     "offsets": [fields[f][1] - lo for f in wanted], "itemsize": hi - lo})
     n = rows.size
     if n == 0:
-        return np.zeros((0, layout.length), dtype=np.uint8).view(layout.dtype).reshape(0)
-    plen = np.minimum(index.payload_len[rows], layout.length)
-    first = index.start[rows] + index.header_len[rows]
-    out = np.array(window_rows(raw, first, layout.length))  # a copy, one row per frame
-    short = plen < layout.length
-    if short.any():  # MAVLink 2 truncated trailing zero bytes (or the CRC follows): restore them
-        cols = np.arange(layout.length)
-        sub = out[short]
-        sub[cols[None, :] >= plen[short][:, None]] = 0
-        out[short] = sub
-    return np.ascontiguousarray(out).view(layout.dtype).reshape(n)
+        return np.zeros(0, dtype=part)
+    raw = np.frombuffer(index.buffer, dtype=np.uint8)
+    out = window_rows(raw, index.start[rows] + index.header_len[rows] + lo, hi - lo)
+    _zero_past(out, index.payload_len[rows] - lo)
+    return out.view(part).reshape(n)

@@ -5,13 +5,14 @@ from __future__ import annotations
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from drivers.mavlink.errors import TelemetryConfigError, TelemetryError
 from drivers.mavlink.framing import FrameIndex, check_crc, crc_extra_table, scan_tlog
-from drivers.mavlink.imu import ImuMessageSpec, decode_payloads
+from drivers.mavlink.imu import ImuMessageSpec, MessageLayout, decode_fields
 from drivers.mavlink.signing import SigningKey, SigningState, check_signatures
 from drivers.mavlink.streams import ImuStream, build_stream
 
@@ -132,6 +133,53 @@ def _message_names(ids: NDArray[np.int64]) -> dict[int, str]:
     return out
 
 
+def _decode_imu(index: FrameIndex, rows: NDArray[np.int64], spec: ImuMessageSpec, layout: MessageLayout,
+                t0_us: int) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64],
+                                     NDArray[np.float64]]:
+    """Samples of IMU frames ``rows`` (arrival order), in DECODE_CHUNK pieces (bounded memory).
+
+    Returns
+    -------
+    time_s : (n,) array
+        Sample time (s, the message's clock).
+    log_time_s : (n,) array
+        Receive time (s since ``t0_us``, µs since 1970).
+    accel, gyro : (n, 3) arrays
+        Specific force (m/s²) and angular rate (rad/s) along the sensor's x, y, z.
+    """
+    n = rows.size
+    lt = (index.log_time_us[rows] - t0_us).astype(np.float64) * 1e-6
+    t = np.empty(n)
+    acc = np.empty((n, 3))
+    gyr = np.empty((n, 3))
+    for c0 in range(0, n, DECODE_CHUNK):
+        sl = slice(c0, c0 + DECODE_CHUNK)
+        rec = decode_fields(index, rows[sl], layout, (spec.time_field, *spec.accel_fields, *spec.gyro_fields))
+        np.multiply(rec[spec.time_field].astype(np.float64), spec.time_scale_s, out=t[sl])
+        _scaled(rec, spec.accel_fields, spec.accel_scale, acc[sl])
+        _scaled(rec, spec.gyro_fields, spec.gyro_scale, gyr[sl])
+    return t, lt, acc, gyr
+
+
+def _scaled(rec: NDArray[Any], names: tuple[str, ...], scale: float, out: NDArray[np.float64]) -> None:
+    """``out[:, i] = rec[names[i]]`` as float64 times ``scale``, for a C-contiguous structured ``rec``.
+
+    Fields of one type that follow each other (x, y, z of a message) are converted as one (n, 3) block.
+    """
+    fields = rec.dtype.fields
+    assert fields is not None
+    ftype, first = fields[names[0]][:2]
+    size = ftype.itemsize
+    if not ftype.shape and all(fields[f][0] == ftype and fields[f][1] == first + i * size
+                               for i, f in enumerate(names)):
+        out[...] = np.ndarray((rec.size, len(names)), dtype=ftype, buffer=rec.view(np.uint8), offset=first,
+                              strides=(rec.dtype.itemsize, size))
+        np.multiply(out, scale, out=out)
+        return
+    for i, f in enumerate(names):
+        np.multiply(rec[f].astype(np.float64), scale, out=out[:, i])
+
+
 def decode_index(index: FrameIndex, selection: TelemetrySelection, source: str,
                  signing_state: SigningState | None = None) -> TelemetryLog:
     """Counts and selected IMU streams of an already framed buffer.
@@ -151,7 +199,11 @@ def decode_index(index: FrameIndex, selection: TelemetrySelection, source: str,
     if selection.signing is not None:
         check = check_signatures(index, own, selection.signing, signing_state)
         own, signing = check.accepted, check.to_json()
-    pairs = index.sysid[valid] * (1 << 32) + index.compid[valid] * (1 << 24) + index.msgid[valid]
+    pairs = index.sysid << 32  # system, component and message id in disjoint bits
+    pairs |= index.compid << 24
+    pairs |= index.msgid
+    if not valid.all():
+        pairs = pairs[valid]
     uniq, cnt = np.unique(pairs, return_counts=True)
     names = _message_names(uniq & 0xFFFFFF)
     sources = {f"{int(p >> 32)}/{int((p >> 24) & 0xFF)} {names[int(p & 0xFFFFFF)]}": int(c)
@@ -162,25 +214,16 @@ def decode_index(index: FrameIndex, selection: TelemetrySelection, source: str,
     imu_rows = np.flatnonzero(own & (index.msgid == layout.msgid))
     if imu_rows.size:
         comp = index.compid[imu_rows]
-        lt = (stamps[imu_rows] - t0).astype(np.float64) * 1e-6
         ids = np.zeros(imu_rows.size, np.int64)
-        t = np.empty(imu_rows.size)
-        acc = np.empty((imu_rows.size, 3))
-        gyr = np.empty((imu_rows.size, 3))
-        for c0 in range(0, imu_rows.size, DECODE_CHUNK):  # bounded memory for long logs
-            sl = slice(c0, c0 + DECODE_CHUNK)
-            rec = decode_payloads(index, imu_rows[sl], layout)
-            if spec.id_field:
-                ids[sl] = rec[spec.id_field]
-            t[sl] = rec[spec.time_field].astype(np.float64) * spec.time_scale_s
-            for i, f in enumerate(spec.accel_fields):
-                acc[sl, i] = rec[f].astype(np.float64) * spec.accel_scale
-            for i, f in enumerate(spec.gyro_fields):
-                gyr[sl, i] = rec[f].astype(np.float64) * spec.gyro_scale
+        if spec.id_field:
+            for c0 in range(0, imu_rows.size, DECODE_CHUNK):  # bounded memory for long logs
+                sl = slice(c0, c0 + DECODE_CHUNK)
+                ids[sl] = decode_fields(index, imu_rows[sl], layout, [spec.id_field])[spec.id_field]
         for role, src in selection.streams.items():
-            m = (comp == src.component_id) & (ids == src.imu_id)
-            if m.any():
-                streams[role] = build_stream(role, src.component_id, src.imu_id, t[m], lt[m], acc[m], gyr[m])
+            rows = imu_rows[(comp == src.component_id) & (ids == src.imu_id)]
+            if rows.size:  # only the frames of wanted streams are decoded
+                t, lt, acc, gyr = _decode_imu(index, rows, spec, layout, t0)
+                streams[role] = build_stream(role, src.component_id, src.imu_id, t, lt, acc, gyr)
     counts = TelemetryCounts(
         frames=len(index), bytes=len(index.buffer), bad_bytes=index.bad_bytes, crc_failures=crc_fail,
         unknown_messages=int((~known).sum()), foreign_system=foreign,
