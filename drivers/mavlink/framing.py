@@ -222,7 +222,7 @@ def scan_tlog(buf: bytes) -> FrameIndex:
     The rule is applied record by record, but vectorised: for every magic byte of the buffer it is computed
     at once (numpy) which record a walk arriving there takes next (the following record, or the resync
     point after damage, or the end); the walk from the buffer's start is then read off that successor
-    graph by pointer doubling.
+    graph by pointer doubling over the records not simply followed by the next one (see :func:`_path_from`).
 
     Parameters
     ----------
