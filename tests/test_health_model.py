@@ -16,7 +16,7 @@ from ident.health.bank import (
     Hypothesis,
     NoiseModel,
     SteadyFilter,
-    fast_log_likelihoods,
+    bank_log_likelihoods,
     hypothesis_set,
     innovations,
     log_likelihoods,
@@ -64,7 +64,7 @@ def test_fast_bank_equals_filterpy_predict_update(paper_spec: IsolatorSpec) -> N
         fast = innovations(f, u, y)
         # filterpy starts from the steady covariance too, so the two agree from the first sample
         np.testing.assert_allclose(fast, ref, rtol=1e-7, atol=1e-9)
-        np.testing.assert_allclose(fast_log_likelihoods(f, u, y), log_likelihoods(f, ref), rtol=1e-8)
+        np.testing.assert_allclose(bank_log_likelihoods([f], u, y)[:, 0], log_likelihoods(f, ref), rtol=1e-8)
 
 
 def test_geometrically_unstable_hypothesis_is_reported() -> None:
@@ -189,8 +189,6 @@ def _bank_on_noise(spec: IsolatorSpec, seed: int, n: int, hypotheses: Sequence[H
 
 def test_blocked_bank_equals_filterpy_across_block_boundaries(paper_spec: IsolatorSpec) -> None:
     """Every filter run block by block (state carried across blocks) gives filterpy's own innovations."""
-    from ident.health.bank import bank_log_likelihoods
-
     filters, u, y = _bank_on_noise(paper_spec, 5, 500, hypothesis_set(paper_spec.isolator.n_legs)[::5])
     for block in (1, 2, 97, 500, 4096):
         got = bank_log_likelihoods(filters, u, y, dof=4.0, block=block)

@@ -113,19 +113,13 @@ def _zero_past(out: NDArray[np.uint8], valid: NDArray[np.int64]) -> None:
         out[short[cut == v], v:] = 0
 
 
-def decode_payloads(index: FrameIndex, rows: NDArray[np.int64], layout: MessageLayout) -> NDArray[Any]:
-    """Decode the payloads of frames ``rows`` of ``index`` into a structured array of ``layout.dtype``."""
-    names = layout.dtype.names
-    assert names is not None
-    return decode_fields(index, rows, layout, names)
-
-
 def decode_fields(index: FrameIndex, rows: NDArray[np.int64], layout: MessageLayout,
                   names: Sequence[str]) -> NDArray[Any]:
-    """Fields ``names`` of the payloads of frames ``rows``, with the values of :func:`decode_payloads`.
+    """Fields ``names`` of the payloads of frames ``rows`` of ``index``, as ``layout.dtype`` decodes them.
 
-    Only the payload bytes from the first to the last of these fields are read, so this is the cheap way to
-    look at a few fields of many frames.
+    Payloads that MAVLink 2 truncated (trailing zero bytes) are zero-extended.  Only the payload bytes from the
+    first to the last of these fields are read, so this is the cheap way to look at a few fields of many
+    frames.
 
     Returns
     -------

@@ -21,7 +21,6 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 from numpy.typing import NDArray
 from scipy.linalg import solve_discrete_are, solve_triangular
-from scipy.signal import lfilter
 
 from ident.dynamics.chunked_recursion import SPARE, SecondOrderRows
 from ident.dynamics.discretise import foh_discretise
@@ -231,14 +230,9 @@ def log_likelihoods(filt: SteadyFilter, e: FloatArray, dof: float | None = None)
     return _loglik_from_squares(np.einsum("ij,ij->j", w, w), filt.log_det_s, dof)
 
 
-def stacked_regressors(u: FloatArray, y: FloatArray) -> FloatArray:
-    """[y[k]; u[k]; u[k+1]] for k = 0 … n−2, shape (18, n−1), shared by every filter of a bank."""
-    return np.ascontiguousarray(np.hstack([y[:-1], u[:-1], u[1:]]).T)
-
-
 @dataclass(frozen=True)
 class RealModalForm:
-    """The predictor of one steady filter in real modal form, for :func:`fast_log_likelihoods`.
+    """The predictor of one steady filter in real modal form, for :func:`stacked_forms`.
 
     The predictor x̂⁻[k+1] = F̃ x̂⁻[k] + [ΦK, B0, B1] [y[k]; u[k]; u[k+1]] is diagonalised (F̃ = V Λ V⁻¹,
     one mode of each complex-conjugate pair kept).  A complex mode η[k] = λ η[k−1] + d[k] is run as the
@@ -296,34 +290,13 @@ def real_modal_form(filt: SteadyFilter) -> RealModalForm:
                          out_prev=np.array(prev).T, linv=linv)
 
 
-def fast_log_likelihoods(filt: SteadyFilter, u: FloatArray, y: FloatArray,
-                         regressors: FloatArray | None = None, dof: float | None = None,
-                         form: RealModalForm | None = None) -> FloatArray:
-    """:func:`log_likelihoods` of :func:`innovations`, fused for speed (real modal form, whitened once).
-
-    ``form``: :func:`real_modal_form` of ``filt``, if already built.  Each mode's recursion runs through
-    ``scipy.signal.lfilter`` on real data (see :class:`RealModalForm`).
-    """
-    n = u.shape[0]
-    if n < 2:
-        return log_likelihoods(filt, y, dof)
-    fm = real_modal_form(filt) if form is None else form
-    w = stacked_regressors(u, y) if regressors is None else regressors
-    v = fm.drive @ w  # (r, n−1): the drive of sample k+1 is in column k
-    for row, rows, den in fm.groups:
-        v[row:row + rows] = lfilter([1.0], den, v[row:row + rows], axis=-1)
-    white = fm.linv @ y.T
-    white[:, 1:] -= fm.out_now @ v
-    white[:, 2:] -= fm.out_prev @ v[:, :-1]
-    return _loglik_from_squares(np.einsum("ij,ij->j", white, white), filt.log_det_s, dof)
-
-
 LOGLIK_BLOCK = 4096  # samples per block of bank_evidence: a block's arrays stay in cache (the fastest of 2048–32768)
 
 
 def bank_log_likelihoods(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: FloatArray, y: FloatArray,
                          dof: float | None = None, block: int = LOGLIK_BLOCK) -> FloatArray:
-    """:func:`fast_log_likelihoods` of every filter at once, (n, h), in time blocks of ``block`` samples."""
+    """:func:`log_likelihoods` of every filter's :func:`innovations`, (n, h), in time blocks of ``block`` samples
+    (:func:`bank_evidence` without the separation)."""
     return bank_evidence(filters, u, y, dof, block, separation=False)[0]
 
 
@@ -454,11 +427,12 @@ def bank_evidence(filters: tuple[SteadyFilter, ...] | list[SteadyFilter], u: Flo
                   separation: bool = True, stacked: StackedForms | None = None) -> tuple[FloatArray, FloatArray]:
     """Log-likelihoods of every filter and each one's prediction separation from the first (intact) one.
 
-    The same innovations as :func:`fast_log_likelihoods`, for every filter at once and in time blocks of
-    ``block`` samples, so that the memory stays bounded (a block's regressors and intermediate arrays, not the
-    whole record's): all filters' drives come from one matrix product per block, every modal recursion from
-    the batched Toeplitz products of :class:`ident.dynamics.chunked_recursion.SecondOrderRows` (state carried
-    across blocks), and all outputs from one stacked product (:class:`StackedForms`).
+    The innovations of :func:`innovations` in real modal form (:class:`RealModalForm`), for every filter at
+    once and in time blocks of ``block`` samples, so that the memory stays bounded (a block's regressors and
+    intermediate arrays, not the whole record's): all filters' drives come from one matrix product per block,
+    every modal recursion from the batched Toeplitz products of
+    :class:`ident.dynamics.chunked_recursion.SecondOrderRows` (state carried across blocks), and all outputs
+    from one stacked product (:class:`StackedForms`).
 
     Parameters
     ----------
