@@ -49,6 +49,8 @@ TRANSLATIONS = ("Tx", "Ty", "Tz")
 ROTATIONS = ("Rx", "Ry", "Rz")
 #: Exit codes (procedures.cli): 0 done, 3 aborted.
 EXIT_OK, EXIT_ABORTED = 0, 3
+#: The progress bar is drawn at least this many times per run, spread over its bench time.
+PROGRESS_STEPS_PER_RUN = 20
 
 
 class SessionError(BenchError):
@@ -501,13 +503,16 @@ class BenchSession:
                    bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}{postfix}]")
         # a virtual clock jumps to the next frame or watchdog deadline; in real time, look at least every 20 ms
         poll_s = self.max_step_s if isinstance(clock, VirtualClock) else 0.02
-        drawn = -math.inf  # wall time (s) the bar was last drawn: a few times a second, not at every poll
+        # the bar is drawn a few times a second of wall time, not at every poll, and at least every 1/20 of
+        # the run's bench time: a virtual clock can run a whole sweep in under a second of wall time
+        drawn_wall, drawn_bench = -math.inf, -math.inf  # wall time (s) and bench time (s) of the last drawing
+        bench_step_s = expected / PROGRESS_STEPS_PER_RUN
         try:
             started = False
             while reason is None:
                 network.poll(poll_s)
-                if show and time.monotonic() - drawn >= 0.1:
-                    drawn = time.monotonic()
+                if show and (time.monotonic() - drawn_wall >= 0.1 or clock.now() - drawn_bench >= bench_step_s):
+                    drawn_wall, drawn_bench = time.monotonic(), clock.now()
                     bar.n = round(min(expected, clock.now() - t_start), 1)
                     if drive.status:
                         bar.set_postfix_str(progress_postfix(drive.status), refresh=False)

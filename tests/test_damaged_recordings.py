@@ -38,7 +38,12 @@ def _top_records(data: bytes) -> list[tuple[int, int, int]]:
 
 def _chunks(data: bytes) -> list[tuple[int, int, int, int]]:
     """(offset, length, start ns, end ns) of every chunk."""
-    return [(p, n, *struct.unpack_from("<QQ", data, p + 9)) for p, op, n in _top_records(data) if op == Opcode.CHUNK]
+    out = []
+    for p, op, n in _top_records(data):
+        if op == Opcode.CHUNK:
+            start_ns, end_ns = struct.unpack_from("<QQ", data, p + 9)
+            out.append((p, n, int(start_ns), int(end_ns)))
+    return out
 
 
 @pytest.fixture(scope="session")

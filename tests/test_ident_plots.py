@@ -55,7 +55,7 @@ def test_mac_and_overlay_figures() -> None:
     texts = [t.get_text() for t in fig.axes[0].texts]
     assert len(texts) == 30 and texts.count("1.00") == 5  # the missing row is left blank
     f = np.logspace(0, 1.5, 50)
-    h = np.ones((50, 6, 2), complex) / (1 + 1j * f[:, None, None])
+    h = np.ones((50, 6, 2), dtype=np.complex128) / (1 + 1j * f[:, None, None])
     fig = plot_frf_overlay(f, {"measured": h, "model": 1.1 * h}, DOF_NAMES, ("Tx", "Ty"), [(0, 0), (1, 1)],
                            phase=True)
     assert len([a for a in fig.axes if a.has_data()]) == 4  # magnitude and phase for each element

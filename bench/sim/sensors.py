@@ -373,8 +373,8 @@ def sample_group(sensors: list[SimulatedSensor], motion: PlatformMotionLike) -> 
         return [s._empty() for s in sensors]
     t = np.concatenate([np.maximum(s.bench_time_of(c), t0) for s, c in zip(sensors, counters, strict=True)])
     tg = np.concatenate([[t0], tg_new])
-    y = np.concatenate([y0[None, :], y_new])
-    d = np.concatenate([d0[None, :], d_new])
+    y: FloatArray = np.concatenate([y0[None, :], y_new])
+    d: FloatArray = np.concatenate([d0[None, :], d_new])
     interp = _Interpolator(t, tg)
     v = interp(y, d) if with_jerk else np.concatenate([interp(y[:, :6], None), interp(y[:, 6:], d[:, 6:])], axis=1)
     out = []

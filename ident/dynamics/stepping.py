@@ -158,7 +158,8 @@ class LtiStepper:
                 conv = np.matmul(tp, drive_t[:, lo:lo + m, None])[:, :, 0].T
                 z[lo:lo + m] = self._powers[1:m + 1] * z0[None, :] + conv
                 z0 = z[lo + m - 1]
-            z_re, z_im = z.real, z.imag
+            z_re: FloatArray = z.real
+            z_im: FloatArray = z.imag
         else:
             z_re = np.empty(drive.shape)
             z_im = np.empty(drive.shape)
