@@ -201,14 +201,16 @@ def evidence_threads() -> int:
     return max(1, min(2, cores))
 
 
-def _replay_job(path: str, flight_path: str | None, report_dir: str | None, threads: int = 1) -> dict[str, Any]:
-    """One fleet job (runs in a worker process or on a dask worker): JSON summary, report written there."""
+def _replay_job(path: str, flight_path: str | None, report_dir: str | None, threads: int = 1,
+                folder_name: str | None = None) -> dict[str, Any]:
+    """One fleet job (runs in a worker process or on a dask worker): JSON summary, report written there
+    (in ``report_dir/folder_name``)."""
     flight = _flight_cached(flight_path)
     analysis = replay_file(path, flight, with_tracks=report_dir is not None, threads=threads)
     if report_dir is not None:
         from procedures.health_report import write_flight_report
 
-        write_flight_report(analysis, Path(report_dir), window_s=flight.tracks.window_s)
+        write_flight_report(analysis, Path(report_dir), window_s=flight.tracks.window_s, folder_name=folder_name)
     return analysis.to_json()
 
 
@@ -231,7 +233,9 @@ def replay_many(paths: Sequence[str | Path], flight_path: str | Path | None = No
     (a few kB), so the memory of the caller does not grow with the flights' data; a worker holds one
     flight at a time.  In this process, each flight's evidence pieces run on up to two threads
     (:func:`evidence_threads`); a worker process or a dask worker uses one.  ``progress(done, total)`` is
-    called as each flight finishes (in finishing order).
+    called as each flight finishes (in finishing order).  With ``report_dir``, each flight's page goes in
+    its own sub-folder (:func:`procedures.health_report.report_folders`: logs of the same name in different
+    folders do not overwrite each other's pages).
 
     Returns the JSON summaries in the order of ``paths``.
     """
@@ -241,13 +245,19 @@ def replay_many(paths: Sequence[str | Path], flight_path: str | Path | None = No
     items = [str(p) for p in paths]
     total = len(items)
     out: list[dict[str, Any] | None] = [None] * total
+    if rd is None:
+        folders: list[str | None] = [None] * total
+    else:
+        from procedures.health_report import report_folders
+
+        folders = list(report_folders(items))
     if dask_address:
-        return _replay_dask(items, fp, rd, workers, dask_address, progress)
+        return _replay_dask(items, fp, rd, folders, workers, dask_address, progress)
     if workers > 1 and total > 1:
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         with ProcessPoolExecutor(max_workers=min(workers, total), initializer=tune_allocator) as pool:
-            futs = {pool.submit(_replay_job, p, fp, rd): i for i, p in enumerate(items)}
+            futs = {pool.submit(_replay_job, p, fp, rd, 1, folders[i]): i for i, p in enumerate(items)}
             for done, f in enumerate(as_completed(futs), start=1):
                 out[futs.pop(f)] = f.result()
                 if progress:
@@ -256,7 +266,7 @@ def replay_many(paths: Sequence[str | Path], flight_path: str | Path | None = No
     threads = evidence_threads()  # one flight at a time here: its evidence pieces on the cores
     tune_allocator()
     for i, p in enumerate(items):
-        out[i] = _replay_job(p, fp, rd, threads)
+        out[i] = _replay_job(p, fp, rd, threads, folders[i])
         if progress:
             progress(i + 1, total)
     return [o for o in out if o is not None]
@@ -273,7 +283,8 @@ def local_cluster(workers: int) -> Any:
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None)
 
 
-def _replay_dask(items: list[str], fp: str | None, rd: str | None, workers: int, address: str,
+def _replay_dask(items: list[str], fp: str | None, rd: str | None, folders: list[str | None], workers: int,
+                 address: str,
                  progress: Callable[[int, int], None] | None) -> list[dict[str, Any]]:
     """:func:`replay_many` on a dask.distributed scheduler (or a LocalCluster started here)."""
     try:
@@ -292,7 +303,8 @@ def _replay_dask(items: list[str], fp: str | None, rd: str | None, workers: int,
         except OSError as exc:
             raise InputError(f"--dask {address}: cannot connect ({exc})") from None
         try:
-            futures = client.map(_replay_job, items, [fp] * len(items), [rd] * len(items), pure=False)
+            futures = client.map(_replay_job, items, [fp] * len(items), [rd] * len(items), [1] * len(items), folders,
+                                 pure=False)
             index = {f.key: i for i, f in enumerate(futures)}
             out: list[dict[str, Any] | None] = [None] * len(items)
             for done, f in enumerate(as_completed(futures), start=1):

@@ -14,6 +14,7 @@ from __future__ import annotations
 import html
 import json
 import math
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -154,8 +155,50 @@ def finding_html(finding: Finding) -> str:
             f"<p class='detail' id='finding-detail'>{html.escape(finding.detail)}</p>")
 
 
-def write_flight_report(analysis: FlightAnalysis, report_dir: Path, window_s: float = 4.0) -> Path:
-    """A flight's page ``report_dir/<log stem>/index.html``, its PNG plots and ``finding.json``.
+def report_folders(files: Sequence[str]) -> list[str]:
+    """The sub-folder of the report folder that each log's page goes in, one per log and no two alike.
+
+    A log's folder is its file stem.  Logs whose stems are alike (``a/flight.tlog`` and ``b/flight.tlog``,
+    or ``flight.tlog`` and ``flight.bin``) are told apart by their path below the folder they share, its
+    separators written ``__`` (``a__flight.tlog``, ``b__flight.tlog``); a name still taken (the same log
+    named twice) gets ``-2``, ``-3``, ….
+
+    Parameters
+    ----------
+    files
+        The logs' paths, in the order of the fleet.
+
+    Returns
+    -------
+    list of str
+        Folder names, in the order of ``files``.
+    """
+    stems = [Path(f).stem for f in files]
+    alike: dict[str, list[int]] = {}
+    for i, stem in enumerate(stems):
+        alike.setdefault(stem, []).append(i)
+    names = list(stems)
+    for group in alike.values():
+        if len(group) < 2:
+            continue
+        paths = [Path(files[i]).resolve() for i in group]
+        shared = Path(os.path.commonpath([p.parent for p in paths]))
+        for i, p in zip(group, paths, strict=True):
+            names[i] = "__".join(p.relative_to(shared).parts)
+    taken: set[str] = set()
+    for i, name in enumerate(names):
+        unique, k = name, 1
+        while unique in taken:
+            k += 1
+            unique = f"{name}-{k}"
+        taken.add(unique)
+        names[i] = unique
+    return names
+
+
+def write_flight_report(analysis: FlightAnalysis, report_dir: Path, window_s: float = 4.0,
+                        folder_name: str | None = None) -> Path:
+    """A flight's page ``report_dir/<folder>/index.html``, its PNG plots and ``finding.json``.
 
     Parameters
     ----------
@@ -165,6 +208,8 @@ def write_flight_report(analysis: FlightAnalysis, report_dir: Path, window_s: fl
         The report folder (the fleet page goes in it, each flight in a sub-folder).
     window_s
         Length of the stiffness track's windows (s; ``[tracks] window_s``), for the track-based severity.
+    folder_name
+        The flight's sub-folder (:func:`report_folders` of the fleet's logs); None: the log's file stem.
 
     Returns
     -------
@@ -173,7 +218,7 @@ def write_flight_report(analysis: FlightAnalysis, report_dir: Path, window_s: fl
     """
     from ident.health import plots
 
-    folder = report_dir / Path(analysis.file).stem
+    folder = report_dir / (Path(analysis.file).stem if folder_name is None else folder_name)
     folder.mkdir(parents=True, exist_ok=True)
     figures: list[tuple[str, str]] = []
     if analysis.tracks is not None:
@@ -212,10 +257,10 @@ def write_flight_report(analysis: FlightAnalysis, report_dir: Path, window_s: fl
     return folder
 
 
-def _fleet_finding(summary: Mapping[str, Any], report_dir: Path) -> Finding:
-    """The flight page's finding (its ``finding.json``) when that page was written for this log, else the
-    finding from the summary alone (severity only from the replay's keys)."""
-    path = report_dir / Path(summary["file"]).stem / FINDING_FILE
+def _fleet_finding(summary: Mapping[str, Any], folder: Path) -> Finding:
+    """The flight page's finding (its ``finding.json`` in ``folder``) when that page was written for this
+    log, else the finding from the summary alone (severity only from the replay's keys)."""
+    path = folder / FINDING_FILE
     if path.is_file():
         try:
             d = json.loads(path.read_text(encoding="utf-8"))
@@ -234,19 +279,21 @@ def fleet_order(summaries: Sequence[Mapping[str, Any]], findings: Sequence[Findi
 
 def write_fleet_index(summaries: Sequence[dict[str, Any]], report_dir: Path) -> Path:
     """The fleet page ``report_dir/index.html``: every flight worst first, linking its page
-    ``<log stem>/index.html``, a tally by final state and the summary figure (``fleet_summary.png``)."""
+    ``<folder>/index.html`` (:func:`report_folders`), a tally by final state and the summary figure
+    (``fleet_summary.png``)."""
     from procedures.fleet_plots import fleet_summary_figure
 
     report_dir.mkdir(parents=True, exist_ok=True)
-    findings = [_fleet_finding(s, report_dir) for s in summaries]
+    folders = report_folders([str(s["file"]) for s in summaries])
+    findings = [_fleet_finding(s, report_dir / folder) for s, folder in zip(summaries, folders, strict=True)]
     order = fleet_order(summaries, findings)
     rows = []
     for i in order:
         s, f = summaries[i], findings[i]
         q = s.get("data_quality")
-        stem = Path(s["file"]).stem
-        page = report_dir / stem / "index.html"
-        name: str | Link = Link(Path(s["file"]).name, f"{stem}/index.html") if page.is_file() else Path(s["file"]).name
+        page = report_dir / folders[i] / "index.html"
+        shown = Path(s["file"]).name if folders[i] == Path(s["file"]).stem else folders[i]
+        name: str | Link = Link(shown, f"{folders[i]}/index.html") if page.is_file() else shown
         sev = f.severity
         rows.append((name, f"{float(s['duration_s']):.1f}", state_word(f.state), _cell(f.leg),
                      "—" if sev is None else fraction_text(sev.fraction),
@@ -262,7 +309,7 @@ def write_fleet_index(summaries: Sequence[dict[str, Any]], report_dir: Path) -> 
     states = sorted(tally, key=state_rank)
     by_state = Table("Flights by final state", ("final state", "flights"),
                      tuple((state_word(st), str(tally[st])) for st in states), "tally")
-    fig = fleet_summary_figure([Path(summaries[i]["file"]).stem for i in order], [findings[i] for i in order])
+    fig = fleet_summary_figure([folders[i] for i in order], [findings[i] for i in order])
     fig.savefig(report_dir / FLEET_PLOT, dpi=PLOT_DPI)
     total_s = sum(float(s["duration_s"]) for s in summaries)
     worst = findings[order[0]].headline if order else "no flight"

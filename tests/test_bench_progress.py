@@ -17,8 +17,8 @@ POSTFIX = re.compile(r"sweep (?:Tx|Rx):[^\r\n\[]*\[[^\]]*?, (\d+\.\d+) Hz, ([-\d
 def sweep_progress(bench: list[str | Path], axis: str, amplitude: str, out: Path) -> list[tuple[float, float, str]]:
     """(drive frequency Hz, level, unit) of every bar a 4–10 Hz sweep drew.
 
-    Bars are redrawn at most every 0.1 s of wall time, and the simulated bench runs faster than real time:
-    the sweep is slow (3 oct/min, 26 s of bench time) so that even a fast computer draws many bars.
+    Bars are redrawn every 0.1 s of wall time and at least every 1/20 of the run's bench time (the
+    simulated bench runs faster than real time); the sweep is slow (3 oct/min, 26 s of bench time).
     """
     code, stdout, terminal = run_on_terminal(isobench("bench", "sweep", *bench, "--axis", axis, "--from", "4", "--to",
                                                       "10", "--rate", "3", "--amplitude", amplitude, "--ramp", "0.2",

@@ -25,7 +25,7 @@ from bench.sim.flight import FlightSimConfig, simulate_flight, write_flight_tlog
 from procedures.cli import main
 from procedures.flight_file import load_flight
 from procedures.health_finding import finding_of
-from procedures.health_report import write_fleet_index
+from procedures.health_report import report_folders, write_fleet_index
 
 DURATION_S = 30.0
 FAULT_S = 8.0
@@ -267,6 +267,31 @@ def test_fleet_page_lists_the_worst_first_and_links_every_flight(fleet: dict[str
     tally = {r[0]: int(r[1]) for r in page.tables["tally"][1:]}
     assert tally == {"broken": 1, "degraded": 1, "unknown": 1, "intact": 1}
     assert page.images == ["fleet_summary.png"] and (report / "fleet_summary.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_report_folders_tell_logs_of_the_same_name_apart(tmp_path: Path) -> None:
+    f = tmp_path / "fleet"
+    files = [f / "a" / "flight.tlog", f / "c.tlog", f / "b" / "flight.tlog", f / "flight.bin", f / "c.tlog"]
+    assert report_folders([str(p) for p in files]) == ["a__flight.tlog", "c.tlog", "b__flight.tlog", "flight.bin",
+                                                       "c.tlog-2"]
+    assert report_folders([str(f / "x.tlog"), str(f / "x.tlog")]) == ["x.tlog", "x.tlog-2"]
+    assert report_folders([str(f / "one.tlog"), str(f / "two.bin")]) == ["one", "two"]
+
+
+def test_fleet_logs_of_the_same_name_keep_their_own_pages(fleet: dict[str, Any], tmp_path: Path) -> None:
+    """Two aircraft's folders, each with a ``flight.tlog``: two pages, each with its own log's finding."""
+    logs = {"one": fleet["logs"]["broken3"], "two": fleet["logs"]["intact"]}
+    for aircraft, log in logs.items():
+        (tmp_path / "fleet" / aircraft).mkdir(parents=True)
+        (tmp_path / "fleet" / aircraft / "flight.tlog").write_bytes(log.read_bytes())
+    report = tmp_path / "report"
+    assert main(["health", "fleet", str(tmp_path / "fleet"), "--report", str(report), "--quiet"]) == 1
+    for aircraft, truth in (("one", "broken3"), ("two", "intact")):
+        d = json.loads((report / f"{aircraft}__flight.tlog" / "finding.json").read_text(encoding="utf-8"))
+        assert d["file"] == str(tmp_path / "fleet" / aircraft / "flight.tlog") and d["state"] == TRUTH[truth][0]
+    page = parse(report / "index.html")
+    assert [r[0] for r in page.tables["flights"][1:]] == ["one__flight.tlog", "two__flight.tlog"]
+    assert page.links["flights"][1:] == [["one__flight.tlog/index.html"], ["two__flight.tlog/index.html"]]
 
 
 def test_finding_json_has_the_documented_keys(fleet: dict[str, Any]) -> None:
