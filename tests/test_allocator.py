@@ -6,31 +6,20 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
-REALLOCATE = """
-import resource, sys
-import numpy as np
-def faults():
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    for _ in range(10):
-        a = np.ones(6_000_000)  # 48 MB, above glibc's largest mmap threshold
-        del a
-    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
-if sys.argv[1] == "tuned":
-    from procedures.allocator import tune_allocator
-    assert tune_allocator()
-faults()  # the first allocation may fault whatever the settings
-print(faults())
-"""
+PAGE_FAULTS = Path(__file__).resolve().parent / "page_faults.py"
+ROOT = PAGE_FAULTS.parent.parent
 
 
 def _faults(mode: str) -> int:
     # glibc's defaults: no MALLOC_* variables (dask's nannies put theirs into the environment of the process
     # that starts them, and an earlier test may have started some)
     env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
-    out = subprocess.run([sys.executable, "-c", REALLOCATE, mode], capture_output=True, text=True, check=True,
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), *filter(None, [env.get("PYTHONPATH")])])
+    out = subprocess.run([sys.executable, str(PAGE_FAULTS), mode], capture_output=True, text=True, check=True,
                          env=env)
     return int(out.stdout.split()[-1])
 
@@ -42,26 +31,14 @@ def test_tuned_process_reuses_freed_arrays() -> None:
     assert tuned <= plain // 20
 
 
-def _worker_faults() -> int:
-    import resource
-
-    import numpy as np
-
-    np.ones(6_000_000)
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-    for _ in range(10):
-        a = np.ones(6_000_000)
-        del a
-    return resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before
-
-
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's mallopt")
 def test_fleet_local_cluster_workers_reuse_freed_arrays() -> None:
     from dask.distributed import Client
+    from page_faults import reallocation_faults
 
     from procedures.flight_replay import local_cluster
 
     with local_cluster(1) as cluster, Client(cluster) as client:
-        faults = list(client.run(_worker_faults).values())
+        faults = list(client.run(reallocation_faults).values())
     assert faults and faults[0] < 5_000
