@@ -153,3 +153,28 @@ def test_second_order_jacobian_operator_matches_finite_differences(paper_spec: I
     assert np.linalg.norm(fd - jv) < 1e-6 * np.linalg.norm(jv)
     u = rng.standard_normal(jv.size)
     assert abs(jv @ u - v @ jac.rmatvec(u)) < 1e-12 * np.linalg.norm(jv) * np.linalg.norm(u)
+
+
+def test_plscf_heavily_damped_pole_above_the_band_on_a_quarter_circle() -> None:
+    """A single-DOF transmissibility (closed form) with its pole where the isolator's Rz mode is — f_n 38.5 Hz,
+    ζ 0.85, above a 1–30 Hz sweep — and the z-domain basis that leaves room for it (``nyquist_factor`` 2:
+    the band covers a quarter of the unit circle, the basis' Gram matrix is nearly singular).  Exact data:
+    the z-domain model converges to the true pole by order 8 and keeps it in every order up to 59, on one
+    BLAS thread as on two (the textbook elimination kept it in 12–15 of the 58 orders, which ones
+    depending on the threads)."""
+    from threadpoolctl import threadpool_limits
+
+    fn, zeta = 38.5, 0.85
+    f = np.linspace(1.0, 30.0, 1103)
+    s, wn = 2j * np.pi * f, 2 * np.pi * fn
+    lam = complex(-zeta * wn, wn * np.sqrt(1 - zeta**2))
+    h = (2 * zeta * wn * s + wn**2) / (s**2 + 2 * zeta * wn * s + wn**2)
+    frf = MeasuredFRF(f, h[:, None, None], outputs=("Rz",), inputs=("Rz",))
+    orders = list(range(2, 60))
+    found = []
+    for threads in (1, 2):
+        with threadpool_limits(threads):
+            ops = plscf(frf, orders, nyquist_factor=2.0)
+        found.append([op.order for op in ops
+                      if op.eigenvalues.size and np.min(np.abs(op.eigenvalues - lam)) < 1e-3 * abs(lam)])
+    assert found[0] == found[1] == list(range(8, 60))

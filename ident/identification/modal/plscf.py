@@ -6,8 +6,16 @@ Poles
     z = e^{iωΔt}, Δt = 1/(2 f_max); the normal equations are reduced to the denominator (β
     eliminated), the highest coefficient is fixed to I, and the poles are the eigenvalues of the
     companion matrix (λ = ln z / Δt, participation vectors from its eigenvectors).  Every order
-    p_min … p_max is solved from one set of normal equations (leading sub-blocks).  Poly-reference
+    p_min … p_max is solved from one factorisation (leading sub-blocks).  Poly-reference
     means an m-fold repeated pole appears as m poles with independent participation vectors.
+Elimination of the numerator
+    Per output, the weighted numerator basis X (real and imaginary parts stacked, columns by degree) is
+    QR-factorised once, X = Q R; the first p + 1 columns of Q span order p's basis, so with G = Qᵀ Y and
+    the residual Y⊥ = Y − Q G the reduced matrix of order p is Y⊥ᵀY⊥ + G_{>p}ᵀ G_{>p} (leading blocks):
+    a sum of Gram matrices, with no inverse of the basis' Gram matrix XᵀX.  That Gram matrix is nearly
+    singular when the band covers only part of the unit circle (``nyquist_factor`` 2: a quarter), and
+    the textbook elimination T − Sᵀ R⁻¹ S then leaves the high orders' poles to rounding (the number of
+    orders in which a pole is stable changed with the number of BLAS threads).
 Stability
     A pole of model order p is *stable* when order p − 1 holds a pole within ``freq_tol`` (relative) in
     natural frequency, ``damping_tol`` (relative) in damping ratio and with a participation-vector MAC
@@ -160,23 +168,25 @@ def plscf(frf: MeasuredFRF, orders: Sequence[int], weights: FloatArray | None = 
     if not used:
         raise InputError(f"pLSCF: no output has {pmax + 2} unmasked frequency lines for order {pmax}")
     n_a = (pmax + 1) * ni
-    rr = np.empty((no, pmax + 1, pmax + 1))
-    ss = np.empty((no, pmax + 1, n_a))
-    tt = np.empty((no, n_a, n_a))
-    for o in range(no):
+    # per used output: G = Qᵀ Y (p_max + 1, n_a) and Y⊥ᵀ Y⊥ (n_a, n_a), real coefficients (Re/Im stacked)
+    gg = np.empty((len(used), pmax + 1, n_a))
+    perp = np.empty((len(used), n_a, n_a))
+    for k, o in enumerate(used):
         x = w[:, o, None] * basis
         y = -(x[:, :, None] * h[:, o, None, :]).reshape(nf, n_a)
-        rr[o] = np.real(np.conj(x).T @ x)
-        ss[o] = np.real(np.conj(x).T @ y)
-        tt[o] = np.real(np.conj(y).T @ y)
+        x_re = np.concatenate([x.real, x.imag])
+        y_re = np.concatenate([y.real, y.imag])
+        q, _ = np.linalg.qr(x_re)
+        gg[k] = q.T @ y_re
+        y_perp = y_re - q @ gg[k]
+        perp[k] = y_perp.T @ y_perp
     out: list[OrderPoles] = []
     for p in orders:
         na = (p + 1) * ni
         mm = np.zeros((na, na))
-        for o in used:
-            r = rr[o, : p + 1, : p + 1]
-            s = ss[o, : p + 1, :na]
-            mm += tt[o, :na, :na] - s.T @ np.linalg.solve(r, s)
+        for k in range(len(used)):
+            tail = gg[k, p + 1:, :na]  # Y's part along the basis columns of degree > p
+            mm += perp[k, :na, :na] + tail.T @ tail
         a_low = -np.linalg.solve(mm[: p * ni, : p * ni], mm[: p * ni, p * ni:])  # (p·ni, ni)
         comp = np.zeros((p * ni, p * ni))
         if p > 1:
