@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from procedures.fleet_summary import flight_names
 from procedures.health_finding import Finding, finding_of, state_rank, state_word
 
 STATE_COLOURS = {"leg_broken": "tab:red", "leg_degraded": "tab:orange", "leg_degrading": "gold",
@@ -96,6 +97,6 @@ def write_fleet_figure(summaries: Sequence[Mapping[str, Any]], path: str | Path,
     order = sorted(range(len(summaries)), key=lambda i: (*findings[i].rank, str(summaries[i].get("file", ""))))
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fleet_summary_figure([Path(str(summaries[i].get("file", ""))).name for i in order],
-                         [findings[i] for i in order]).savefig(out, dpi=dpi)
+    names = flight_names([str(s.get("file", "")) for s in summaries])
+    fleet_summary_figure([names[i] for i in order], [findings[i] for i in order]).savefig(out, dpi=dpi)
     return out

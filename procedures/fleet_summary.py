@@ -10,6 +10,7 @@ when the diagnosis states one; otherwise 1 for an intact isolator, 0 for a broke
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -101,6 +102,29 @@ def tally(rows: Sequence[FleetRow]) -> dict[str, int]:
     return dict(sorted(out.items()))
 
 
+def below_shared_folder(files: Sequence[str]) -> list[tuple[str, ...]]:
+    """Each path's parts below the deepest folder all of ``files`` share (the file name alone for one file)."""
+    paths = [Path(f).resolve() for f in files]
+    if not paths:
+        return []
+    shared = Path(os.path.commonpath([p.parent for p in paths]))
+    return [p.relative_to(shared).parts for p in paths]
+
+
+def flight_names(files: Sequence[str]) -> list[str]:
+    """What a fleet's table and figures call each flight: its file name, or, for logs of the same name in
+    different folders (``a/flight.tlog``, ``b/flight.tlog``), its path below the folder they share."""
+    names = [Path(f).name for f in files]
+    alike: dict[str, list[int]] = {}
+    for i, name in enumerate(names):
+        alike.setdefault(name, []).append(i)
+    for group in alike.values():
+        if len(group) > 1:
+            for i, parts in zip(group, below_shared_folder([files[i] for i in group]), strict=True):
+                names[i] = "/".join(parts)
+    return names
+
+
 def _fmt(v: float | None, spec: str) -> str:
     return "–" if v is None else format(v, spec)
 
@@ -108,12 +132,11 @@ def _fmt(v: float | None, spec: str) -> str:
 def table_text(rows: Sequence[FleetRow], width: int = 40) -> str:
     """A plain-text table: flight, final state, leg, stiffness [interval], probability, since, duration, data.
 
-    File names longer than ``width`` characters keep their end.
+    Flights are named by :func:`flight_names`; names longer than ``width`` characters keep their end.
     """
     head = ("flight", "final state", "leg", "stiffness", "probability", "since (s)", "flight (s)", "data")
     body = []
-    for r in rows:
-        name = Path(r.file).name
+    for r, name in zip(rows, flight_names([r.file for r in rows]), strict=True):
         name = name if len(name) <= width else "…" + name[-(width - 1):]
         stiff = _fmt(r.fraction, ".2f")
         if r.interval is not None:

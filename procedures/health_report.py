@@ -14,11 +14,11 @@ from __future__ import annotations
 import html
 import json
 import math
-import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from procedures.fleet_summary import below_shared_folder, flight_names
 from procedures.health_finding import (
     Finding,
     finding_of,
@@ -179,12 +179,9 @@ def report_folders(files: Sequence[str]) -> list[str]:
         alike.setdefault(stem, []).append(i)
     names = list(stems)
     for group in alike.values():
-        if len(group) < 2:
-            continue
-        paths = [Path(files[i]).resolve() for i in group]
-        shared = Path(os.path.commonpath([p.parent for p in paths]))
-        for i, p in zip(group, paths, strict=True):
-            names[i] = "__".join(p.relative_to(shared).parts)
+        if len(group) > 1:
+            for i, parts in zip(group, below_shared_folder([files[i] for i in group]), strict=True):
+                names[i] = "__".join(parts)
     taken: set[str] = set()
     for i, name in enumerate(names):
         unique, k = name, 1
@@ -285,6 +282,7 @@ def write_fleet_index(summaries: Sequence[dict[str, Any]], report_dir: Path) -> 
 
     report_dir.mkdir(parents=True, exist_ok=True)
     folders = report_folders([str(s["file"]) for s in summaries])
+    names = flight_names([str(s["file"]) for s in summaries])
     findings = [_fleet_finding(s, report_dir / folder) for s, folder in zip(summaries, folders, strict=True)]
     order = fleet_order(summaries, findings)
     rows = []
@@ -292,8 +290,7 @@ def write_fleet_index(summaries: Sequence[dict[str, Any]], report_dir: Path) -> 
         s, f = summaries[i], findings[i]
         q = s.get("data_quality")
         page = report_dir / folders[i] / "index.html"
-        shown = Path(s["file"]).name if folders[i] == Path(s["file"]).stem else folders[i]
-        name: str | Link = Link(shown, f"{folders[i]}/index.html") if page.is_file() else shown
+        name: str | Link = Link(names[i], f"{folders[i]}/index.html") if page.is_file() else names[i]
         sev = f.severity
         rows.append((name, f"{float(s['duration_s']):.1f}", state_word(f.state), _cell(f.leg),
                      "—" if sev is None else fraction_text(sev.fraction),
@@ -309,7 +306,7 @@ def write_fleet_index(summaries: Sequence[dict[str, Any]], report_dir: Path) -> 
     states = sorted(tally, key=state_rank)
     by_state = Table("Flights by final state", ("final state", "flights"),
                      tuple((state_word(st), str(tally[st])) for st in states), "tally")
-    fig = fleet_summary_figure([folders[i] for i in order], [findings[i] for i in order])
+    fig = fleet_summary_figure([names[i] for i in order], [findings[i] for i in order])
     fig.savefig(report_dir / FLEET_PLOT, dpi=PLOT_DPI)
     total_s = sum(float(s["duration_s"]) for s in summaries)
     worst = findings[order[0]].headline if order else "no flight"

@@ -278,19 +278,23 @@ def test_report_folders_tell_logs_of_the_same_name_apart(tmp_path: Path) -> None
     assert report_folders([str(f / "one.tlog"), str(f / "two.bin")]) == ["one", "two"]
 
 
-def test_fleet_logs_of_the_same_name_keep_their_own_pages(fleet: dict[str, Any], tmp_path: Path) -> None:
-    """Two aircraft's folders, each with a ``flight.tlog``: two pages, each with its own log's finding."""
+def test_fleet_logs_of_the_same_name_keep_their_own_pages(fleet: dict[str, Any], tmp_path: Path,
+                                                          capsys: pytest.CaptureFixture[str]) -> None:
+    """Two aircraft's folders, each with a ``flight.tlog``: two pages, each with its own log's finding, and
+    the table names them apart."""
     logs = {"one": fleet["logs"]["broken3"], "two": fleet["logs"]["intact"]}
     for aircraft, log in logs.items():
         (tmp_path / "fleet" / aircraft).mkdir(parents=True)
         (tmp_path / "fleet" / aircraft / "flight.tlog").write_bytes(log.read_bytes())
     report = tmp_path / "report"
     assert main(["health", "fleet", str(tmp_path / "fleet"), "--report", str(report), "--quiet"]) == 1
+    rows = {line.split()[0]: line.split()[1] for line in capsys.readouterr().out.splitlines()[2:-1]}
+    assert rows == {"one/flight.tlog": "leg_broken", "two/flight.tlog": "intact"}
     for aircraft, truth in (("one", "broken3"), ("two", "intact")):
         d = json.loads((report / f"{aircraft}__flight.tlog" / "finding.json").read_text(encoding="utf-8"))
         assert d["file"] == str(tmp_path / "fleet" / aircraft / "flight.tlog") and d["state"] == TRUTH[truth][0]
     page = parse(report / "index.html")
-    assert [r[0] for r in page.tables["flights"][1:]] == ["one__flight.tlog", "two__flight.tlog"]
+    assert [r[0] for r in page.tables["flights"][1:]] == ["one/flight.tlog", "two/flight.tlog"]
     assert page.links["flights"][1:] == [["one__flight.tlog/index.html"], ["two__flight.tlog/index.html"]]
 
 
