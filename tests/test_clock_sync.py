@@ -15,8 +15,15 @@ import numpy as np
 import pytest
 
 from bench.recording import read_recording
-from bench.recording.analysis import clock_maps
-from bench.recording.clock_sync import SyncReplies, clock_relation, heartbeat_indices, sync_replies
+from bench.recording.analysis import clock_maps, device_clock_times
+from bench.recording.clock_sync import (
+    SyncReplies,
+    clock_relation,
+    heartbeat_indices,
+    on_frames_unwrapping,
+    sync_replies,
+    wrap_shift,
+)
 from bench.sim.devices.device import SYNC_EVERY
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -147,3 +154,40 @@ def test_simulated_devices_answer_heartbeats_on_their_own_clocks(tmp_path: Path)
         a, b = maps.drives[drive]
         assert b / b_r == pytest.approx(1 + ppm[ref] * 1e-6, abs=rate_tol), drive
         assert a - a_r == pytest.approx(0, abs=1e-9 + rate_tol * 10), drive
+
+
+WRAP_S = 2.0**32 * 1e-6  # the devices' 32-bit µs clock
+
+
+def test_wrap_shift_puts_a_sequence_on_the_other_unwrapping() -> None:
+    rng = np.random.default_rng(3)
+    clock = 100.0 + np.sort(rng.uniform(0, 60, 200))       # one device's clock (s)
+    delay = rng.uniform(0.0, 0.08, clock.size)              # transport delays of the other sequence's frames
+    for wraps in (-2, -1, 0, 1):
+        assert wrap_shift(clock + wraps * WRAP_S, clock + delay) == -wraps * WRAP_S
+    assert wrap_shift(np.array([]), np.array([])) == 0.0
+
+
+def test_drive_stamps_unwrapped_after_the_wrap_map_onto_the_answers_line() -> None:
+    """The drive's answers begin just before its clock wraps, its status frames just after: each unwrapped on its
+    own, the status stamps are 2³² µs below the clock the answers' line maps.  The bench times come out right."""
+    a, b = 3.0, 1.0 + 25e-6                                  # bench = a + b · clock, the clock of the answers
+    clock = WRAP_S + 0.02 + np.arange(0, 5.0, 0.02)          # the status frames, all after the wrap
+    bench = a + b * clock
+    stamps = np.floor(clock * 1e6) % 2**32 * 1e-6            # as the frames carry them: 32-bit µs
+    arrival = bench + np.random.default_rng(4).uniform(0.001, 0.03, clock.size)
+    got = device_clock_times(arrival, stamps, (a, b))
+    assert np.max(np.abs(got - bench)) < 2e-6               # the µs truncation, not 71.6 minutes
+
+
+def test_node_answers_before_the_wrap_join_its_frames_after_it() -> None:
+    """A node's first heartbeat answer comes just before its clock wraps, its first streaming frame just after:
+    each unwrapped on its own, the answers read 2³² µs above the frames; on the frames' unwrapping they agree."""
+    t = np.arange(0.0, 3.0, 0.008)                           # bench time of the frames' last samples
+    clock = t + 2e-3                                          # the node clock, unwrapped from the first frame
+    arrival = t + np.random.default_rng(5).uniform(0.001, 0.05, t.size)
+    t_answer = np.arange(0.0, 3.0, 0.25)
+    answers = SyncReplies(np.arange(t_answer.size) * 5 % 256, t_answer + 2e-3 + WRAP_S, t_answer + 0.004)
+    aligned = on_frames_unwrapping(answers, clock, arrival)
+    assert np.allclose(aligned.device_s, t_answer + 2e-3, atol=1e-9)
+    assert on_frames_unwrapping(aligned, clock, arrival).device_s.tolist() == aligned.device_s.tolist()

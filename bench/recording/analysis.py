@@ -25,7 +25,9 @@ from bench.recording.clock_sync import (
     DRIVE_SYNC_FRAMES,
     SENSOR_SYNC_PREFIX,
     clock_relation,
+    on_frames_unwrapping,
     sync_replies,
+    wrap_shift,
 )
 from bench.recording.quality import DataQuality
 from bench.recording.reader import Recording, read_recording
@@ -189,6 +191,9 @@ def clock_maps(rec: Recording) -> ClockMaps:
         frames[name] = (t_node, t_bench)
     sensors = relative_clock_maps(out, frames)
     replies = sync_replies(sync_frames, sync_names, db)
+    for name, rep in replies.items():  # a node's answers on the same unwrapping of its clock as its frames
+        if name in frames:
+            replies[name] = on_frames_unwrapping(rep, *frames[name])
     answering = [n for n in frames if n in replies]
     if not answering:
         return ClockMaps(sensors, {})
@@ -383,6 +388,7 @@ def device_clock_times(time_s: FloatArray, device_time_s: FloatArray,
     if line is None:
         return t
     a, b = line
+    d = d + wrap_shift(d, (t[ok] - a) / b)  # the stamps on the unwrapping of the clock the line was fitted to
     out = t.copy()
     out[ok] = a + b * d
     return out

@@ -16,7 +16,7 @@ straight line between two devices' clocks from the heartbeats both answered.
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import can
 import numpy as np
@@ -90,6 +90,45 @@ def sync_replies(frames: Iterable[can.Message], frame_names: Mapping[int, str],
         dev = np.unwrap(arr[:, 1] * 1e-6, period=CLOCK_WRAP_S) + arr[:, 2] * 1e-6
         out[name] = SyncReplies(arr[:, 0].astype(np.int64), dev, arr[:, 3])
     return out
+
+
+def wrap_shift(readings_s: FloatArray, expected_s: FloatArray) -> float:
+    """The whole number of clock wraps (s, a multiple of :data:`CLOCK_WRAP_S`) to add to one device's
+    readings, each unwrapped from its own sequence's first, to put them on another unwrapping of the same
+    clock: ``expected_s`` is that clock as the other sequence gives it at the instants of the readings.
+
+    Two sequences of one device's stamps (its streaming frames and its heartbeat answers, its status frames
+    and its answers) start a few milliseconds apart; when the 32-bit µs clock wraps between their first
+    stamps, each unwrapped on its own differs from the other by 2³² µs (71.6 min).  The readings and the
+    expected values differ by transport delays, far less than a wrap.
+
+    Parameters
+    ----------
+    readings_s, expected_s : (n,) arrays
+        The readings (s) and the other sequence's clock at the same instants (s); non-finite pairs ignored.
+    """
+    diff = np.asarray(readings_s, float) - np.asarray(expected_s, float)
+    diff = diff[np.isfinite(diff)]
+    if diff.size == 0:
+        return 0.0
+    return -CLOCK_WRAP_S * float(np.rint(np.median(diff) / CLOCK_WRAP_S))
+
+
+def on_frames_unwrapping(replies: SyncReplies, clock_s: FloatArray, arrival_s: FloatArray) -> SyncReplies:
+    """A device's answers with their clock readings on the unwrapping its frames' stamps have.
+
+    Parameters
+    ----------
+    replies
+        The device's answers (each reading unwrapped from the first answer's).
+    clock_s, arrival_s : (F,) arrays
+        The device's clock stamped in its frames, unwrapped from the first frame's (s), and the bench time
+        each frame arrived (s).
+    """
+    by_arrival = np.argsort(arrival_s, kind="stable")
+    expected = np.interp(replies.arrival_s, np.asarray(arrival_s, float)[by_arrival],
+                         np.asarray(clock_s, float)[by_arrival])
+    return replace(replies, device_s=replies.device_s + wrap_shift(replies.device_s, expected))
 
 
 def heartbeat_indices(counter: np.ndarray) -> np.ndarray:
