@@ -4,6 +4,8 @@ handler or listener does surface."""
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import can
 import numpy as np
 import pytest
@@ -31,9 +33,21 @@ def _frames(gyro: bool, n: int, first_counter: int = 0, t0_us: int = 0, period_u
     return msgs, acc
 
 
+#: Networks :func:`_stream` opened in the running test; closed (their buses shut down) after it.
+_OPENED: list[CanNetwork] = []
+
+
+@pytest.fixture(autouse=True)
+def _close_opened_networks() -> Iterator[None]:
+    yield
+    while _OPENED:
+        _OPENED.pop().close()
+
+
 def _stream(gyro: bool = False, reorder: int = 4) -> SensorStream:
     bus = can.Bus(interface="virtual", channel="stream-test-unused")
     net = CanNetwork(bus, owns_bus=True)
+    _OPENED.append(net)
     return SensorStream(net, [SensorNode("s", NODE, gyro)], reorder_frames=reorder)
 
 

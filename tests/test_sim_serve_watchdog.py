@@ -42,7 +42,7 @@ class Rig:
         # the host's frames keep the bench time CanNetwork stamps them with: the interface's timestamp
         self.bus = can.Bus(interface="virtual", channel=channel, preserve_timestamps=True,
                            protocol=can.CanProtocol.CAN_FD)
-        self.net = CanNetwork(self.bus, self.clock)
+        self.net = CanNetwork(self.bus, self.clock, owns_bus=True)
         self.hb = HostHeartbeat(self.net, cfg.timing.heartbeat_period_s)
         self.net.add_poll_hook(self.hb.tick)
         self.shaker = ShakerController(self.net, ack_timeout_s=cfg.timing.ack_timeout_s, retries=cfg.timing.retries,
