@@ -111,18 +111,24 @@ def below_shared_folder(files: Sequence[str]) -> list[tuple[str, ...]]:
     return [p.relative_to(shared).parts for p in paths]
 
 
-def flight_names(files: Sequence[str]) -> list[str]:
-    """What a fleet's table and figures call each flight: its file name, or, for logs of the same name in
-    different folders (``a/flight.tlog``, ``b/flight.tlog``), its path below the folder they share."""
-    names = [Path(f).name for f in files]
+def told_apart(files: Sequence[str], names: Sequence[str], separator: str) -> list[str]:
+    """``names`` of ``files``, those alike replaced by their files' paths below the folder that group of files
+    shares, parts joined by ``separator``."""
+    out = list(names)
     alike: dict[str, list[int]] = {}
     for i, name in enumerate(names):
         alike.setdefault(name, []).append(i)
     for group in alike.values():
         if len(group) > 1:
             for i, parts in zip(group, below_shared_folder([files[i] for i in group]), strict=True):
-                names[i] = "/".join(parts)
-    return names
+                out[i] = separator.join(parts)
+    return out
+
+
+def flight_names(files: Sequence[str]) -> list[str]:
+    """What a fleet's table and figures call each flight: its file name, or, for logs of the same name in
+    different folders (``a/flight.tlog``, ``b/flight.tlog``), its path below the folder they share."""
+    return told_apart(files, [Path(f).name for f in files], "/")
 
 
 def _fmt(v: float | None, spec: str) -> str:

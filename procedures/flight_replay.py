@@ -257,7 +257,7 @@ def replay_many(paths: Sequence[str | Path], flight_path: str | Path | None = No
         from concurrent.futures import ProcessPoolExecutor, as_completed
 
         with ProcessPoolExecutor(max_workers=min(workers, total), initializer=tune_allocator) as pool:
-            futs = {pool.submit(_replay_job, p, fp, rd, 1, folders[i]): i for i, p in enumerate(items)}
+            futs = {pool.submit(_replay_job, p, fp, rd, folder_name=folders[i]): i for i, p in enumerate(items)}
             for done, f in enumerate(as_completed(futs), start=1):
                 out[futs.pop(f)] = f.result()
                 if progress:

@@ -18,7 +18,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from procedures.fleet_summary import below_shared_folder, flight_names
+from procedures.fleet_summary import flight_names, told_apart
 from procedures.health_finding import (
     Finding,
     finding_of,
@@ -173,15 +173,7 @@ def report_folders(files: Sequence[str]) -> list[str]:
     list of str
         Folder names, in the order of ``files``.
     """
-    stems = [Path(f).stem for f in files]
-    alike: dict[str, list[int]] = {}
-    for i, stem in enumerate(stems):
-        alike.setdefault(stem, []).append(i)
-    names = list(stems)
-    for group in alike.values():
-        if len(group) > 1:
-            for i, parts in zip(group, below_shared_folder([files[i] for i in group]), strict=True):
-                names[i] = "__".join(parts)
+    names = told_apart(files, [Path(f).stem for f in files], "__")
     taken: set[str] = set()
     for i, name in enumerate(names):
         unique, k = name, 1
@@ -281,8 +273,8 @@ def write_fleet_index(summaries: Sequence[dict[str, Any]], report_dir: Path) -> 
     from procedures.fleet_plots import fleet_summary_figure
 
     report_dir.mkdir(parents=True, exist_ok=True)
-    folders = report_folders([str(s["file"]) for s in summaries])
-    names = flight_names([str(s["file"]) for s in summaries])
+    files = [str(s["file"]) for s in summaries]
+    folders, names = report_folders(files), flight_names(files)
     findings = [_fleet_finding(s, report_dir / folder) for s, folder in zip(summaries, folders, strict=True)]
     order = fleet_order(summaries, findings)
     rows = []

@@ -385,10 +385,11 @@ def device_clock_times(time_s: FloatArray, device_time_s: FloatArray,
         return t
     if line is None:
         line = lower_envelope_line(d, t[ok])
-    if line is None:
-        return t
+        if line is None:
+            return t
+    else:  # the stamps on the unwrapping of the clock the given line was fitted to
+        d = d + wrap_shift(d, (t[ok] - line[0]) / line[1])
     a, b = line
-    d = d + wrap_shift(d, (t[ok] - a) / b)  # the stamps on the unwrapping of the clock the line was fitted to
     out = t.copy()
     out[ok] = a + b * d
     return out

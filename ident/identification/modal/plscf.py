@@ -171,14 +171,11 @@ def plscf(frf: MeasuredFRF, orders: Sequence[int], weights: FloatArray | None = 
     # per used output: G = Qᵀ Y (p_max + 1, n_a) and Y⊥ᵀ Y⊥ (n_a, n_a), real coefficients (Re/Im stacked)
     gg = np.empty((len(used), pmax + 1, n_a))
     perp = np.empty((len(used), n_a, n_a))
-    q = np.zeros((0, 0))
-    factorised: FloatArray | None = None  # the weights q was factorised for (uniform weights: one QR for all)
     for k, o in enumerate(used):
         x = w[:, o, None] * basis
         y = -(x[:, :, None] * h[:, o, None, :]).reshape(nf, n_a)
-        if factorised is None or not np.array_equal(factorised, w[:, o]):
+        if k == 0 or not np.array_equal(w[:, o], w[:, used[k - 1]]):  # uniform weights: one QR for all
             q, _ = np.linalg.qr(np.concatenate([x.real, x.imag]))
-            factorised = w[:, o]
         y_re = np.concatenate([y.real, y.imag])
         gg[k] = q.T @ y_re
         y_perp = y_re - q @ gg[k]
